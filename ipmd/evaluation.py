@@ -1,0 +1,157 @@
+"""Exact policy evaluation and the exact multi-task optimum.
+
+For a policy π the task values solve the Bellman equation (Eq. 2.2) in matrix form,
+
+    (I − γ P_π) Vⁱ_π = rⁱ_π,    P_π[s, s'] = Σₐ π(a|s) P[s, a, s'],   rⁱ_π[s] = Σₐ π(a|s) ℛⁱ(s, a),
+    Qⁱ_π(s, a) = ℛⁱ(s, a) + γ Σ_s' P[s, a, s'] Vⁱ_π(s'),
+
+and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack, lu_factor, lu_solve
+
+from .mdp import MultiTaskMDP
+from .policy import check_policy
+
+__all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective"]
+
+
+def _transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray) -> np.ndarray:
+    """P_π, (n_states, n_states)."""
+    return np.einsum("sa,sat->st", pi, mdp.P)
+
+
+def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
+    """Exact Vⁱ_π and Qⁱ_π of every task (Eq. 2.2).
+
+    Parameters
+    ----------
+    mdp : MultiTaskMDP
+    pi : array_like, (n_states, n_actions)
+        A policy; rows on the simplex.
+
+    Returns
+    -------
+    V : (n_tasks, n_states)
+    Q : (n_tasks, n_states, n_actions)
+    """
+    pi = check_policy(pi, mdp)
+    system = np.eye(mdp.n_states) - mdp.gamma * _transition_matrix(mdp, pi)
+    rewards = np.einsum("sa,nsa->sn", pi, mdp.R)  # (S, N): one column per task
+    V = lu_solve(lu_factor(system, check_finite=False), rewards, check_finite=False).T
+    Q = mdp.R + mdp.gamma * np.einsum("sat,nt->nsa", mdp.P, V)
+    return V, Q
+
+
+def objective(mdp: MultiTaskMDP, pi) -> float:
+    """f(π) = Σᵢ ρᵀ Vⁱ_π, the multi-task objective of Eq. (2.5) with ρ = ``mdp.rho``.
+
+    The thesis writes f with ρ* (the stationary distribution of π*) in Eq. (2.5) but its
+    experiment, Appendix A, evaluates V(s₀) with s₀ the start state; ``mdp.rho`` is whichever
+    distribution the problem was built with.
+    """
+    V, _ = evaluate(mdp, pi)
+    return float(mdp.rho @ V.sum(axis=0))
+
+
+def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarray:
+    """The exact optimal deterministic policy of the multi-task objective, (n_states, n_actions).
+
+    P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
+    policy of that single MDP, optimal from every state at once. Found by Howard's policy
+    iteration; the result is canonical: at convergence each state takes the lowest-numbered
+    action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break towards
+    action 0, whatever the path taken).
+    """
+    if not isinstance(mdp, MultiTaskMDP):
+        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    reward = mdp.reward_sum
+    n_states = mdp.n_states
+    states = np.arange(n_states)
+    actions = np.zeros(n_states, dtype=np.intp)
+    identity = np.eye(n_states)
+    for _ in range(max_iterations):
+        P_pi = mdp.P[states, actions]  # (S, S)
+        v = np.linalg.solve(identity - mdp.gamma * P_pi, reward[states, actions])
+        q = reward + mdp.gamma * mdp.P @ v
+        tolerance = 1e-10 * max(1.0, float(np.abs(q).max()))
+        current = q[states, actions]
+        improvable = q.max(axis=1) > current + tolerance
+        if not improvable.any():
+            break
+        actions = np.where(improvable, q.argmax(axis=1), actions)
+    else:  # pragma: no cover - policy iteration terminates in finitely many steps
+        raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
+    canonical = np.argmax(q >= q.max(axis=1, keepdims=True) - tolerance, axis=1)
+    pi = np.zeros((n_states, mdp.n_actions))
+    pi[states, canonical] = 1.0
+    return pi
+
+
+def optimal_objective(mdp: MultiTaskMDP) -> float:
+    """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``."""
+    return objective(mdp, optimal_policy(mdp))
+
+
+class _Evaluator:
+    """The solvers' per-iteration linear algebra, with everything constant hoisted out.
+
+    One call to :meth:`solve` builds I − γP_π, factorizes it once (LAPACK ``dgesv``) and solves
+    for two right-hand sides: the summed reward (giving f(π) = ρᵀ Σᵢ Vⁱ_π) and the reward of the
+    task whose Q the *next* iteration needs. So the factorization that evaluates f(π_{k+1})
+    also yields Q_{k+1}: one factorization per iteration.
+
+    P_π is assembled from the non-zeros of P when P is sparse (the GridWorlds have one next
+    state per (s, a)), and by a dense product otherwise.
+    """
+
+    def __init__(self, mdp: MultiTaskMDP, gradient_rewards: np.ndarray):
+        S, A = mdp.n_states, mdp.n_actions
+        self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
+        self.rho = mdp.rho
+        self.reward_sum = np.ascontiguousarray(mdp.reward_sum)
+        self.gradient_rewards = np.ascontiguousarray(gradient_rewards)  # (M, S, A)
+        flat = mdp.P.reshape(S * A, S)
+        self.P_flat = np.ascontiguousarray(flat)
+        s, a, t = np.nonzero(mdp.P)
+        self.sparse = s.size <= 0.25 * mdp.P.size
+        if self.sparse:
+            self.nz_sa = s * A + a  # index into pi.ravel() and into Q.ravel()
+            self.nz_st = s * S + t  # index into P_π.ravel()
+            self.nz_next = t
+            self.nz_p = mdp.P[s, a, t]
+        self.diagonal = np.arange(S) * (S + 1)
+        self.rhs = np.empty((S, 2), order="F")
+        self._dgesv = lapack.dgesv
+
+    def transition_matrix(self, pi: np.ndarray) -> np.ndarray:
+        S = self.n_states
+        if self.sparse:
+            weights = self.nz_p * pi.ravel()[self.nz_sa]
+            return np.bincount(self.nz_st, weights=weights, minlength=S * S).reshape(S, S)
+        return np.matmul(pi[:, None, :], self.P_flat.reshape(S, self.n_actions, S))[:, 0, :]
+
+    def solve(self, pi: np.ndarray, gradient: int) -> tuple[float, np.ndarray]:
+        """f(π) and V^g_π for the gradient reward ``gradient_rewards[g]``, from one factorization."""
+        system = self.transition_matrix(pi)
+        system *= -self.gamma
+        system.ravel()[self.diagonal] += 1.0
+        rhs = self.rhs
+        rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
+        rhs[:, 1] = np.einsum("sa,sa->s", pi, self.gradient_rewards[gradient])
+        _, _, values, info = self._dgesv(system, rhs, overwrite_a=True, overwrite_b=False)
+        if info != 0:  # pragma: no cover - I − γP_π is an M-matrix, never singular
+            raise np.linalg.LinAlgError(f"dgesv failed with info={info}")
+        return float(self.rho @ values[:, 0]), values[:, 1]
+
+    def q(self, gradient: int, v: np.ndarray) -> np.ndarray:
+        """Q^g(s, a) = ℛ^g(s, a) + γ Σ_s' P[s, a, s'] V^g(s'), (n_states, n_actions)."""
+        S, A = self.n_states, self.n_actions
+        if self.sparse:
+            expected = np.bincount(self.nz_sa, weights=self.nz_p * v[self.nz_next], minlength=S * A)
+        else:
+            expected = self.P_flat @ v
+        return self.gradient_rewards[gradient] + self.gamma * expected.reshape(S, A)

@@ -1,0 +1,101 @@
+"""The KL mirror step of Eq. (3.1) (and Eq. 2.3), per state s:
+
+    π_{k+1}(·|s) = argmax_{μ ∈ Δ_|𝒜|} { α_k ⟨Q(s, ·), μ⟩ − D_{π_k}^μ(s) },
+    D_π^μ(s) = Σₐ μ(a) log(μ(a) / π(a|s)).
+
+With the KL divergence the argmax has the closed form π_{k+1}(a|s) ∝ π_k(a|s)·exp(α_k Q(s, a)).
+:func:`log_mirror_step` carries it in log space, log π_{k+1} = log π_k + α_k Q − logsumexp(·), so
+no probability is ever rounded to 0, inf or NaN however many steps are taken: the log-policy stays
+finite, only ``exp`` of a very negative log-probability underflows when a policy is read out.
+
+:func:`slsqp_mirror_step` instead solves each state's argmax numerically, exactly as Appendix A
+(``RL_brain.py``, ``ThetaLearningTable.learn``) does: SLSQP from x₀ = π_k(·|s), bounds [0, 1],
+the equality constraint Σ x = 1, objective −α⟨Q, x⟩ + ⟨x, log(x/π_k)⟩. It reproduces the
+thesis' own numbers and is slow: one scipy minimisation per state per iteration.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.optimize import Bounds, minimize
+
+__all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective"]
+
+
+def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """One exact KL mirror step in log space.
+
+    Parameters
+    ----------
+    log_pi : (n_states, n_actions)
+        log π_k; entries may be very negative but must not be NaN.
+    q : (n_states, n_actions)
+        The Q-function of the step (Qⁱ_k for IPMD, Σᵢ Qⁱ_k for centralised PMD).
+    step : float
+        α_k > 0.
+
+    Returns
+    -------
+    log_pi_next, pi_next : (n_states, n_actions)
+        log π_{k+1}, normalised so that each row's largest entry is ≤ 0 and logsumexp = 0,
+        and π_{k+1} = exp(log π_{k+1}).
+    """
+    z = log_pi + step * q
+    z -= z.max(axis=1, keepdims=True)
+    weights = np.exp(z)
+    total = weights.sum(axis=1, keepdims=True)  # in [1, n_actions]: never 0 or inf
+    weights /= total
+    z -= np.log(total)
+    return z, weights
+
+
+def mirror_step(pi, q, step: float) -> np.ndarray:
+    """π_{k+1} from π_k by the closed form π_{k+1}(a|s) ∝ π_k(a|s)·exp(α_k Q(s, a)) (Eq. 3.1)."""
+    with np.errstate(divide="ignore"):
+        log_pi = np.log(np.asarray(pi, dtype=np.float64))
+    return log_mirror_step(log_pi, np.asarray(q, dtype=np.float64), float(step))[1]
+
+
+def mirror_objective(mu: np.ndarray, pi: np.ndarray, q: np.ndarray, step: float) -> np.ndarray:
+    """Per-state value of the argmax in Eq. (3.1): α⟨Q(s,·), μ⟩ − D_π^μ(s), with 0·log 0 = 0.
+
+    Shapes: ``mu``, ``pi``, ``q`` (n_states, n_actions) → (n_states,).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kl = np.where(mu > 0, mu * (np.log(mu) - np.log(pi)), 0.0).sum(axis=1)
+    return step * np.einsum("sa,sa->s", q, mu) - kl
+
+
+def _appendix_objective(x, a, b, c):
+    # Appendix A, RL_brain.py, ``rosen_with_args``: −a⟨b, x⟩ + ⟨x, log(x / c)⟩.
+    return -a * np.inner(b, x) + np.inner(x, np.log(np.divide(x, c)))
+
+
+def slsqp_mirror_step(pi: np.ndarray, q: np.ndarray, step: float) -> np.ndarray:
+    """Eq. (3.1) solved per state by SLSQP, exactly as Appendix A's ``RL_brain.py``.
+
+    Same objective (``rosen_with_args``), same bounds ``Bounds(0, 1)``, same equality constraint
+    Σₐ x(a) = 1, same starting point x₀ = π_k(·|s), scipy's default SLSQP tolerances. The result
+    is returned as SLSQP leaves it (rows sum to 1 only to the solver's accuracy), as the
+    appendix feeds it to the next iteration unchanged.
+    """
+    pi = np.asarray(pi, dtype=np.float64)
+    n_actions = pi.shape[1]
+    constraints = ({"type": "eq", "fun": lambda x: np.sum(x) - 1},)
+    bounds = Bounds(np.zeros(n_actions), np.ones(n_actions))
+    result = np.empty_like(pi)
+    with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for s in range(pi.shape[0]):
+            solution = minimize(
+                _appendix_objective,
+                pi[s],
+                method="SLSQP",
+                args=(step, q[s], pi[s]),
+                constraints=constraints,
+                bounds=bounds,
+            )
+            result[s] = solution.x
+    return result

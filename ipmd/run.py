@@ -1,0 +1,98 @@
+"""The record of one solver run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["Run"]
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """What a solver did, iteration by iteration.
+
+    Attributes
+    ----------
+    method : str
+        ``"ipmd"`` (Algorithm 3.1), ``"pmd"`` (Algorithm 2.1 on Σᵢ Qⁱ), …
+    objective : (K,)
+        ``objective[k]`` = f(π_{k+1}), the value after the k-th update (as Appendix A records
+        ``cum_f``).
+    objective0 : float
+        f(π₀).
+    tasks : (K,) int
+        The task whose Q drove update k; −1 where all tasks did (centralised PMD).
+    steps : (K,)
+        α_k.
+    q_evaluations : (K,) int
+        Task Q-functions evaluated up to and including update k (one per IPMD update, N per
+        PMD update): the cost axis on which IPMD and PMD compare fairly.
+    policy : (n_states, n_actions)
+        π_K, the final policy.
+    log_policy : (n_states, n_actions) or None
+        log π_K as the exact mirror step carries it (entries can be far below log of the
+        smallest float, where ``policy`` reads 0); None for the SLSQP step.
+    tau : int
+        The realised τ of Assumption 1: one more than the longest run of iterations without
+        some task (see :func:`ipmd.orders.realised_tau`); 1 for centralised PMD.
+    wall_time : float
+        Seconds spent in the solver loop.
+    policies : (K + 1, n_states, n_actions) or None
+        π₀, …, π_K when the run was asked to keep them (``keep_policies=True``).
+    samples : (K,) int or None
+        Transitions sampled up to and including update k, for sample-based runs.
+    """
+
+    method: str
+    objective: np.ndarray
+    objective0: float
+    tasks: np.ndarray
+    steps: np.ndarray
+    q_evaluations: np.ndarray
+    policy: np.ndarray
+    log_policy: np.ndarray | None
+    tau: int
+    wall_time: float
+    policies: np.ndarray | None = None
+    samples: np.ndarray | None = None
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def iterations(self) -> int:
+        """K, the number of updates."""
+        return self.objective.shape[0]
+
+    @property
+    def objectives(self) -> np.ndarray:
+        """f(π₀), f(π₁), …, f(π_K), (K + 1,)."""
+        return np.concatenate(([self.objective0], self.objective))
+
+    def to_frame(self, optimum: float | None = None) -> pd.DataFrame:
+        """One row per update k: ``k``, ``task``, ``step``, ``q_evaluations``, ``objective``
+        (= f(π_{k+1})), and with ``optimum`` = f(π*) also ``error`` = f(π*) − f(π_{k+1});
+        ``samples`` for sample-based runs."""
+        frame = pd.DataFrame(
+            {
+                "method": self.method,
+                "k": np.arange(self.iterations),
+                "task": self.tasks,
+                "step": self.steps,
+                "q_evaluations": self.q_evaluations,
+                "objective": self.objective,
+            }
+        )
+        if self.samples is not None:
+            frame["samples"] = self.samples
+        if optimum is not None:
+            frame["error"] = float(optimum) - self.objective
+        return frame
+
+    def __repr__(self) -> str:
+        return (
+            f"Run(method={self.method!r}, iterations={self.iterations}, "
+            f"objective0={self.objective0:.6g}, final={self.objective[-1]:.6g}, tau={self.tau}, "
+            f"wall_time={self.wall_time:.3g}s)"
+        )

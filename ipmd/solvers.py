@@ -1,0 +1,180 @@
+"""Exact-Q solvers: IPMD (Algorithm 3.1) and centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ)."""
+
+from __future__ import annotations
+
+import time
+from numbers import Integral
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import steps as _steps
+from .evaluation import _Evaluator
+from .mdp import MultiTaskMDP
+from .mirror import log_mirror_step, slsqp_mirror_step
+from .orders import realised_tau, task_sequence
+from .policy import check_policy, uniform_policy
+from .run import Run
+
+__all__ = ["ipmd", "pmd", "MIRRORS"]
+
+MIRRORS = ("exact", "slsqp")
+
+
+def _check_common(mdp, iterations, pi0, mirror) -> np.ndarray:
+    if not isinstance(mdp, MultiTaskMDP):
+        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    if isinstance(iterations, bool) or not isinstance(iterations, Integral):
+        raise TypeError(f"iterations must be an integer, got {iterations!r}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
+    if mirror not in MIRRORS:
+        raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
+    if pi0 is None:
+        return uniform_policy(mdp)
+    return check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
+
+
+def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progress, keep_policies, desc):
+    """The loop shared by IPMD and PMD: update k uses the Q of ``gradient_rewards[gradient[k]]``.
+
+    Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for reward
+    ``gradient[k]``, both from the factorization of I − γP_{π_k} that also gave f(π_k).
+    """
+    evaluator = _Evaluator(mdp, gradient_rewards)
+    K = alphas.shape[0]
+    exact = mirror == "exact"
+    pi = pi0
+    log_pi = np.log(pi0) if exact else None
+    objective = np.empty(K)
+    policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
+    if keep_policies:
+        policies[0] = pi0
+    start = time.perf_counter()
+    objective0, v = evaluator.solve(pi, gradient[0])
+    for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
+        q = evaluator.q(gradient[k], v)  # step [2]: Q_{π_k} of the drawn task
+        if exact:  # step [3]: Eq. (3.1) in closed form
+            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])
+        else:  # step [3] as Appendix A solves it
+            pi = slsqp_mirror_step(pi, q, alphas[k])
+        objective[k], v = evaluator.solve(pi, gradient[min(k + 1, K - 1)])
+        if keep_policies:
+            policies[k + 1] = pi
+    wall_time = time.perf_counter() - start
+    return objective0, objective, pi, log_pi, policies, wall_time
+
+
+def ipmd(
+    mdp: MultiTaskMDP,
+    iterations: int,
+    step,
+    order="cyclic",
+    seed=None,
+    pi0=None,
+    mirror: str = "exact",
+    progress: bool = False,
+    *,
+    tau: int | None = None,
+    keep_policies: bool = False,
+) -> Run:
+    """Incremental Policy Mirror Descent, Algorithm 3.1, with exact Q.
+
+    For k = 0, …, K − 1:
+
+    1. draw a task i_k by ``order`` (step [1]);
+    2. compute Q^{i_k}_{π_k} exactly (step [2]);
+    3. π_{k+1}(·|s) = argmax_μ { α_k ⟨Q^{i_k}_{π_k}(s,·), μ⟩ − D_{π_k}^μ(s) } (Eq. 3.1), which
+       for the KL divergence is π_{k+1} ∝ π_k·exp(α_k Q^{i_k}_{π_k}).
+
+    Parameters
+    ----------
+    mdp : MultiTaskMDP
+    iterations : int
+        K ≥ 1.
+    step : StepSize, float or callable
+        α_k: a schedule from :mod:`ipmd.steps` (``theorem(tau)``, ``thesis_code(n_tasks)``, …),
+        a positive constant, or any callable k -> α_k > 0.
+    order : str or sequence of int
+        ``"cyclic"``, ``"random"``, ``"shuffled"``, ``"bounded"`` (needs ``tau``) or K task
+        indices in 0..N−1; see :func:`ipmd.orders.task_sequence`.
+    seed : int, numpy.random.Generator or None
+        Source of every random choice (the task order): the same seed gives the same run bit
+        for bit.
+    pi0 : (n_states, n_actions), optional
+        π₀, strictly positive; uniform by default (as Appendix A).
+    mirror : {"exact", "slsqp"}
+        The closed-form step in log space, or Appendix A's per-state SLSQP solve (slow; for
+        reproducing the thesis' numbers).
+    progress : bool
+        Show a tqdm progress bar.
+    tau : int, optional
+        The window of Assumption 1 for ``order="bounded"``.
+    keep_policies : bool
+        Keep every iterate π₀, …, π_K in ``Run.policies`` ((K + 1)·|𝒮|·|𝒜| floats).
+
+    Returns
+    -------
+    Run
+    """
+    pi0 = _check_common(mdp, iterations, pi0, mirror)
+    rng = np.random.default_rng(seed)
+    tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
+    alphas = _steps.resolve(step, iterations)
+    objective0, objective, pi, log_pi, policies, wall_time = _mirror_descent(
+        mdp, mdp.R, tasks, alphas, pi0, mirror, progress, keep_policies, "IPMD"
+    )
+    return Run(
+        method="ipmd",
+        objective=objective,
+        objective0=objective0,
+        tasks=tasks,
+        steps=alphas,
+        q_evaluations=np.arange(1, iterations + 1),
+        policy=pi,
+        log_policy=log_pi,
+        tau=realised_tau(tasks, mdp.n_tasks),
+        wall_time=wall_time,
+        policies=policies,
+        settings={"order": order if isinstance(order, str) else "explicit", "mirror": mirror, "step": repr(step)},
+    )
+
+
+def pmd(
+    mdp: MultiTaskMDP,
+    iterations: int,
+    step,
+    pi0=None,
+    mirror: str = "exact",
+    progress: bool = False,
+    *,
+    keep_policies: bool = False,
+) -> Run:
+    """Centralised policy mirror descent: Algorithm 2.1 on the summed Q (§3.1, first display),
+
+        π_{k+1}(·|s) = argmax_μ { α_k ⟨Σᵢ Qⁱ_{π_k}(s,·), μ⟩ − D_{π_k}^μ(s) }.
+
+    P is shared, so Σᵢ Qⁱ_π is the Q of the summed reward and costs one linear solve; it still
+    counts as N task Q-evaluations per iteration in ``Run.q_evaluations``. Arguments as
+    :func:`ipmd`; ``Run.tasks`` is −1 (all tasks) throughout.
+    """
+    pi0 = _check_common(mdp, iterations, pi0, mirror)
+    alphas = _steps.resolve(step, iterations)
+    gradient = np.zeros(iterations, dtype=np.intp)
+    objective0, objective, pi, log_pi, policies, wall_time = _mirror_descent(
+        mdp, mdp.reward_sum[None], gradient, alphas, pi0, mirror, progress, keep_policies, "PMD"
+    )
+    return Run(
+        method="pmd",
+        objective=objective,
+        objective0=objective0,
+        tasks=np.full(iterations, -1),
+        steps=alphas,
+        q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1),
+        policy=pi,
+        log_policy=log_pi,
+        tau=1,
+        wall_time=wall_time,
+        policies=policies,
+        settings={"mirror": mirror, "step": repr(step)},
+    )

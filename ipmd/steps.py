@@ -1,0 +1,104 @@
+"""Step-size schedules α_k, k = 0, 1, 2, …
+
+Each schedule is a :class:`StepSize`: callable on an int or on an integer array (vectorised), with
+the formula in its ``repr``. The solvers accept these, a positive number (a constant step), or
+any callable ``k -> α_k > 0``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from numbers import Integral, Real
+
+import numpy as np
+
+__all__ = ["StepSize", "theorem", "thesis_code", "constant", "geometric", "resolve"]
+
+
+@dataclass(frozen=True)
+class StepSize:
+    """A vectorised step-size schedule: ``schedule(k)`` for an int or an array of ints."""
+
+    formula: str
+    function: Callable[[np.ndarray], np.ndarray]
+
+    def __call__(self, k):
+        values = self.function(np.asarray(k, dtype=np.float64))
+        return float(values) if np.ndim(values) == 0 else values
+
+    def __repr__(self) -> str:
+        return f"StepSize({self.formula})"
+
+
+def _positive_integer(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    if value < 1:
+        raise ValueError(f"{name} must be >= 1, got {value}")
+    return int(value)
+
+
+def _positive_real(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def theorem(tau: int) -> StepSize:
+    """α_k = 2 / √(k + τ + 1), the step size of Theorem 3.6."""
+    tau = _positive_integer("tau", tau)
+    return StepSize(f"2/sqrt(k+{tau}+1)", lambda k: 2.0 / np.sqrt(k + tau + 1.0))
+
+
+def thesis_code(n_tasks: int) -> StepSize:
+    """α_k = 1 / √(⌊k/N⌋ + 1): what Appendix A runs (``1/np.sqrt(episode+1)``, one episode = one
+    pass over the N tasks, so the step is constant within a pass). It is not the step size of
+    Theorem 3.6."""
+    n_tasks = _positive_integer("n_tasks", n_tasks)
+    return StepSize(f"1/sqrt(floor(k/{n_tasks})+1)", lambda k: 1.0 / np.sqrt(np.floor(k / n_tasks) + 1.0))
+
+
+def constant(alpha: float) -> StepSize:
+    """α_k = α."""
+    alpha = _positive_real("alpha", alpha)
+    return StepSize(f"{alpha:g}", lambda k: np.full(np.shape(k), alpha))
+
+
+def geometric(alpha0: float, ratio: float) -> StepSize:
+    """α_k = α₀·ratioᵏ. With ratio = 1/γ centralised PMD converges linearly (Xiao 2022,
+    Theorem 10); the steps overflow to inf for large k, which the solvers refuse."""
+    alpha0 = _positive_real("alpha0", alpha0)
+    ratio = _positive_real("ratio", ratio)
+
+    def function(k):
+        with np.errstate(over="ignore"):
+            return alpha0 * np.power(ratio, k)
+
+    return StepSize(f"{alpha0:g}*{ratio:g}^k", function)
+
+
+def resolve(step, iterations: int) -> np.ndarray:
+    """The steps α_0, …, α_{K−1} of a schedule as a float array, checked finite and > 0."""
+    if isinstance(step, StepSize):
+        alphas = np.asarray(step(np.arange(iterations)), dtype=np.float64).reshape(iterations)
+    elif isinstance(step, Real) and not isinstance(step, bool):
+        alphas = np.full(iterations, _positive_real("step", step))
+    elif callable(step):
+        try:
+            alphas = np.array([float(step(k)) for k in range(iterations)], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise TypeError(f"step(k) must return a real number ({error})") from None
+    else:
+        raise TypeError(
+            f"step must be a StepSize from ipmd.steps, a positive number or a callable k -> α_k, "
+            f"got {type(step).__name__}"
+        )
+    bad = ~(np.isfinite(alphas) & (alphas > 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"step sizes must be finite and > 0, got α_{k} = {alphas[k]}")
+    return alphas
