@@ -96,6 +96,30 @@ def optimal_objective(mdp: MultiTaskMDP) -> float:
     return objective(mdp, optimal_policy(mdp))
 
 
+def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndarray:
+    """Q_π for one reward (n_states, n_actions), in the floating-point order of Appendix A.
+
+    ``maze_env.py``'s ``compute_Vi``/``compute_Qi`` accumulate P_π and r_π action by action,
+    invert I − γP_π explicitly and multiply by r_π; states absorbing under every action get
+    P_π[s, s] = 1 whatever π says. Mathematically this is :func:`evaluate`; in floating point it
+    agrees to ~1e-15, and SLSQP (which stops at ``ftol=1e-6``) turns such differences into
+    ~1e-4 differences in its iterates. ``mirror="slsqp"`` uses this to follow the appendix's
+    trajectory to the last bits rather than to ~1e-2.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    P_pi = np.zeros((S, S))
+    r_pi = np.zeros(S)
+    for a in range(A):
+        P_pi += pi[:, a, None] * mdp.P[:, a, :]
+        r_pi += pi[:, a] * reward[:, a]
+    states = np.arange(S)
+    absorbing = np.all(mdp.P[states, :, states] == 1.0, axis=1)
+    P_pi[absorbing] = 0.0
+    P_pi[absorbing, states[absorbing]] = 1.0
+    v = np.matmul(np.linalg.inv(np.identity(S) - mdp.gamma * P_pi), r_pi[:, None])[:, 0]
+    return reward + mdp.gamma * (mdp.P.reshape(S * A, S) @ v).reshape(S, A)
+
+
 class _Evaluator:
     """The solvers' per-iteration linear algebra, with everything constant hoisted out.
 

@@ -9,7 +9,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import steps as _steps
-from .evaluation import _Evaluator
+from .evaluation import _Evaluator, appendix_q
 from .mdp import MultiTaskMDP
 from .mirror import log_mirror_step, slsqp_mirror_step
 from .orders import realised_tau, task_sequence
@@ -53,10 +53,11 @@ def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progre
     start = time.perf_counter()
     objective0, v = evaluator.solve(pi, gradient[0])
     for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
-        q = evaluator.q(gradient[k], v)  # step [2]: Q_{π_k} of the drawn task
-        if exact:  # step [3]: Eq. (3.1) in closed form
-            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])
-        else:  # step [3] as Appendix A solves it
+        if exact:
+            q = evaluator.q(gradient[k], v)  # step [2]: Q_{π_k} of the drawn task
+            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])  # step [3]: Eq. (3.1), closed form
+        else:  # steps [2] and [3] as Appendix A computes them
+            q = appendix_q(mdp, pi, gradient_rewards[gradient[k]])
             pi = slsqp_mirror_step(pi, q, alphas[k])
         objective[k], v = evaluator.solve(pi, gradient[min(k + 1, K - 1)])
         if keep_policies:

@@ -1,0 +1,26 @@
+# Every target sets up its own environment: a local .venv built from pyproject.toml,
+# refreshed whenever pyproject.toml changes.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: test bench figures appendix clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 -p no:cacheprovider
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_core.py
+
+# Appendix A's own code (Tk, SLSQP): outside CI, needs Xvfb (apt-get install xvfb).
+appendix: $(STAMP)
+	cd reference/appendix_a && xvfb-run -a ../../$(PY) run_appendix.py 100 appendix_run.csv
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis
