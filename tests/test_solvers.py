@@ -1,0 +1,220 @@
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import ipmd
+from ipmd import steps
+from ipmd.orders import realised_tau, task_sequence
+from conftest import random_mdp
+
+APPENDIX_RUN = Path(__file__).parents[1] / "reference" / "appendix_a" / "appendix_run.csv"
+
+
+def naive_step(pi, q, alpha):
+    w = pi * np.exp(alpha * (q - q.max(axis=1, keepdims=True)))
+    return w / w.sum(axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("order", ["cyclic", "random", "shuffled"])
+def test_ipmd_follows_algorithm_3_1(order):
+    """Every iterate is the mirror step (Eq. 3.1) on the drawn task's exact Q, recomputed here
+    with evaluate(), and objective[k] is f(π_{k+1})."""
+    mdp = random_mdp(3, n_tasks=3, n_states=5, n_actions=3, gamma=0.8)
+    run = ipmd.ipmd(mdp, 40, steps.theorem(3), order=order, seed=5, keep_policies=True)
+    assert run.policies.shape == (41, 5, 3)
+    assert run.objective0 == pytest.approx(ipmd.objective(mdp, run.policies[0]), abs=1e-12)
+    for k in range(40):
+        _, Q = ipmd.evaluate(mdp, run.policies[k])
+        alpha = 2 / np.sqrt(k + 3 + 1)
+        assert run.steps[k] == pytest.approx(alpha, rel=1e-15)
+        expected = naive_step(run.policies[k], Q[run.tasks[k]], alpha)
+        np.testing.assert_allclose(run.policies[k + 1], expected, rtol=1e-10, atol=1e-14)
+        assert run.objective[k] == pytest.approx(ipmd.objective(mdp, run.policies[k + 1]), abs=1e-11)
+    np.testing.assert_array_equal(run.policy, run.policies[-1])
+    np.testing.assert_array_equal(run.q_evaluations, np.arange(1, 41))
+
+
+def test_pmd_uses_the_summed_q():
+    mdp = random_mdp(4, n_tasks=4, n_states=4, n_actions=2, gamma=0.7)
+    run = ipmd.pmd(mdp, 20, 0.3, keep_policies=True)
+    for k in range(20):
+        _, Q = ipmd.evaluate(mdp, run.policies[k])
+        np.testing.assert_allclose(run.policies[k + 1], naive_step(run.policies[k], Q.sum(axis=0), 0.3), rtol=1e-10)
+    np.testing.assert_array_equal(run.tasks, -1)
+    np.testing.assert_array_equal(run.q_evaluations, 4 * np.arange(1, 21))
+    assert run.tau == 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pmd_with_geometric_steps_converges_linearly(seed):
+    """Xiao (2022): α_k = α₀/γᵏ gives f* − f(π_k) = O(γᵏ). Fit the rate on the log error."""
+    gamma = 0.8
+    mdp = random_mdp(seed, n_tasks=3, n_states=8, n_actions=3, gamma=gamma)
+    run = ipmd.pmd(mdp, 60, steps.geometric(0.1, 1 / gamma))
+    error = ipmd.optimal_objective(mdp) - run.objective
+    k = np.flatnonzero(error > 1e-11)
+    assert k.size >= 15
+    slope, _ = np.polyfit(k, np.log(error[k]), 1)
+    assert np.exp(slope) <= gamma + 0.02  # at least as fast as γᵏ
+    assert error.min() < 1e-9
+
+
+def test_ipmd_converges_on_the_thesis_tasks(thesis):
+    run = ipmd.ipmd(thesis, 3000, steps.thesis_code(6))
+    f_star = ipmd.optimal_objective(thesis)
+    error = f_star - run.objective
+    # at least as fast as the O(1/√k) of Theorem 3.6 between k = 600 and k = 3000
+    assert error[-1] < 0.05 and error[-1] < error[599] / np.sqrt(5)
+    assert np.all(error > -1e-10)  # nothing beats the optimum
+
+
+def test_slsqp_mode_follows_the_appendix_code(thesis):
+    """The committed trajectory of Appendix A's own code (run under Xvfb, see README) is the
+    reference; the SLSQP mode reproduces its first 60 updates."""
+    reference = pd.read_csv(APPENDIX_RUN)
+    run = ipmd.ipmd(thesis, 60, steps.thesis_code(6), mirror="slsqp")
+    assert run.objective0 == pytest.approx(reference.objective.iloc[0], rel=1e-12)
+    np.testing.assert_allclose(run.objective, reference.objective.iloc[1:61], rtol=1e-10)
+    assert run.log_policy is None
+
+
+def test_runs_are_reproducible_from_the_seed():
+    mdp = random_mdp(5, n_tasks=4)
+    for order in ("random", "shuffled", "bounded"):
+        a = ipmd.ipmd(mdp, 200, steps.theorem(6), order=order, seed=11, tau=6 if order == "bounded" else None)
+        b = ipmd.ipmd(mdp, 200, steps.theorem(6), order=order, seed=11, tau=6 if order == "bounded" else None)
+        c = ipmd.ipmd(mdp, 200, steps.theorem(6), order=order, seed=12, tau=6 if order == "bounded" else None)
+        np.testing.assert_array_equal(a.tasks, b.tasks)
+        np.testing.assert_array_equal(a.objective, b.objective)
+        assert not np.array_equal(a.tasks, c.tasks)
+
+
+def test_progress_bar_does_not_change_the_run(capsys):
+    mdp = random_mdp(6)
+    quiet = ipmd.ipmd(mdp, 30, 0.5)
+    loud = ipmd.ipmd(mdp, 30, 0.5, progress=True)
+    np.testing.assert_array_equal(quiet.objective, loud.objective)
+
+
+def test_to_frame():
+    mdp = random_mdp(8, n_tasks=2)
+    run = ipmd.ipmd(mdp, 10, steps.constant(0.5))
+    frame = run.to_frame(optimum=2.5)
+    assert list(frame.columns) == ["method", "k", "task", "step", "q_evaluations", "objective", "error"]
+    assert len(frame) == 10
+    np.testing.assert_array_equal(frame.task, [0, 1] * 5)
+    np.testing.assert_allclose(frame.error, 2.5 - run.objective)
+    assert "error" not in run.to_frame().columns
+
+
+# --- task orders -------------------------------------------------------------------------------
+
+def brute_force_tau(tasks, n_tasks):
+    """Smallest τ with every task in every window [k − τ, k), k = τ..K, by checking windows."""
+    K = len(tasks)
+    for tau in range(1, K + 2):
+        if all(set(range(n_tasks)) <= set(tasks[k - tau:k]) for k in range(tau, K + 1)):
+            return tau
+    return K + 1
+
+
+@given(st.integers(1, 6), st.integers(0, 6), st.integers(0, 10**6), st.integers(1, 80))
+def test_bounded_order_satisfies_assumption_1(n_tasks, extra, seed, K):
+    tau = n_tasks + extra
+    tasks = task_sequence("bounded", n_tasks, K, np.random.default_rng(seed), tau=tau)
+    assert realised_tau(tasks, n_tasks) == brute_force_tau(list(tasks), n_tasks)
+    if K >= tau:
+        assert realised_tau(tasks, n_tasks) <= tau
+
+
+@given(st.integers(1, 5), st.integers(0, 10**6), st.integers(1, 40))
+def test_realised_tau_matches_brute_force(n_tasks, seed, K):
+    tasks = np.random.default_rng(seed).integers(n_tasks, size=K)
+    assert realised_tau(tasks, n_tasks) == brute_force_tau(list(tasks), n_tasks)
+
+
+def test_bounded_order_is_random_not_cyclic():
+    tasks = task_sequence("bounded", 4, 4000, np.random.default_rng(0), tau=8)
+    assert realised_tau(tasks, 4) <= 8
+    counts = np.bincount(tasks, minlength=4)
+    assert np.all(np.abs(counts / 4000 - 0.25) < 0.03)
+    assert len({tuple(tasks[i:i + 4]) for i in range(0, 4000, 4)}) > 50
+
+
+def test_cyclic_and_shuffled_orders():
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(task_sequence("cyclic", 3, 7, rng), [0, 1, 2, 0, 1, 2, 0])
+    shuffled = task_sequence("shuffled", 5, 50, rng)
+    for block in shuffled.reshape(10, 5):
+        assert sorted(block) == list(range(5))
+    assert realised_tau(task_sequence("cyclic", 6, 600, rng), 6) == 6
+
+
+# --- bad input ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        (dict(iterations=0), ValueError, "iterations must be >= 1"),
+        (dict(iterations=2.5), TypeError, "iterations must be an integer"),
+        (dict(step="big"), TypeError, "step must be a StepSize"),
+        (dict(step=-1.0), ValueError, "step must be finite and > 0"),
+        (dict(step=lambda k: 1.0 - k), ValueError, r"step sizes must be finite and > 0, got α_1 = 0"),
+        (dict(step=steps.geometric(1.0, 1e10), iterations=40), ValueError, "step sizes must be finite"),
+        (dict(step=lambda k: "x"), TypeError, "step\\(k\\) must return a real number"),
+        (dict(order="sorted"), ValueError, "order must be one of"),
+        (dict(order=3), TypeError, "order must be a string or a sequence"),
+        (dict(order=[0, 1]), ValueError, "explicit order must be a 1-D sequence of 10"),
+        (dict(order=[0, 1, 2, 3, 0, 1, 2, 3, 0, 1]), ValueError, r"task indices in order must lie in \[0, 2\]"),
+        (dict(order=[0.5] * 10), TypeError, "integer task indices"),
+        (dict(order="bounded"), ValueError, "needs tau"),
+        (dict(order="bounded", tau=2), ValueError, "tau must be >= n_tasks = 3"),
+        (dict(order="bounded", tau=4.0), TypeError, "tau must be an integer"),
+        (dict(order="cyclic", tau=4), ValueError, "tau is only used with order='bounded'"),
+        (dict(mirror="newton"), ValueError, "mirror must be one of"),
+        (dict(pi0=np.full((5, 3), 1 / 3)), ValueError, r"pi0 must have shape"),
+        (dict(pi0=np.tile([0.5, 0.5, 0.0], (6, 1))), ValueError, "pi0 must be strictly positive"),
+        (dict(mdp="gridworld"), TypeError, "mdp must be a MultiTaskMDP"),
+    ],
+)
+def test_bad_solver_input(kwargs, error, message):
+    arguments = dict(mdp=random_mdp(2, n_tasks=3), iterations=10, step=0.5)
+    arguments.update(kwargs)
+    with pytest.raises(error, match=message):
+        ipmd.ipmd(**arguments)
+
+
+def test_bad_pmd_input():
+    with pytest.raises(ValueError, match="iterations must be >= 1"):
+        ipmd.pmd(random_mdp(2), 0, 0.5)
+    with pytest.raises(ValueError, match="step must be finite and > 0"):
+        ipmd.pmd(random_mdp(2), 5, 0.0)
+
+
+@pytest.mark.parametrize(
+    "factory, args, error, message",
+    [
+        (steps.theorem, (0,), ValueError, "tau must be >= 1"),
+        (steps.theorem, (2.5,), TypeError, "tau must be an integer"),
+        (steps.thesis_code, (0,), ValueError, "n_tasks must be >= 1"),
+        (steps.constant, (0.0,), ValueError, "alpha must be finite and > 0"),
+        (steps.constant, (np.inf,), ValueError, "alpha must be finite and > 0"),
+        (steps.geometric, (1.0, -2.0), ValueError, "ratio must be finite and > 0"),
+        (steps.geometric, ("1", 2.0), TypeError, "alpha0 must be a real number"),
+    ],
+)
+def test_bad_step_sizes(factory, args, error, message):
+    with pytest.raises(error, match=message):
+        factory(*args)
+
+
+def test_step_size_formulas():
+    assert steps.theorem(6)(0) == pytest.approx(2 / np.sqrt(7), rel=1e-15)
+    np.testing.assert_allclose(steps.thesis_code(6)(np.arange(13)), [1.0] * 6 + [2**-0.5] * 6 + [3**-0.5])
+    assert steps.geometric(0.5, 2.0)(3) == 4.0
+    np.testing.assert_array_equal(steps.constant(0.3)(np.arange(4)), 0.3)
+    assert "sqrt" in repr(steps.theorem(6))
