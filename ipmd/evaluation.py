@@ -151,11 +151,18 @@ class _Evaluator:
         self.rhs = np.empty((S, 2), order="F")
         self._dgesv = lapack.dgesv
 
+    #: Probabilities below this are read as 0 when P_π is assembled. Their effect on V is below
+    #: 1e-140 relative (far under float64's 1e-16), but left in they fill the LU factors with
+    #: subnormal numbers late in long runs, which slows ``dgesv`` by ~25%.
+    FLUSH = 1e-150
+
     def transition_matrix(self, pi: np.ndarray) -> np.ndarray:
         S = self.n_states
         if self.sparse:
             weights = self.nz_p * pi.ravel()[self.nz_sa]
+            weights[weights < self.FLUSH] = 0.0
             return np.bincount(self.nz_st, weights=weights, minlength=S * S).reshape(S, S)
+        pi = np.where(pi < self.FLUSH, 0.0, pi)
         return np.matmul(pi[:, None, :], self.P_flat.reshape(S, self.n_actions, S))[:, 0, :]
 
     def solve(self, pi: np.ndarray, gradient: int) -> tuple[float, np.ndarray]:

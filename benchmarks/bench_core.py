@@ -1,0 +1,93 @@
+"""Benchmarks of the exact solver (issue: the ipmd core). Run with `make bench`.
+
+Everything is measured in this one process, as ratios against baselines measured here too:
+
+- the time per exact IPMD iteration on the thesis tasks, against one bare
+  ``scipy.linalg.lu_factor`` + ``lu_solve`` of a 100×100 system (target: ratio ≤ 1.5);
+- against Appendix A's own code on the same updates (target: ≥ 500× faster), when Tk and
+  ``xvfb-run`` are available; otherwise against this package's SLSQP mode, which does the
+  appendix's per-state SLSQP solves without its Tk-driven model building (a lower bound on the
+  appendix's cost).
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+import tempfile
+import timeit
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import lu_factor, lu_solve
+
+import ipmd
+from ipmd import gridworld, steps
+
+ROOT = Path(__file__).resolve().parents[1]
+APPENDIX = ROOT / "reference" / "appendix_a"
+
+
+def best_of(function, number: int, repeat: int = 7) -> float:
+    """Seconds per call: the minimum over ``repeat`` timings of ``number`` calls."""
+    return min(timeit.repeat(function, number=number, repeat=repeat)) / number
+
+
+def appendix_seconds_per_update(episodes: int = 1) -> float | None:
+    """Mean seconds per update of Appendix A's code under Xvfb, or None if it cannot run here."""
+    if shutil.which("xvfb-run") is None:
+        return None
+    try:
+        import tkinter  # noqa: F401
+    except ImportError:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.csv"
+        subprocess.run(
+            ["xvfb-run", "-a", sys.executable, "run_appendix.py", str(episodes), str(out)],
+            cwd=APPENDIX, check=True, capture_output=True, timeout=600,
+        )
+        with out.open() as handle:
+            seconds = [float(row["seconds"]) for row in csv.DictReader(handle) if int(row["k"]) >= 0]
+    return float(np.mean(seconds))
+
+
+def main() -> None:
+    mdp = gridworld.thesis_tasks()
+    schedule = steps.thesis_code(mdp.n_tasks)
+
+    # Baseline: one factorization and solve of a 100×100 system with the tasks' 6 right-hand sides.
+    system = np.eye(100) - 0.99 * np.einsum("sa,sat->st", ipmd.uniform_policy(mdp), mdp.P)
+    rhs = np.random.default_rng(0).random((100, mdp.n_tasks))
+    lu_seconds = best_of(lambda: lu_solve(lu_factor(system), rhs), number=2000)
+
+    runs = [ipmd.ipmd(mdp, 600, schedule) for _ in range(7)]
+    per_iteration = min(run.wall_time for run in runs) / 600
+    total_600 = best_of(lambda: ipmd.ipmd(mdp, 600, schedule), number=1, repeat=5)
+    long_run = ipmd.ipmd(mdp, 100_000, schedule)
+
+    print("ipmd core benchmark (thesis tasks: N = 6, |S| = 100, |A| = 4, γ = 0.99)")
+    print(f"  lu_factor + lu_solve, 100×100, 6 rhs : {lu_seconds * 1e6:9.1f} µs")
+    print(f"  exact IPMD, per iteration (600 its)   : {per_iteration * 1e6:9.1f} µs")
+    print(f"  ratio iteration / (lu_factor+lu_solve): {per_iteration / lu_seconds:9.2f}   (target ≤ 1.5)")
+    print(f"  exact IPMD, 600 iterations in total   : {total_600 * 1e3:9.1f} ms")
+    print(f"  exact IPMD, per iteration (10⁵ its)   : {long_run.wall_time / 1e5 * 1e6:9.1f} µs"
+          f"  → 10⁶ iterations ≈ {long_run.wall_time * 10:.0f} s")
+
+    slsqp = ipmd.ipmd(mdp, 6, schedule, mirror="slsqp")
+    slsqp_per_iteration = slsqp.wall_time / 6
+    print(f"  SLSQP mode, per iteration             : {slsqp_per_iteration * 1e3:9.1f} ms"
+          f"  ({slsqp_per_iteration / per_iteration:,.0f}× the exact step)")
+    appendix = appendix_seconds_per_update()
+    if appendix is None:
+        print("  Appendix A code: not run (needs tkinter and xvfb-run); the SLSQP mode above is a"
+              " lower bound on its cost per update")
+    else:
+        print(f"  Appendix A code, per update (Xvfb)    : {appendix * 1e3:9.1f} ms"
+              f"  → exact IPMD is {appendix / per_iteration:,.0f}× faster   (target ≥ 500×)")
+
+
+if __name__ == "__main__":
+    main()
