@@ -1,0 +1,209 @@
+"""Bound-regression tests for ipmd.bounds.
+
+The pinned values were computed once with mpmath at 40 digits from the expressions in
+``independent_forms`` below, which are written from the thesis' text (Eq. 3.2, the last display
+of the proof, and the corrected chain) without using ipmd or sympy.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import ipmd
+from ipmd import bounds, gridworld as gw
+from conftest import random_mdp
+
+
+def independent_forms(N, t, g, k, G, D):
+    """Plain-math transcriptions, for reading (and recomputing) the pinned values."""
+    printed = (math.sqrt(8) * G + N * D) / (2 * (1 - g) * math.sqrt(k)) + (
+        4 * math.sqrt(2) * N + N * t * (8 * (t + 1) + math.log(k))
+    ) / (2 * (1 - g) ** 3 * math.sqrt(k))
+    a0 = 2 / math.sqrt(t + 1)
+    d = 4 * (1 - g) * t * (math.sqrt(k + t + 2) - math.sqrt(t + 3))
+    if d == 0:  # k = 1: the proof's forms are undefined
+        return printed, math.inf, math.inf
+    last = (g * t * a0 * G + N * t * D + 4 * N * g * math.sqrt(t) / (1 - g)
+            + 4 * N * (1 + g) * t**2 * (1 + math.log(k + t)) / (1 - g) ** 2) / d
+    fixed = (g * t * a0 * G + N * t * D + t * 4 * N * g * math.sqrt(t) / (1 - g)
+             + 4 * N * (1 + g) * t**2 * (1 + math.log(k + t)) / (1 - g) ** 3) / d
+    return printed, last, fixed
+
+
+# (N, τ, γ, k, gap0, D0) → Eq. (3.2) as printed, the proof's last display, the corrected chain
+PINNED = [
+    (6, 6, 0.99, 600, 53.2, 1.3862943611198906, 46545336.203424363, 24501928.33126875, 2450082081.5544376),
+    (6, 6, 0.99, 600, 0.0, 1.3862943611198906, 46545029.053081154, 24501882.373772579, 2450082035.5969414),
+    (6, 6, 0.99, 2, 1.0, 1.0, 733586270.85928923, 1359617894.8766347, 135947639681.90973),
+    (6, 6, 0.99, 1000000, 53.2, 1.386, 1273657.6922079825, 1064598.5967958822, 106457453.85665529),
+    (1, 1, 0.5, 2, 0.0, 0.0, 63.215350282876136, 115.15050771357387, 221.82887947214816),
+    (1, 1, 0.5, 1000, 1.0, 0.5, 3.7184231707339451, 3.2864184299467844, 6.4850870111258262),
+    (1, 3, 0.9, 17, 2.5, 0.1, 13367.133293276601, 10189.319196553688, 101707.28414599197),
+    (2, 2, 0.5, 23839, 3.996, 6.907755278982137, 3.9873227887247012, 3.5662030087005446, 7.0794323816428946),
+    (2, 2, 0.3, 1000000, 0.7, 0.2, 0.2386908181262825, 0.22620902470860621, 0.32355306594448871),
+    (2, 5, 0.1, 3, 10.0, 3.0, 209.90130986536939, 145.18500149580185, 161.97276285413146),
+    (3, 3, 0.9, 100, 5.0, 2.0, 17330.925788930375, 12380.440246443522, 123634.16217662581),
+    (3, 7, 0.95, 12345, 0.0, 4.0, 56119.844415632493, 31620.67023220226, 632350.97602797287),
+    (4, 4, 0.8, 2, 1.5, 1.5, 29792.506920913993, 55284.690000670682, 276010.87998859847),
+    (4, 10, 0.7, 999999, 8.0, 0.0, 75.875672509074182, 37.460673015387371, 124.92814503430837),
+    (5, 5, 0.6, 50, 0.25, 0.75, 1465.9185177733895, 665.13829155135427, 1666.5168149163834),
+    (6, 12, 0.99, 1000000000, 53.2, 1.386, 142524.36239437324, 98438.821035473368, 9843831.4423424752),
+    (8, 8, 0.999, 1000000, 100.0, 2.0, 2768723904.2741752, 1901738874.1003409, 1901736041095.2312),
+    (10, 10, 0.5, 10000, 20.0, 1.0, 391.76978861265092, 127.18905105770231, 254.81956788107547),
+    (10, 100, 0.9, 100000, 3.0, 3.0, 1295853.7594333833, 77640.462627770085, 776428.83248083375),
+    (20, 25, 0.25, 7, 0.0, 10.0, 47124.539788900334, 12391.06218824547, 16558.216470877283),
+    (50, 60, 0.75, 10000000, 40.0, 5.0, 15307.041197920545, 1823.5189230644294, 7295.2057806983973),
+    (100, 100, 0.99, 1000000000000, 1000.0, 2.302585092994046, 4178438.1012263879, 569763.21232686517, 56976320.175167949),
+]
+
+
+@pytest.mark.parametrize("row", PINNED, ids=lambda r: f"N{r[0]}-tau{r[1]}-g{r[2]}-k{r[3]}")
+def test_pinned_values(row):
+    args, expected = row[:6], row[6:]
+    got = (bounds.theorem_3_6(*args), bounds.proof_final(*args), bounds.corrected(*args))
+    for value, pinned in zip(got, expected):
+        assert value == pytest.approx(pinned, rel=1e-12)
+    for value, independent in zip(got, independent_forms(*args)):
+        assert value == pytest.approx(independent, rel=1e-11)
+
+
+def test_thesis_setting_by_hand():
+    """N = τ = 6, γ = 0.99, k = 600, gap0 = 0, D0 = 0: only the constant term of (3.2),
+    (4√2·6 + 36(56 + ln 600)) / (2·0.01³·√600), worked by hand."""
+    by_hand = (24 * 2**0.5 + 36 * (56 + math.log(600))) / (2e-6 * 600**0.5)
+    assert bounds.theorem_3_6(6, 6, 0.99, 600, 0.0, 0.0) == pytest.approx(by_hand, rel=1e-12)
+
+
+def test_vectorised_over_k_and_sympy_agrees():
+    ks = np.array([2, 3, 10, 600, 10**6])
+    for form, expression in bounds.FORMS.items():
+        values = bounds.evaluate_form(form, 6, 8, 0.9, ks, 2.0, 0.5)
+        assert values.shape == ks.shape
+        for kk, value in zip(ks, values):
+            exact = expression.subs({bounds.N: 6, bounds.tau: 8, bounds.gamma: sp.Rational(9, 10),
+                                     bounds.k: int(kk), bounds.gap0: 2, bounds.D0: sp.Rational(1, 2)})
+            assert value == pytest.approx(float(sp.N(exact, 30)), rel=1e-13)
+
+
+def test_proof_final_is_the_chain_from_3_7_and_corrected_differs_only_by_the_slips():
+    assert sp.simplify(bounds.chain_from_3_7(2, 1) - bounds.PROOF_FINAL) == 0
+    difference = sp.simplify(bounds.CORRECTED - bounds.PROOF_FINAL)
+    Delta = sp.sqrt(bounds.k + bounds.tau + 2) - sp.sqrt(bounds.tau + 3)
+    g, n, t, kk = bounds.gamma, bounds.N, bounds.tau, bounds.k
+    slips = (n * (1 + g) * t * (1 + sp.log(kk + t)) * (1 / (1 - g) ** 4 - 1 / (1 - g) ** 3)
+             + (t - 1) * n * g * sp.sqrt(t) / ((1 - g) ** 2 * t)) / Delta
+    assert sp.simplify(difference - slips) == 0
+
+
+def test_printed_form_is_not_implied_by_the_proof_at_small_k():
+    """(3.2) should be ≥ the last display it simplifies; at the thesis' N, τ, γ it is smaller
+    for small k (the simplification needs √(k+τ+2) − √(τ+3) ≥ √k/2)."""
+    assert bounds.theorem_3_6(6, 6, 0.99, 2, 1, 1) < bounds.proof_final(6, 6, 0.99, 2, 1, 1)
+    assert bounds.theorem_3_6(6, 6, 0.99, 600, 1, 1) > bounds.proof_final(6, 6, 0.99, 600, 1, 1)
+
+
+@pytest.mark.parametrize(
+    "args, error, message",
+    [
+        ((0, 6, 0.99, 10, 1, 1), ValueError, "N must be >= 1"),
+        ((2.0, 6, 0.99, 10, 1, 1), TypeError, "N must be an integer"),
+        ((6, 5, 0.99, 10, 1, 1), ValueError, r"tau must be >= N = 6 \(Assumption 1\)"),
+        ((6, 6.5, 0.99, 10, 1, 1), TypeError, "tau must be an integer"),
+        ((6, 6, 1.0, 10, 1, 1), ValueError, r"gamma must lie in the open interval \(0, 1\)"),
+        ((6, 6, 0.0, 10, 1, 1), ValueError, "gamma must lie in the open interval"),
+        ((6, 6, "0.9", 10, 1, 1), TypeError, "gamma must be a real number"),
+        ((6, 6, 0.99, 0, 1, 1), ValueError, "k must be >= 1"),
+        ((6, 6, 0.99, 2.5, 1, 1), ValueError, "k must hold whole iteration counts"),
+        ((6, 6, 0.99, [], 1, 1), ValueError, "k must hold whole iteration counts"),
+        ((6, 6, 0.99, 10, -1, 1), ValueError, "gap0 = f\\(π\\*\\) − f\\(π0\\) must be finite and >= 0"),
+        ((6, 6, 0.99, 10, 1, -0.1), ValueError, "D0 = E_ρ\\*\\[D_π0\\^π\\*\\] must be finite and >= 0"),
+        ((6, 6, 0.99, 10, np.nan, 1), ValueError, "gap0"),
+    ],
+)
+def test_bad_arguments(args, error, message):
+    with pytest.raises(error, match=message):
+        bounds.theorem_3_6(*args)
+
+
+def test_proof_forms_refuse_k_1():
+    with pytest.raises(ValueError, match="k must be >= 2 \\(the proof's form divides"):
+        bounds.proof_final(6, 6, 0.99, 1, 1, 1)
+    with pytest.raises(ValueError, match="k must be >= 2"):
+        bounds.corrected(6, 6, 0.99, [1, 2], 1, 1)
+    with pytest.raises(ValueError, match="form must be one of"):
+        bounds.evaluate_form("best", 6, 6, 0.99, 2, 1, 1)
+
+
+def test_informative_from_matches_a_scan():
+    trivial = 1 * 1.0 / (1 - 0.5)
+    first = next(kk for kk in range(1, 10**6) if independent_forms(1, 1, 0.5, kk, 1.0, 0.5)[0] < trivial)
+    found = bounds.informative_from(1, 1, 0.5, 1.0, 0.5)
+    assert found.k == first and found.trivial == trivial
+    never = bounds.informative_from(6, 6, 0.99, 53.2, 1.386, r_min=-1, horizon=10**9)
+    assert never.k is None and "never" in str(never)
+
+
+def test_informative_from_at_the_thesis_setting():
+    """With the start-state version of the terms the printed bound at γ = 0.99 needs more than
+    10¹² iterations to say anything at all."""
+    found = bounds.informative_from(6, 6, 0.99, 53.2, math.log(4), r_max=1, r_min=-1)
+    assert found.k > 10**12
+    assert independent_forms(6, 6, 0.99, found.k, 53.2, math.log(4))[0] < 1200
+    assert independent_forms(6, 6, 0.99, found.k - 1, 53.2, math.log(4))[0] >= 1200
+
+
+# --- ρ* and the data-dependent terms -------------------------------------------------------
+
+def test_rho_star_on_the_thesis_tasks_is_degenerate(thesis):
+    star = bounds.rho_star(thesis)
+    assert not star.informative and "absorbing" in star.reason
+    assert star.distribution[gw.state_of(9, 9)] == pytest.approx(1.0)
+    gap0, D0 = bounds.problem_terms(thesis)
+    assert gap0 == pytest.approx(0.0, abs=1e-9)  # f under ρ* is 0 for every policy
+    assert D0 == pytest.approx(math.log(4), rel=1e-12)  # KL(one-hot ‖ uniform) at the goal
+    continuing = bounds.rho_star(gw.thesis_tasks(continuing=True))
+    assert continuing.informative
+
+
+def test_stationary_distribution_by_power_iteration():
+    mdp = random_mdp(9, n_states=6)
+    pi = ipmd.uniform_policy(mdp)
+    P_pi = np.einsum("sa,sat->st", pi, mdp.P)
+    d = np.full(6, 1 / 6)
+    for _ in range(5000):
+        d = d @ P_pi
+    np.testing.assert_allclose(bounds.stationary_distribution(mdp, pi), d, atol=1e-10)
+
+
+def test_stationary_distribution_not_unique():
+    P = np.zeros((3, 1, 3))
+    P[0, 0, 0] = P[1, 0, 1] = 1.0  # two absorbing states
+    P[2, 0, :2] = 0.5
+    mdp = ipmd.MultiTaskMDP(P, np.zeros((1, 3, 1)), 0.9, [0, 0, 1])
+    with pytest.raises(ValueError, match="not unique: the chain has 2 closed classes"):
+        bounds.stationary_distribution(mdp, np.ones((3, 1)))
+
+
+def test_problem_terms_independently():
+    mdp = random_mdp(4, n_tasks=2, n_states=4, n_actions=3, gamma=0.8)
+    pi0 = np.random.default_rng(0).dirichlet(np.ones(3), size=4)
+    pi_star = ipmd.optimal_policy(mdp)
+    P_star = np.einsum("sa,sat->st", pi_star, mdp.P)
+    d = np.full(4, 0.25)
+    for _ in range(10000):
+        d = d @ P_star
+    V_star = ipmd.evaluate(mdp, pi_star)[0].sum(axis=0)
+    V_0 = ipmd.evaluate(mdp, pi0)[0].sum(axis=0)
+    kl = [sum(pi_star[s, a] * math.log(pi_star[s, a] / pi0[s, a]) for a in range(3) if pi_star[s, a] > 0)
+          for s in range(4)]
+    gap0, D0 = bounds.problem_terms(mdp, pi0)
+    assert gap0 == pytest.approx(d @ (V_star - V_0), rel=1e-9)
+    assert D0 == pytest.approx(d @ np.array(kl), rel=1e-9)
+
+
+def test_trivial_bound_errors():
+    assert bounds.trivial_bound(6, 0.99, 1, -1) == pytest.approx(1200)
+    with pytest.raises(ValueError, match="r_max must be >= r_min"):
+        bounds.trivial_bound(6, 0.99, 0, 1)
