@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev]'
 	touch $(STAMP)
 
+# One BLAS thread per test worker: two workers on two cores, no oversubscription.
 test: $(STAMP)
-	$(PY) -m pytest -n 2 -p no:cacheprovider
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -p no:cacheprovider
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
