@@ -187,7 +187,7 @@ class Informative:
         if self.k is None:
             return (f"{self.form} never drops below the trivial bound {self.trivial:.4g} for k ≤ "
                     f"{self.horizon:.3g} (at k = {self.horizon:.3g} it is {self.bound:.4g})")
-        return f"{self.form} is informative from k = {self.k} (bound {self.bound:.4g} < trivial {self.trivial:.4g})"
+        return f"{self.form} is informative from k = {self.k} (bound {self.bound:.6g} < trivial {self.trivial:.6g})"
 
 
 def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6") -> Informative:
