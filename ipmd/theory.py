@@ -25,7 +25,7 @@ from .run import Run
 
 __all__ = [
     "Check", "Trajectory", "trajectory", "lemma_3_2", "lemma_3_3", "lemma_3_4", "lemma_3_5",
-    "assumption_1", "step_size_sums", "eq_3_5", "per_task_gaps", "lemma_checks",
+    "assumption_1", "step_size_sums", "eq_3_5", "per_task_gaps", "before_summing", "lemma_checks",
     "iterate_errors", "against_bound",
 ]  # fmt: skip
 
@@ -248,6 +248,39 @@ def per_task_gaps(traj: Trajectory, rho) -> Check:
     V_star, _ = evaluate(mdp, optimal_policy(mdp))
     gaps = np.einsum("s,kns->kn", np.asarray(rho), V_star[None] - traj.V)
     return _worst("per-task gap under ρ* ≥ 0 (step after 3.6)", gaps, 1e-10, ("k", "i"))
+
+
+def before_summing(traj: Trajectory, rho, tau_: int, v_power: int = 2) -> Check:
+    """The proof's per-iteration inequality just before "Summing up both sides over
+    τ_k^i = k−τ+1, …, k", for every k ≥ τ with e_k = f(π*) − f(π_k) under ``rho`` (ρ*)::
+
+        (1−γ)α_{k+1}e_{k+1} ≤ γ(α_k e_k − α_{k+1}e_{k+1}) + N(1+γ)τ(α_{k−τ})²/(1−γ)^p
+                              + Σᵢ E_ρ[D_{π_{τ_k^i}}^{π*} − D_{π_{τ_k^i+1}}^{π*}] + (2Nγ/(1−γ))(α_{k−τ} − α_k)
+
+    with p = 2 as printed (3 after the Eq. 3.5 correction). α_k are the run's steps, which must
+    be the decreasing schedule the proof assumes (α_k = α₀ for k ≤ 0).
+    """
+    mdp = traj.mdp
+    rho = np.asarray(rho, dtype=np.float64)
+    K = traj.tasks.shape[0]
+    pi_star = optimal_policy(mdp)
+    V_star, _ = evaluate(mdp, pi_star)
+    error = rho @ (V_star.sum(axis=0) - traj.V.sum(axis=1)).T  # e_0..e_K
+    divergence = bregman_kl(traj.pi, pi_star[None]) @ rho  # E_ρ[D_{π_t}^{π*}], t = 0..K
+    last = _last_draws(traj.tasks, mdp.n_tasks)
+    alpha = traj.steps
+    ks = np.arange(tau_, K - 1)
+    if ks.size == 0:
+        raise ValueError(f"before_summing needs a run longer than tau + 1 = {tau_ + 1} iterations")
+    g, n = mdp.gamma, mdp.n_tasks
+    lhs = (1 - g) * alpha[ks + 1] * error[ks + 1]
+    rhs = (
+        g * (alpha[ks] * error[ks] - alpha[ks + 1] * error[ks + 1])
+        + n * (1 + g) * tau_ * alpha[ks - tau_] ** 2 / (1 - g) ** v_power
+        + (divergence[last[ks]] - divergence[last[ks] + 1]).sum(axis=1)
+        + 2 * n * g / (1 - g) * (alpha[ks - tau_] - alpha[ks])
+    )
+    return _worst(f"display before summing (p = {v_power})", (rhs - lhs)[:, None], 1e-10, ("k−τ", "_"))
 
 
 def lemma_checks(mdp: MultiTaskMDP, run: Run, tau_: int | None = None) -> pd.DataFrame:

@@ -181,3 +181,20 @@ def test_printed_max_form_fails_and_best_iterate_form_holds():
 def test_against_bound_checks_columns():
     with pytest.raises(ValueError, match="missing"):
         theory.against_bound(__import__("pandas").DataFrame({"k": [2]}), 2, 2, 0.5, 1, 1)
+
+
+def test_display_before_summing_holds_on_real_runs_and_fails_when_corrupted():
+    mdp = ipmd.gridworld.thesis_tasks(continuing=True)
+    star = bounds.rho_star(mdp)
+    assert star.informative
+    run = ipmd.ipmd(mdp, 600, steps.theorem(6), keep_policies=True)
+    assert theory.before_summing(theory.trajectory(mdp, run), star.distribution, 6).passed
+    # At γ = 0.99 its slack is thousands; a small γ makes it tight enough to fail.
+    small = random_mdp(5, n_tasks=3, n_states=4, n_actions=3, gamma=0.3)
+    star = bounds.rho_star(small)
+    run = ipmd.ipmd(small, 400, steps.theorem(3), keep_policies=True)
+    assert theory.before_summing(theory.trajectory(small, run), star.distribution, 3).passed
+    policies = run.policies.copy()
+    policies[301] = 0.97 * np.eye(3)[np.argmin(policies[300], axis=1)] + 0.01  # a bad iterate
+    check = theory.before_summing(theory.trajectory(small, with_policies(run, policies)), star.distribution, 3)
+    assert not check.passed
