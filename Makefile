@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: test bench figures appendix clean
+.PHONY: test bench figures figures-fast appendix clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,6 +15,14 @@ $(STAMP): pyproject.toml
 # One BLAS thread per test worker: two workers on two cores, no oversubscription.
 test: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -p no:cacheprovider
+
+# Execute every notebook whose source or the package changed; figures, PDFs and CSVs land in
+# paper_figures/. Any failing assertion fails the target.
+figures: $(STAMP)
+	$(PY) -m ipmd figures
+
+figures-fast: $(STAMP)
+	$(PY) -m ipmd figures --fast --output /tmp/ipmd-figures-fast
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py

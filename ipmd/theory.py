@@ -26,7 +26,7 @@ from .run import Run
 __all__ = [
     "Check", "Trajectory", "trajectory", "lemma_3_2", "lemma_3_3", "lemma_3_4", "lemma_3_5",
     "assumption_1", "step_size_sums", "eq_3_5", "per_task_gaps", "before_summing", "lemma_checks",
-    "iterate_errors", "against_bound",
+    "iterate_errors", "against_bound", "fitted_rate",
 ]  # fmt: skip
 
 
@@ -303,6 +303,18 @@ def iterate_errors(run: Run, optimum: float) -> pd.DataFrame:
         "best": np.minimum.accumulate(last),
         "worst": np.maximum.accumulate(last),
     })
+
+
+def fitted_rate(k, error) -> float:
+    """Least-squares slope of log(error) against log(k): −1/2 for the O(1/√k) of Theorem 3.6.
+    Only positive errors enter the fit."""
+    k = np.asarray(k, dtype=np.float64)
+    error = np.asarray(error, dtype=np.float64)
+    keep = error > 0
+    if keep.sum() < 2:
+        raise ValueError("fitted_rate needs at least two positive errors")
+    slope, _ = np.polyfit(np.log(k[keep]), np.log(error[keep]), 1)
+    return float(slope)
 
 
 def against_bound(errors: pd.DataFrame, N, tau_, gamma, gap0, D0, forms=("theorem_3_6", "corrected")) -> pd.DataFrame:

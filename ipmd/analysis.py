@@ -1,0 +1,54 @@
+"""Small analyses over runs, returning tidy pandas DataFrames (used by the notebooks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .run import Run
+
+__all__ = ["iterations_to_error", "spread", "run_errors", "REQUIRED_SPREAD_COLUMNS"]
+
+
+def iterations_to_error(errors, target: float) -> int | None:
+    """The first k (1-based) from which ``errors[k-1:]`` all stay ≤ ``target``; None if the
+    last error is above it. ``errors[k-1]`` is the error after update k (``Run.objective``)."""
+    errors = np.asarray(errors, dtype=np.float64)
+    if errors.ndim != 1 or errors.size == 0:
+        raise ValueError(f"errors must be a non-empty 1-D array, got shape {errors.shape}")
+    if not target > 0:
+        raise ValueError(f"target must be > 0, got {target}")
+    above = np.flatnonzero(errors > target)
+    if above.size == 0:
+        return 1
+    if above[-1] == errors.size - 1:
+        return None
+    return int(above[-1]) + 2
+
+
+REQUIRED_SPREAD_COLUMNS = ("group", "seed", "x", "error")
+
+
+def spread(frame: pd.DataFrame, low: float = 0.1, high: float = 0.9) -> pd.DataFrame:
+    """Median and the [low, high] quantile band of ``error`` over seeds, per ``group`` and ``x``.
+
+    ``frame`` is tidy, one row per (group, seed, x). Returns columns group, x, median, low, high,
+    seeds.
+    """
+    missing = set(REQUIRED_SPREAD_COLUMNS) - set(frame.columns)
+    if missing:
+        raise ValueError(f"frame is missing the columns {sorted(missing)}")
+    grouped = frame.groupby(["group", "x"])["error"]
+    out = pd.DataFrame({
+        "median": grouped.median(),
+        "low": grouped.quantile(low),
+        "high": grouped.quantile(high),
+        "seeds": grouped.size(),
+    }).reset_index()
+    return out
+
+
+def run_errors(run: Run, optimum: float, group: str, seed) -> pd.DataFrame:
+    """A run's errors as tidy rows for :func:`spread` (x = iteration k, 1-based)."""
+    return pd.DataFrame({"group": group, "seed": seed, "x": np.arange(1, run.iterations + 1),
+                         "error": optimum - run.objective})

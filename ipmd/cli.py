@@ -1,0 +1,169 @@
+"""The ``ipmd`` command line (also ``python -m ipmd``).
+
+    ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1]
+    ipmd run --tasks thesis --order cyclic --step theorem --iterations 600 --out run.csv
+    ipmd figures [--fast] [--force]
+
+Mistakes in the arguments print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """A bad argument: reported in one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse would print the usage too; one line is the contract
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _step(text: str, n_tasks: int, tau):
+    from . import steps
+
+    name, _, value = text.partition(":")
+    try:
+        if name == "theorem" and not value:
+            return steps.theorem(tau if tau is not None else n_tasks)
+        if name == "thesis" and not value:
+            return steps.thesis_code(n_tasks)
+        if name == "constant":
+            return steps.constant(float(value))
+        if name == "geometric":
+            alpha0, ratio = value.split(",")
+            return steps.geometric(float(alpha0), float(ratio))
+    except ValueError as error:
+        raise UsageError(f"ipmd run: --step {text}: {error}") from None
+    raise UsageError(
+        f"ipmd run: --step must be theorem, thesis, constant:ALPHA or geometric:ALPHA0,RATIO, got {text!r}"
+    )
+
+
+def _tasks(name: str, gamma: float):
+    from . import gridworld
+
+    makers = {
+        "thesis": lambda: gridworld.thesis_tasks(gamma),
+        "thesis-continuing": lambda: gridworld.thesis_tasks(gamma, continuing=True),
+        "union": lambda: gridworld.thesis_union(gamma),
+    }
+    if name not in makers:
+        raise UsageError(f"ipmd run: --tasks must be one of {', '.join(makers)}, got {name!r}")
+    return makers[name]()
+
+
+def _bound(args) -> int:
+    from . import bounds
+
+    lines = [f"Theorem 3.6 at N = {args.N}, τ = {args.tau}, γ = {args.gamma}, k = {args.k}, "
+             f"gap0 = {args.gap0}, D0 = {args.D0}"]
+    printed = bounds.theorem_3_6(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
+    lines.append(f"  Eq. (3.2) as printed        : {printed:.10g}")
+    if args.k >= 2:
+        final = bounds.proof_final(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
+        fixed = bounds.corrected(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
+        lines.append(f"  proof's last display        : {final:.10g}")
+        lines.append(f"  corrected (audit)           : {fixed:.10g}")
+    else:
+        lines.append("  proof's last display        : undefined at k = 1 (divides by zero)")
+    trivial = bounds.trivial_bound(args.N, args.gamma, args.r_max, args.r_min)
+    lines.append(f"  trivial N(r_max−r_min)/(1−γ): {trivial:.10g}  (rewards in [{args.r_min:g}, {args.r_max:g}])")
+    lines.append("  (all forms bound the best iterate min_t f(π*) − f(π_t); see README)")
+    print("\n".join(lines))
+    return 0
+
+
+def _run(args) -> int:
+    import ipmd
+
+    mdp = _tasks(args.tasks, args.gamma)
+    step = _step(args.step, mdp.n_tasks, args.tau)
+    if args.method == "pmd":
+        run = ipmd.pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress)
+    else:
+        order = args.order
+        if "," in order:
+            try:
+                order = [int(task) for task in order.split(",")]
+            except ValueError:
+                raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, got {args.order!r}") from None
+        run = ipmd.ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
+                        progress=args.progress, tau=args.tau if args.order == "bounded" else None)
+    optimum = ipmd.optimal_objective(mdp)
+    frame = run.to_frame(optimum=optimum)
+    if args.out:
+        frame.to_csv(args.out, index=False, float_format="%.12g")
+    print(f"{run.method}: f(π_0) = {run.objective0:.6f}, f(π_{run.iterations}) = {run.objective[-1]:.6f}, "
+          f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, τ = {run.tau}, "
+          f"{run.wall_time:.3f} s" + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def _figures(args) -> int:
+    from . import figures
+
+    figures.build(args.notebooks, args.output, fast=args.fast, force=args.force)
+    return 0
+
+
+def _parser() -> _Parser:
+    parser = _Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
+                           description="Evaluate Eq. (3.2), the proof's last display and the corrected bound.")
+    bound.add_argument("--N", type=int, required=True, help="number of tasks")
+    bound.add_argument("--tau", type=int, required=True, help="τ of Assumption 1 (≥ N)")
+    bound.add_argument("--gamma", type=float, required=True, help="discount factor in (0, 1)")
+    bound.add_argument("--k", type=int, required=True, help="iteration count (≥ 1)")
+    bound.add_argument("--gap0", type=float, default=0.0, help="f(π*) − f(π0) (default 0)")
+    bound.add_argument("--D0", type=float, default=0.0, help="E_ρ*[D_π0^π*] (default 0)")
+    bound.add_argument("--r-min", type=float, default=0.0, help="smallest reward, for the trivial bound (default 0)")
+    bound.add_argument("--r-max", type=float, default=1.0, help="largest reward (default 1)")
+    bound.set_defaults(handler=_bound)
+
+    run = sub.add_parser("run", help="run a solver and write the tidy per-iteration table",
+                         description="Run IPMD (Algorithm 3.1) or centralised PMD on a problem.")
+    run.add_argument("--tasks", default="thesis", help="thesis, thesis-continuing or union (default thesis)")
+    run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
+    run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd")
+    run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded or e.g. 0,1,2,…")
+    run.add_argument("--step", default="theorem", help="theorem, thesis, constant:ALPHA or geometric:ALPHA0,RATIO")
+    run.add_argument("--iterations", type=int, default=600)
+    run.add_argument("--tau", type=int, default=None, help="τ for --order bounded and --step theorem (default N)")
+    run.add_argument("--seed", type=int, default=None)
+    run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact")
+    run.add_argument("--out", default=None, help="CSV file for the per-iteration table")
+    run.add_argument("--progress", action="store_true", help="show a progress bar")
+    run.set_defaults(handler=_run)
+
+    figs = sub.add_parser("figures", help="regenerate the thesis' figures (what `make figures` does)",
+                          description="Execute the notebooks into paper_figures/, re-running only what changed.")
+    figs.add_argument("--notebooks", default="notebooks")
+    figs.add_argument("--output", default="paper_figures")
+    figs.add_argument("--fast", action="store_true", help="the small setting used by the tests")
+    figs.add_argument("--force", action="store_true", help="re-execute every notebook")
+    figs.set_defaults(handler=_figures)
+    return parser
+
+
+def main(argv=None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        return args.handler(args)
+    except UsageError as error:
+        print(error, file=sys.stderr)
+        return 2
+    except (ValueError, TypeError) as error:
+        print(f"ipmd: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,61 @@
+import math
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from ipmd.cli import main
+
+
+def test_bound_prints_every_form(capsys):
+    assert main(["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-min", "-1"]) == 0
+    out = capsys.readouterr().out
+    by_hand = (24 * 2**0.5 + 36 * (56 + math.log(600))) / (2e-6 * 600**0.5)  # gap0 = D0 = 0
+    assert f"{by_hand:.10g}" in out and "proof's last display" in out and "1200" in out
+
+
+def test_bound_at_k_1_has_no_proof_form(capsys):
+    assert main(["bound", "--N", "1", "--tau", "1", "--gamma", "0.5", "--k", "1"]) == 0
+    assert "undefined at k = 1" in capsys.readouterr().out
+
+
+def test_run_writes_the_tidy_table(tmp_path, capsys):
+    out = tmp_path / "run.csv"
+    assert main(["run", "--tasks", "thesis", "--order", "cyclic", "--step", "theorem", "--iterations", "60",
+                 "--out", str(out)]) == 0
+    frame = pd.read_csv(out)
+    assert len(frame) == 60 and list(frame.task[:7]) == [0, 1, 2, 3, 4, 5, 0]
+    assert "wrote" in capsys.readouterr().out
+    assert main(["run", "--method", "pmd", "--step", "constant:0.1", "--iterations", "5"]) == 0
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["bound", "--N", "6", "--tau", "5", "--gamma", "0.99", "--k", "600"], "tau must be >= N = 6"),
+        (["bound", "--N", "6", "--gamma", "0.99", "--k", "600"], "required: --tau"),
+        (["bound", "--N", "x", "--tau", "6", "--gamma", "0.99", "--k", "600"], "invalid int value"),
+        (["run", "--step", "bogus"], "--step must be theorem, thesis"),
+        (["run", "--step", "constant:-1"], "alpha must be finite and > 0"),
+        (["run", "--tasks", "mars"], "--tasks must be one of"),
+        (["run", "--order", "sideways"], "order must be one of"),
+        (["run", "--order", "0,1,x"], "comma-separated task indices"),
+        (["run", "--iterations", "0"], "iterations must be >= 1"),
+        (["teleport"], "invalid choice"),
+        ([], "required"),
+    ],
+)
+def test_bad_arguments_are_one_line_and_status_2(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_console_entry_point_and_module():
+    done = subprocess.run([sys.executable, "-m", "ipmd", "bound", "--N", "2", "--tau", "1", "--gamma", "0.9", "--k", "5"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    for command in (["bound", "--help"], ["run", "--help"], ["figures", "--help"]):
+        done = subprocess.run([sys.executable, "-m", "ipmd", *command], capture_output=True, text=True)
+        assert done.returncode == 0 and "usage: ipmd" in done.stdout

@@ -1,0 +1,58 @@
+"""The notebooks are tests: each is executed in its fast setting (every cell, every assertion)."""
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ipmd import figures
+
+NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
+EXPECTED = {
+    "figure_4_1_gridworlds": ["figure_4_1.pdf", "figure_4_1.png", "figure_4_1.csv"],
+    "figure_4_2_convergence": ["figure_4_2.pdf", "figure_4_2.png", "figure_4_2.csv"],
+    "theory": ["theory_iterates.png", "theory_iterates.csv", "theory_rates.csv", "theory_checks.csv"],
+    "beyond_the_thesis": ["beyond_the_thesis.png", "beyond_pmd_vs_ipmd.csv", "beyond_orders.csv", "beyond_sweep.csv"],
+}
+
+
+def test_every_notebook_is_listed():
+    assert {p.stem for p in figures.notebook_paths(NOTEBOOKS)} == set(EXPECTED)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_notebook_executes(name, tmp_path):
+    figures.execute_notebook(NOTEBOOKS / f"{name}.py", tmp_path, fast=True)
+    for output in EXPECTED[name]:
+        assert (tmp_path / output).stat().st_size > 0, output
+
+
+def test_figures_are_deterministic(tmp_path):
+    for run in ("a", "b"):
+        figures.execute_notebook(NOTEBOOKS / "figure_4_1_gridworlds.py", tmp_path / run, fast=True)
+    for output in EXPECTED["figure_4_1_gridworlds"]:
+        assert (tmp_path / "a" / output).read_bytes() == (tmp_path / "b" / output).read_bytes(), output
+
+
+def test_build_reruns_only_what_changed(tmp_path):
+    notebooks = tmp_path / "notebooks"
+    notebooks.mkdir()
+    source = "# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\nsave_table(pd.DataFrame({'a': [1]}), 'tiny')\n"
+    (notebooks / "tiny.py").write_text(source)
+    out = tmp_path / "out"
+    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert figures.build(notebooks, out, log=lambda _: None) == []
+    (notebooks / "tiny.py").write_text(source + "\n# changed\n")
+    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert pd.read_csv(out / "tiny.csv").a.tolist() == [1]
+
+
+def test_a_failing_assertion_fails_the_build(tmp_path):
+    from nbclient.exceptions import CellExecutionError
+
+    notebooks = tmp_path / "notebooks"
+    notebooks.mkdir()
+    (notebooks / "bad.py").write_text("# %%\nassert 1 == 2, 'the figure is wrong'\n")
+    with pytest.raises(CellExecutionError, match="the figure is wrong"):
+        figures.build(notebooks, tmp_path / "out", log=lambda _: None)
+    assert not (tmp_path / "out" / ".stamps" / "bad.sha256").exists()
