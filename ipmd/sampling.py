@@ -1,0 +1,306 @@
+"""Learning from samples: a simulator for every MultiTaskMDP and estimators of Qⁱ_π (Chapter 2).
+
+The simulator and the estimators are driven by the same P and R as the exact model, so exact
+and sampled results describe one problem. Every estimator has the signature
+
+    estimator(mdp, pi, task, budget, seed=None, **options) -> (Q, transitions)
+
+where ``budget`` is the number of transitions it may sample and ``transitions`` (≤ budget) the
+number it did; Q is (n_states, n_actions). Pass one to ``ipmd.ipmd(..., q_estimator=...)``.
+"""
+
+from __future__ import annotations
+
+from numbers import Integral, Real
+
+import numpy as np
+
+from .mdp import MultiTaskMDP
+from .policy import check_policy
+
+__all__ = [
+    "Simulator", "as_gymnasium", "monte_carlo_q", "td_q", "truncation_bias_bound", "ESTIMATORS",
+    "resolve_estimator",
+]  # fmt: skip
+
+
+class _Sampler:
+    """Vectorised sampling of next states and actions by inverse CDF on padded supports."""
+
+    def __init__(self, mdp: MultiTaskMDP):
+        S, A = mdp.n_states, mdp.n_actions
+        flat = mdp.P.reshape(S * A, S)
+        width = int((flat > 0).sum(axis=1).max())
+        order = np.argsort(-flat, axis=1, kind="stable")[:, :width]  # likeliest next states first
+        probabilities = np.take_along_axis(flat, order, axis=1)
+        self.next_states = order
+        self.cdf = np.cumsum(probabilities, axis=1)
+        self.cdf[:, -1] = np.inf  # rounding can leave the total at 1 − 1e-16
+        self.width = width
+        self.n_actions = A
+
+    def next_state(self, sa: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if self.width == 1:
+            return self.next_states[sa, 0]
+        column = (self.cdf[sa] <= u[:, None]).sum(axis=1)
+        return self.next_states[sa, column]
+
+
+def _policy_cdf(pi: np.ndarray) -> np.ndarray:
+    cdf = np.cumsum(pi, axis=1)
+    cdf[:, -1] = np.inf
+    return cdf
+
+
+def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return (pi_cdf[states] <= u[:, None]).sum(axis=1)
+
+
+def _absorbing_without_reward(mdp: MultiTaskMDP, task: int) -> np.ndarray:
+    states = np.arange(mdp.n_states)
+    return np.all(mdp.P[states, :, states] == 1.0, axis=1) & np.all(mdp.R[task] == 0.0, axis=1)
+
+
+def _check_task(mdp: MultiTaskMDP, task) -> int:
+    if not isinstance(mdp, MultiTaskMDP):
+        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    if isinstance(task, bool) or not isinstance(task, Integral):
+        raise TypeError(f"task must be an integer index, got {task!r}")
+    if not 0 <= task < mdp.n_tasks:
+        raise ValueError(f"task must lie in [0, {mdp.n_tasks - 1}], got {task}")
+    return int(task)
+
+
+def _check_budget(budget, minimum: int = 1) -> int:
+    if isinstance(budget, bool) or not isinstance(budget, Integral):
+        raise TypeError(f"budget must be an integer number of transitions, got {budget!r}")
+    if budget < minimum:
+        raise ValueError(f"budget must be >= {minimum} transitions, got {budget}")
+    return int(budget)
+
+
+class Simulator:
+    """One task of a MultiTaskMDP as an environment, in Gymnasium's conventions.
+
+    ``reset()`` draws s₀ ∼ ρ and returns ``(observation, info)``; ``step(action)`` returns
+    ``(observation, reward, terminated, truncated, info)`` with s' ∼ P(·|s, a) and reward
+    ℛ^task(s, a). ``terminated`` is True on entering a state that is absorbing under every action
+    with reward 0 (the GridWorld goal): the return from there on is 0. ``truncated`` is True after
+    ``max_steps`` steps, if given.
+    """
+
+    def __init__(self, mdp: MultiTaskMDP, task: int = 0, seed=None, max_steps: int | None = None):
+        self.mdp = mdp
+        self.task = _check_task(mdp, task)
+        self.rng = np.random.default_rng(seed)
+        self.max_steps = max_steps
+        self._sampler = _Sampler(mdp)
+        self._rho_cdf = np.cumsum(mdp.rho)
+        self._rho_cdf[-1] = np.inf
+        self._terminal = _absorbing_without_reward(mdp, self.task)
+        self.state: int | None = None
+        self.steps = 0
+
+    def reset(self, seed=None, options=None):
+        """Start an episode: s₀ ∼ ρ (or ``options={"state": s}``). Returns (s₀, info)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        if options and "state" in options:
+            state = int(options["state"])
+            if not 0 <= state < self.mdp.n_states:
+                raise ValueError(f"options['state'] must lie in [0, {self.mdp.n_states - 1}], got {state}")
+        else:
+            state = int(np.searchsorted(self._rho_cdf, self.rng.random(), side="right"))
+        self.state, self.steps = state, 0
+        return state, {}
+
+    def step(self, action):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        if isinstance(action, bool) or not isinstance(action, (Integral, np.integer)):
+            raise TypeError(f"action must be an integer, got {action!r}")
+        if not 0 <= action < self.mdp.n_actions:
+            raise ValueError(f"action must lie in [0, {self.mdp.n_actions - 1}], got {action}")
+        s = self.state
+        reward = float(self.mdp.R[self.task, s, action])
+        sa = np.array([s * self.mdp.n_actions + int(action)])
+        nxt = int(self._sampler.next_state(sa, self.rng.random(1))[0])
+        self.state = nxt
+        self.steps += 1
+        terminated = bool(self._terminal[nxt])
+        truncated = self.max_steps is not None and self.steps >= self.max_steps
+        return nxt, reward, terminated, truncated, {}
+
+
+def as_gymnasium(simulator: Simulator):
+    """A ``gymnasium.Env`` wrapping ``simulator`` (needs the optional ``gymnasium`` extra)."""
+    try:
+        import gymnasium
+        from gymnasium import spaces
+    except ImportError as error:  # pragma: no cover - depends on the environment
+        raise ImportError("as_gymnasium needs gymnasium: pip install 'ipmd[gym]'") from error
+
+    class MultiTaskMDPEnv(gymnasium.Env):
+        metadata = {"render_modes": []}
+
+        def __init__(self):
+            self.observation_space = spaces.Discrete(simulator.mdp.n_states)
+            self.action_space = spaces.Discrete(simulator.mdp.n_actions)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return simulator.reset(seed=seed, options=options)
+
+        def step(self, action):
+            return simulator.step(int(action))
+
+    return MultiTaskMDPEnv()
+
+
+def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> float:
+    """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps."""
+    return gamma**horizon * r_max / (1 - gamma)
+
+
+def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, horizon: int | None = None):
+    """Monte Carlo Qⁱ_π from a generative model: m rollouts from every (s, a).
+
+    Each rollout starts at (s, a), then follows π. With ``horizon=None`` its length L is
+    geometric, P(L ≥ t + 1) = γᵗ, and the undiscounted sum of its L rewards is an unbiased
+    estimate of Q(s, a) (E Σ_{t<L} r_t = Σ_t γᵗ E r_t). With ``horizon=H`` every rollout takes
+    H steps and sums γᵗ r_t: biased by at most :func:`truncation_bias_bound` (γᴴ r_max/(1−γ)).
+    m is the largest number of rounds (one rollout per (s, a) each) that fits in ``budget``;
+    all rollouts advance together as arrays.
+
+    Returns (Q, transitions): Q (n_states, n_actions) and the transitions sampled (≤ budget).
+    """
+    task = _check_task(mdp, task)
+    pi = check_policy(pi, mdp)
+    budget = _check_budget(budget)
+    rng = np.random.default_rng(seed)
+    S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
+    pairs = S * A
+    if horizon is not None:
+        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer or None, got {horizon!r}")
+        rounds = budget // (pairs * horizon)
+        if rounds < 1:
+            raise ValueError(f"budget {budget} is smaller than one rollout of horizon {horizon} per (s, a) "
+                             f"({pairs * horizon} transitions)")
+        lengths = np.full(rounds * pairs, horizon)
+    else:
+        expected = pairs / (1 - gamma)
+        draws = rng.geometric(1 - gamma, size=(max(1, int(2 * budget / expected) + 2), pairs))
+        totals = np.cumsum(draws.sum(axis=1))
+        rounds = int(np.searchsorted(totals, budget, side="right"))
+        if rounds < 1:
+            raise ValueError(f"budget {budget} is too small for one rollout per (s, a) "
+                             f"(about {expected:.0f} transitions expected)")
+        lengths = draws[:rounds].ravel()
+    sampler = _Sampler(mdp)
+    pi_cdf = _policy_cdf(pi)
+    reward = mdp.R[task]
+    start_sa = np.tile(np.arange(pairs), rounds)
+    states, actions = start_sa // A, start_sa % A
+    returns = np.zeros(start_sa.size)
+    alive = np.arange(start_sa.size)
+    discount = 1.0
+    t = 0
+    while alive.size:
+        r = reward[states, actions]
+        returns[alive] += (discount * r) if horizon is not None else r
+        states = sampler.next_state(states * A + actions, rng.random(alive.size))
+        actions = _sample_actions(pi_cdf, states, rng.random(alive.size))
+        t += 1
+        discount *= gamma
+        keep = lengths[alive] > t
+        alive, states, actions = alive[keep], states[keep], actions[keep]
+    q = np.bincount(start_sa, weights=returns, minlength=pairs) / rounds
+    return q.reshape(S, A), int(lengths.sum())
+
+
+def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: float = 0.1,
+         step_size=None, q0=None, restart: str = "uniform"):
+    """Algorithm 2.2 (the thesis' "Q-learning"), as printed: TD evaluation of Qⁱ_π on one
+    trajectory of ``budget`` transitions.
+
+    For k = 0, …, budget − 1: draw ε_k ∈ (0, 1); a_k is a uniformly random action if ε_k < ε,
+    else a_k ∼ π(·|s_k); observe r_k, s_{k+1}; draw a′ ∼ π(·|s_{k+1}) and update
+
+        Q(s_k, a_k) ← Q(s_k, a_k) + α (r_k + γ Q(s_{k+1}, a′) − Q(s_k, a_k)).
+
+    The target follows π whatever the behaviour did, so the fixed point is Q_π. The prose
+    after Algorithm 2.2 says the agent exploits "with probability of ε" and explores with
+    1 − ε; this follows the algorithm's cases (explore with probability ε) instead.
+
+    Parameters beyond the common signature: ``epsilon`` ∈ [0, 1]; ``step_size`` α, a number or
+    a callable n -> α of the number n ≥ 1 of updates made so far to that (s, a) (default
+    n^(−0.7), which satisfies Robbins–Monro); ``q0`` the initial table (default 0);
+    ``restart``: where a trajectory continues after entering a state absorbing with reward 0
+    (the GridWorld goal), ``"uniform"`` (a uniformly random state, so every state keeps being
+    visited) or ``"rho"`` (the start distribution). Algorithm 2.2 is silent on episodes.
+    """
+    task = _check_task(mdp, task)
+    pi = check_policy(pi, mdp)
+    budget = _check_budget(budget)
+    if isinstance(epsilon, bool) or not isinstance(epsilon, Real) or not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
+    if restart not in ("uniform", "rho"):
+        raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
+    if step_size is None:
+        def step_size(n):
+            return n ** -0.7
+    elif isinstance(step_size, Real) and not isinstance(step_size, bool):
+        if not 0 < step_size <= 1:
+            raise ValueError(f"step_size must lie in (0, 1], got {step_size}")
+        constant = float(step_size)
+
+        def step_size(n):
+            return constant
+    elif not callable(step_size):
+        raise TypeError(f"step_size must be a number in (0, 1] or a callable n -> α, got {type(step_size).__name__}")
+    S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
+    q = np.zeros((S, A)) if q0 is None else np.array(q0, dtype=np.float64)
+    if q.shape != (S, A):
+        raise ValueError(f"q0 must have shape ({S}, {A}), got {q.shape}")
+    rng = np.random.default_rng(seed)
+    sampler = _Sampler(mdp)
+    terminal = _absorbing_without_reward(mdp, task)
+    reward = mdp.R[task]
+    pi_cdf = _policy_cdf(pi)
+    rho_cdf = np.cumsum(mdp.rho)
+    rho_cdf[-1] = np.inf
+    visits = np.zeros((S, A), dtype=np.int64)
+    # All randomness drawn up front, in blocks: explore?, uniform action, π-action, next state, a′, restart.
+    u = rng.random((budget, 6))
+    state = int(np.searchsorted(rho_cdf, u[0, 5], side="right"))
+    for k in range(budget):
+        explore, u_action, u_pi, u_next, u_target, u_restart = u[k]
+        if explore < epsilon:
+            action = min(int(u_action * A), A - 1)
+        else:
+            action = int(np.searchsorted(pi_cdf[state], u_pi, side="right"))
+        nxt = int(sampler.next_state(np.array([state * A + action]), np.array([u_next]))[0])
+        target_action = int(np.searchsorted(pi_cdf[nxt], u_target, side="right"))
+        visits[state, action] += 1
+        alpha = step_size(visits[state, action])
+        q[state, action] += alpha * (reward[state, action] + gamma * q[nxt, target_action] - q[state, action])
+        if terminal[nxt]:
+            nxt = min(int(u_restart * S), S - 1) if restart == "uniform" else int(
+                np.searchsorted(rho_cdf, u_restart, side="right"))
+        state = nxt
+    return q, budget
+
+
+ESTIMATORS = {"monte_carlo": monte_carlo_q, "td": td_q}
+
+
+def resolve_estimator(estimator):
+    """An estimator from its name (``"monte_carlo"``, ``"td"``) or a callable, else an error."""
+    if isinstance(estimator, str):
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"q_estimator must be one of {tuple(ESTIMATORS)} or a callable, got {estimator!r}")
+        return ESTIMATORS[estimator]
+    if not callable(estimator):
+        raise TypeError(f"q_estimator must be a name or a callable, got {type(estimator).__name__}")
+    return estimator
