@@ -6,7 +6,8 @@ Solving Multi-Task Reinforcement Learning": multi-task MDPs, exact and sample-ba
 bound of Theorem 3.6 as code.
 """
 
-from . import gridworld, orders, steps
+from . import analysis, bounds, gridworld, orders, sampling, steps, theory
+from .actor_critic import actor_critic
 from .evaluation import evaluate, objective, optimal_objective, optimal_policy
 from .mdp import PROBABILITY_ATOL, MultiTaskMDP
 from .mirror import log_mirror_step, mirror_step, slsqp_mirror_step
@@ -16,6 +17,11 @@ from .solvers import ipmd, pmd
 
 __all__ = [
     "MultiTaskMDP",
+    "actor_critic",
+    "analysis",
+    "bounds",
+    "sampling",
+    "theory",
     "PROBABILITY_ATOL",
     "Run",
     "bregman_kl",

@@ -11,6 +11,7 @@ number it did; Q is (n_states, n_actions). Pass one to ``ipmd.ipmd(..., q_estima
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from numbers import Integral, Real
 
 import numpy as np
@@ -264,31 +265,37 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     if q.shape != (S, A):
         raise ValueError(f"q0 must have shape ({S}, {A}), got {q.shape}")
     rng = np.random.default_rng(seed)
+    # One transition per Python iteration (Algorithm 2.2 is sequential), so the loop works on
+    # plain lists and bisect rather than on numpy scalars.
     sampler = _Sampler(mdp)
-    terminal = _absorbing_without_reward(mdp, task)
-    reward = mdp.R[task]
-    pi_cdf = _policy_cdf(pi)
+    next_states = sampler.next_states.tolist()
+    next_cdf = sampler.cdf.tolist()
+    pi_cdf = _policy_cdf(pi).tolist()
+    terminal = _absorbing_without_reward(mdp, task).tolist()
+    reward = mdp.R[task].tolist()
     rho_cdf = np.cumsum(mdp.rho)
     rho_cdf[-1] = np.inf
-    visits = np.zeros((S, A), dtype=np.int64)
-    # All randomness drawn up front, in blocks: explore?, uniform action, π-action, next state, a′, restart.
-    u = rng.random((budget, 6))
-    state = int(np.searchsorted(rho_cdf, u[0, 5], side="right"))
-    for k in range(budget):
-        explore, u_action, u_pi, u_next, u_target, u_restart = u[k]
+    rho_cdf = rho_cdf.tolist()
+    table = q.tolist()
+    visits = [[0] * A for _ in range(S)]
+    # All randomness drawn up front: explore?, uniform action, π-action, next state, a′, restart.
+    u = rng.random((budget, 6)).tolist()
+    state = bisect_right(rho_cdf, u[0][5])
+    for explore, u_action, u_pi, u_next, u_target, u_restart in u:
         if explore < epsilon:
             action = min(int(u_action * A), A - 1)
         else:
-            action = int(np.searchsorted(pi_cdf[state], u_pi, side="right"))
-        nxt = int(sampler.next_state(np.array([state * A + action]), np.array([u_next]))[0])
-        target_action = int(np.searchsorted(pi_cdf[nxt], u_target, side="right"))
-        visits[state, action] += 1
-        alpha = step_size(visits[state, action])
-        q[state, action] += alpha * (reward[state, action] + gamma * q[nxt, target_action] - q[state, action])
+            action = bisect_right(pi_cdf[state], u_pi)
+        sa = state * A + action
+        nxt = next_states[sa][bisect_right(next_cdf[sa], u_next)]
+        target_action = bisect_right(pi_cdf[nxt], u_target)
+        n = visits[state][action] = visits[state][action] + 1
+        row = table[state]
+        row[action] += step_size(n) * (reward[state][action] + gamma * table[nxt][target_action] - row[action])
         if terminal[nxt]:
-            nxt = min(int(u_restart * S), S - 1) if restart == "uniform" else int(
-                np.searchsorted(rho_cdf, u_restart, side="right"))
+            nxt = min(int(u_restart * S), S - 1) if restart == "uniform" else bisect_right(rho_cdf, u_restart)
         state = nxt
+    q = np.array(table)
     return q, budget
 
 

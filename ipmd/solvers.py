@@ -35,11 +35,14 @@ def _check_common(mdp, iterations, pi0, mirror) -> np.ndarray:
     return check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
 
 
-def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progress, keep_policies, desc):
+def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progress, keep_policies, desc,
+                    estimate=None):
     """The loop shared by IPMD and PMD: update k uses the Q of ``gradient_rewards[gradient[k]]``.
 
     Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for reward
     ``gradient[k]``, both from the factorization of I − γP_{π_k} that also gave f(π_k).
+    With ``estimate(pi, k) -> (q, transitions)`` the Q of step [2] is estimated from samples
+    instead (f is still evaluated exactly, for the record); returns the transitions per update.
     """
     evaluator = _Evaluator(mdp, gradient_rewards)
     K = alphas.shape[0]
@@ -47,13 +50,17 @@ def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progre
     pi = pi0
     log_pi = np.log(pi0) if exact else None
     objective = np.empty(K)
+    transitions = np.zeros(K, dtype=np.int64)
     policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
     if keep_policies:
         policies[0] = pi0
     start = time.perf_counter()
     objective0, v = evaluator.solve(pi, gradient[0])
     for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
-        if exact:
+        if estimate is not None:
+            q, transitions[k] = estimate(pi, k)  # step [2] from samples
+            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])
+        elif exact:
             q = evaluator.q(gradient[k], v)  # step [2]: Q_{π_k} of the drawn task
             log_pi, pi = log_mirror_step(log_pi, q, alphas[k])  # step [3]: Eq. (3.1), closed form
         else:  # steps [2] and [3] as Appendix A computes them
@@ -63,7 +70,7 @@ def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progre
         if keep_policies:
             policies[k + 1] = pi
     wall_time = time.perf_counter() - start
-    return objective0, objective, pi, log_pi, policies, wall_time
+    return objective0, objective, pi, log_pi, policies, wall_time, transitions
 
 
 def ipmd(
@@ -78,8 +85,11 @@ def ipmd(
     *,
     tau: int | None = None,
     keep_policies: bool = False,
+    q_estimator=None,
+    q_budget: int | None = None,
+    estimator_options: dict | None = None,
 ) -> Run:
-    """Incremental Policy Mirror Descent, Algorithm 3.1, with exact Q.
+    """Incremental Policy Mirror Descent, Algorithm 3.1, with exact or sampled Q.
 
     For k = 0, …, K − 1:
 
@@ -113,17 +123,33 @@ def ipmd(
         The window of Assumption 1 for ``order="bounded"``.
     keep_policies : bool
         Keep every iterate π₀, …, π_K in ``Run.policies`` ((K + 1)·|𝒮|·|𝒜| floats).
+    q_estimator : str or callable, optional
+        Replace the exact Q of step [2] by an estimate from samples: ``"monte_carlo"``,
+        ``"td"`` (Algorithm 2.2) or any ``estimator(mdp, pi, task, budget, seed, **options)
+        -> (Q, transitions)`` from :mod:`ipmd.sampling`. Each estimate gets its own seed drawn
+        from ``seed``.
+    q_budget : int
+        Transitions each Q estimate may sample (required with ``q_estimator``).
+    estimator_options : dict, optional
+        Keyword options for the estimator (``horizon``, ``epsilon``, ``step_size``, …).
 
     Returns
     -------
     Run
+        With a ``q_estimator``, ``Run.samples[k]`` counts the transitions sampled up to and
+        including update k.
     """
     pi0 = _check_common(mdp, iterations, pi0, mirror)
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
-    objective0, objective, pi, log_pi, policies, wall_time = _mirror_descent(
-        mdp, mdp.R, tasks, alphas, pi0, mirror, progress, keep_policies, "IPMD"
+    estimate = None
+    if q_estimator is not None:
+        estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
+    elif q_budget is not None or estimator_options is not None:
+        raise ValueError("q_budget and estimator_options need a q_estimator")
+    objective0, objective, pi, log_pi, policies, wall_time, transitions = _mirror_descent(
+        mdp, mdp.R, tasks, alphas, pi0, mirror, progress, keep_policies, "IPMD", estimate
     )
     return Run(
         method="ipmd",
@@ -137,8 +163,29 @@ def ipmd(
         tau=realised_tau(tasks, mdp.n_tasks),
         wall_time=wall_time,
         policies=policies,
-        settings={"order": order if isinstance(order, str) else "explicit", "mirror": mirror, "step": repr(step)},
+        samples=np.cumsum(transitions) if estimate is not None else None,
+        settings={"order": order if isinstance(order, str) else "explicit", "mirror": mirror, "step": repr(step),
+                  "q_estimator": getattr(q_estimator, "__name__", q_estimator), "q_budget": q_budget},
     )
+
+
+def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
+    from .sampling import _check_budget, resolve_estimator
+
+    estimator = resolve_estimator(q_estimator)
+    if mirror != "exact":
+        raise ValueError("a q_estimator is used with mirror='exact' only")
+    if q_budget is None:
+        raise ValueError("q_estimator needs q_budget, the transitions each Q estimate may sample")
+    budget = _check_budget(q_budget)
+    options = dict(options or {})
+    seeds = rng.integers(2**63, size=tasks.shape[0])
+
+    def estimate(pi, k):
+        q, used = estimator(mdp, pi, int(tasks[k]), budget, seed=int(seeds[k]), **options)
+        return q, used
+
+    return estimate
 
 
 def pmd(
@@ -162,7 +209,7 @@ def pmd(
     pi0 = _check_common(mdp, iterations, pi0, mirror)
     alphas = _steps.resolve(step, iterations)
     gradient = np.zeros(iterations, dtype=np.intp)
-    objective0, objective, pi, log_pi, policies, wall_time = _mirror_descent(
+    objective0, objective, pi, log_pi, policies, wall_time, _ = _mirror_descent(
         mdp, mdp.reward_sum[None], gradient, alphas, pi0, mirror, progress, keep_policies, "PMD"
     )
     return Run(

@@ -56,3 +56,33 @@ def test_a_failing_assertion_fails_the_build(tmp_path):
     with pytest.raises(CellExecutionError, match="the figure is wrong"):
         figures.build(notebooks, tmp_path / "out", log=lambda _: None)
     assert not (tmp_path / "out" / ".stamps" / "bad.sha256").exists()
+
+
+FIGURES = Path(__file__).parents[1] / "paper_figures"
+
+
+def test_committed_figure_4_2_numbers_match_a_fresh_run():
+    """Regression on the numbers behind the committed Figure 4.2, not its pixels."""
+    import numpy as np
+
+    import ipmd
+    from ipmd import steps
+
+    table = pd.read_csv(FIGURES / "figure_4_2.csv")
+    mdp = ipmd.gridworld.thesis_tasks()
+    for line, schedule in (("exact step, Appendix A's α_k", steps.thesis_code(6)),
+                           ("exact step, Theorem 3.6's α_k", steps.theorem(6))):
+        committed = table[table.line == line]
+        assert len(committed) == 600
+        np.testing.assert_allclose(committed.objective, ipmd.ipmd(mdp, 600, schedule).objective, rtol=1e-10)
+    assert (table.error <= table.theorem_3_6).all() and (table.error <= table.trivial).all()
+
+
+def test_committed_figure_4_1_paths_match():
+    import ipmd
+    from ipmd import gridworld as gw
+
+    table = pd.read_csv(FIGURES / "figure_4_1.csv")
+    mdp = gw.thesis_tasks()
+    union = table[table.panel == "union"].sort_values("step")
+    assert union.state.tolist() == gw.greedy_path(mdp, ipmd.optimal_policy(mdp))
