@@ -80,6 +80,18 @@ def main() -> None:
     slsqp_per_iteration = slsqp.wall_time / 6
     print(f"  SLSQP mode, per iteration             : {slsqp_per_iteration * 1e3:9.1f} ms"
           f"  ({slsqp_per_iteration / per_iteration:,.0f}× the exact step)")
+    from ipmd import sampling
+
+    pi = ipmd.uniform_policy(mdp)
+    budget = 4_000_000
+    mc_seconds = best_of(lambda: sampling.monte_carlo_q(mdp, pi, 0, budget, seed=0), number=1, repeat=3)
+    _, used = sampling.monte_carlo_q(mdp, pi, 0, budget, seed=0)
+    td_budget = 500_000
+    td_seconds = best_of(lambda: sampling.td_q(mdp, pi, 0, td_budget, seed=0), number=1, repeat=3)
+    print(f"  Monte Carlo Q, thesis task 0          : {used / mc_seconds / 1e6:9.1f} M transitions/s"
+          f"   (target ≥ 1 M/s)")
+    print(f"  TD Q (Algorithm 2.2), one trajectory  : {td_budget / td_seconds / 1e6:9.2f} M transitions/s")
+
     appendix = appendix_seconds_per_update()
     if appendix is None:
         print("  Appendix A code: not run (needs tkinter and xvfb-run); the SLSQP mode above is a"

@@ -1,0 +1,177 @@
+import numpy as np
+import pytest
+
+import ipmd
+from ipmd import gridworld as gw, sampling, steps
+from conftest import random_mdp
+
+
+@pytest.fixture(scope="module")
+def small():
+    return random_mdp(1, n_tasks=2, n_states=4, n_actions=2, gamma=0.8)
+
+
+def test_simulator_matches_P_and_R(small):
+    sim = ipmd.sampling.Simulator(small, task=1, seed=0)
+    n = 4000
+    for s in range(small.n_states):
+        for a in range(small.n_actions):
+            counts = np.zeros(small.n_states)
+            for _ in range(n):
+                sim.reset(options={"state": s})
+                nxt, reward, terminated, truncated, info = sim.step(a)
+                counts[nxt] += 1
+                assert reward == small.R[1, s, a] and not truncated and info == {}
+            p = small.P[s, a]
+            standard_error = np.sqrt(p * (1 - p) / n) + 1e-12
+            assert np.all(np.abs(counts / n - p) <= 5 * standard_error + 1e-9)
+
+
+def test_simulator_episode_conventions():
+    mdp = gw.thesis_tasks(0.9)
+    sim = sampling.Simulator(mdp, task=0, seed=1, max_steps=3)
+    state, info = sim.reset()
+    assert state == 0 and info == {}
+    *_, truncated, _ = sim.step(0)
+    assert not truncated
+    sim.step(0)
+    assert sim.step(0)[3]  # truncated after max_steps
+    sim.reset(options={"state": gw.state_of(9, 8)})
+    nxt, reward, terminated, _, _ = sim.step(1)  # down into the goal
+    assert nxt == gw.state_of(9, 9) and reward == 1.0 and terminated
+
+
+def test_simulator_errors(small):
+    with pytest.raises(ValueError, match=r"task must lie in \[0, 1\]"):
+        sampling.Simulator(small, task=2)
+    sim = sampling.Simulator(small)
+    with pytest.raises(RuntimeError, match="reset"):
+        sim.step(0)
+    sim.reset()
+    with pytest.raises(ValueError, match=r"action must lie in \[0, 1\]"):
+        sim.step(5)
+    with pytest.raises(TypeError, match="action must be an integer"):
+        sim.step(0.5)
+
+
+def test_gymnasium_adapter(small):
+    gymnasium = pytest.importorskip("gymnasium")
+    env = sampling.as_gymnasium(sampling.Simulator(small, task=0, seed=3))
+    assert isinstance(env, gymnasium.Env) and env.action_space.n == 2 and env.observation_space.n == 4
+    state, _ = env.reset(seed=3)
+    assert env.observation_space.contains(state)
+    assert len(env.step(1)) == 5
+
+
+@pytest.mark.parametrize("horizon", [None, 40])
+def test_monte_carlo_is_unbiased(small, horizon):
+    """Mean over 40 seeds within 4 standard errors of the exact Q for every (s, a); the
+    truncated version within 4 SE plus its bias bound γᴴ/(1−γ)."""
+    pi = np.random.default_rng(0).dirichlet(np.ones(2), size=4)
+    _, Q = ipmd.evaluate(small, pi)
+    estimates = np.array([sampling.monte_carlo_q(small, pi, 0, 20_000, seed=s, horizon=horizon)[0] for s in range(40)])
+    standard_error = estimates.std(axis=0, ddof=1) / np.sqrt(40)
+    bias = 0.0 if horizon is None else sampling.truncation_bias_bound(small.gamma, horizon)
+    assert np.all(np.abs(estimates.mean(axis=0) - Q[0]) <= 4 * standard_error + bias)
+
+
+def test_monte_carlo_error_shrinks_like_one_over_sqrt_m(small):
+    pi = ipmd.uniform_policy(small)
+    _, Q = ipmd.evaluate(small, pi)
+    horizon = 60
+    rounds = np.array([2, 8, 32, 128])
+    rmse = []
+    for m in rounds:
+        budget = m * small.n_states * small.n_actions * horizon
+        errors = [sampling.monte_carlo_q(small, pi, 1, int(budget), seed=s, horizon=horizon)[0] - Q[1] for s in range(30)]
+        rmse.append(np.sqrt(np.mean(np.square(errors))))
+    slope = np.polyfit(np.log(rounds), np.log(rmse), 1)[0]
+    assert -0.62 < slope < -0.38
+
+
+def test_monte_carlo_respects_the_budget(small):
+    pi = ipmd.uniform_policy(small)
+    for horizon in (None, 7):
+        _, used = sampling.monte_carlo_q(small, pi, 0, 5_000, seed=0, horizon=horizon)
+        assert 0 < used <= 5_000
+
+
+def test_td_converges_on_a_small_mdp(small):
+    pi = np.random.default_rng(2).dirichlet(np.ones(2), size=4)
+    _, Q = ipmd.evaluate(small, pi)
+    q, used = sampling.td_q(small, pi, 1, 300_000, seed=0, epsilon=0.2)
+    assert used == 300_000
+    assert np.abs(q - Q[1]).max() < 0.03
+
+
+def test_td_converges_on_a_thesis_task_at_gamma_0_9():
+    mdp = gw.thesis_tasks(0.9)
+    pi = ipmd.uniform_policy(mdp)
+    _, Q = ipmd.evaluate(mdp, pi)
+    q, _ = sampling.td_q(mdp, pi, 0, 1_500_000, seed=0, epsilon=0.1)
+    error = np.abs(q - Q[0])
+    assert error.mean() < 0.03 and error.max() < 0.15
+
+
+def test_sample_based_ipmd_gets_close_to_the_optimum(small):
+    f_star = ipmd.optimal_objective(small)
+    exact = ipmd.ipmd(small, 200, steps.theorem(2))
+    for estimator, options in (("monte_carlo", None), ("monte_carlo", {"horizon": 60}), ("td", {"epsilon": 0.2})):
+        run = ipmd.ipmd(small, 200, steps.theorem(2), q_estimator=estimator, q_budget=20_000,
+                        estimator_options=options, seed=0)
+        assert run.samples[-1] <= 200 * 20_000 and np.all(np.diff(run.samples) > 0)
+        assert f_star - run.objective[-1] < (f_star - exact.objective[-1]) + 0.02, estimator
+    assert "samples" in run.to_frame().columns
+
+
+def test_actor_critic_converges_with_exploration_and_stalls_without():
+    """As printed (a_k ∼ π_k, no exploration) the actor-critic locks in: actions it stops
+    sampling keep stale critic values. With ε = 0.3 exploration it reaches f*."""
+    mdp = random_mdp(2, n_tasks=2, n_states=5, n_actions=3, gamma=0.8)
+    f_star = ipmd.optimal_objective(mdp)
+    explored = ipmd.actor_critic(mdp, 3_000, steps.constant(0.1), seed=0, epsilon=0.3)
+    assert f_star - explored.objective[-1] < 1e-6
+    np.testing.assert_array_equal(explored.samples, np.arange(1, 3001))
+    as_printed = ipmd.actor_critic(mdp, 3_000, steps.constant(0.1), seed=0)
+    assert f_star - as_printed.objective[-1] > 0.5
+
+
+def test_sampling_is_reproducible(small):
+    pi = ipmd.uniform_policy(small)
+    for estimator in (sampling.monte_carlo_q, sampling.td_q):
+        a, b = estimator(small, pi, 0, 3_000, seed=4)[0], estimator(small, pi, 0, 3_000, seed=4)[0]
+        np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(a, estimator(small, pi, 0, 3_000, seed=5)[0])
+    runs = [ipmd.ipmd(small, 20, 0.5, q_estimator="td", q_budget=2_000, seed=9) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].objective, runs[1].objective)
+    runs = [ipmd.actor_critic(small, 200, 0.5, seed=9, epsilon=0.1) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].objective, runs[1].objective)
+
+
+@pytest.mark.parametrize(
+    "call, error, message",
+    [
+        (lambda m, p: sampling.monte_carlo_q(m, p, 0, 0), ValueError, "budget must be >= 1"),
+        (lambda m, p: sampling.monte_carlo_q(m, p, 0, 2.5), TypeError, "budget must be an integer"),
+        (lambda m, p: sampling.monte_carlo_q(m, p, 0, 10, horizon=5), ValueError, "smaller than one rollout"),
+        (lambda m, p: sampling.monte_carlo_q(m, p, 0, 3), ValueError, "too small for one rollout"),
+        (lambda m, p: sampling.monte_carlo_q(m, p, 0, 100, horizon=0), ValueError, "horizon must be a positive"),
+        (lambda m, p: sampling.td_q(m, p, 0, 100, epsilon=1.5), ValueError, r"epsilon must lie in \[0, 1\]"),
+        (lambda m, p: sampling.td_q(m, p, 0, 100, epsilon=-0.1), ValueError, r"epsilon must lie in \[0, 1\]"),
+        (lambda m, p: sampling.td_q(m, p, 0, -5), ValueError, "budget must be >= 1"),
+        (lambda m, p: sampling.td_q(m, p, 0, 100, step_size=2.0), ValueError, r"step_size must lie in \(0, 1\]"),
+        (lambda m, p: sampling.td_q(m, p, 0, 100, restart="never"), ValueError, "restart must be"),
+        (lambda m, p: sampling.td_q(m, p, 7, 100), ValueError, "task must lie in"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="oracle", q_budget=100), ValueError, "q_estimator must be one of"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator=42, q_budget=100), TypeError, "q_estimator must be a name"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="td"), ValueError, "q_estimator needs q_budget"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_budget=100), ValueError, "need a q_estimator"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="td", q_budget=0), ValueError, "budget must be >= 1"),
+        (lambda m, p: ipmd.actor_critic(m, 5, 0.5, epsilon=2), ValueError, r"epsilon must lie in \[0, 1\]"),
+        (lambda m, p: ipmd.actor_critic(m, 5, 0.5, critic_step=0.0), ValueError, r"critic_step must lie in \(0, 1\]"),
+        (lambda m, p: ipmd.actor_critic(m, 0, 0.5), ValueError, "iterations must be >= 1"),
+    ],
+)
+def test_bad_sampling_input(small, call, error, message):
+    with pytest.raises(error, match=message):
+        call(small, ipmd.uniform_policy(small))
