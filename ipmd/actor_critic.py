@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from bisect import bisect_right
-from numbers import Real
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -14,7 +13,7 @@ from .evaluation import _Evaluator
 from .mirror import log_mirror_step
 from .orders import realised_tau, task_sequence
 from .run import Run
-from .sampling import _absorbing_without_reward, _policy_cdf, _Sampler
+from .sampling import _absorbing_without_reward, _check_exploration, _policy_cdf, _Sampler, _visit_schedule
 from .solvers import _check_common
 
 __all__ = ["actor_critic"]
@@ -54,22 +53,8 @@ def actor_critic(
     iteration samples one transition (``Run.samples``).
     """
     pi0 = _check_common(mdp, iterations, pi0, "exact")
-    if restart not in ("uniform", "rho"):
-        raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
-    if isinstance(epsilon, bool) or not isinstance(epsilon, Real) or not 0.0 <= epsilon <= 1.0:
-        raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
-    if critic_step is None:
-        def critic_step(n):
-            return n ** -0.7
-    elif isinstance(critic_step, Real) and not isinstance(critic_step, bool):
-        if not 0 < critic_step <= 1:
-            raise ValueError(f"critic_step must lie in (0, 1], got {critic_step}")
-        beta = float(critic_step)
-
-        def critic_step(n):
-            return beta
-    elif not callable(critic_step):
-        raise TypeError(f"critic_step must be a number in (0, 1] or a callable n -> β, got {type(critic_step).__name__}")
+    _check_exploration(epsilon, restart)
+    critic_step = _visit_schedule("critic_step", critic_step)
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)

@@ -80,6 +80,28 @@ def _check_budget(budget, minimum: int = 1) -> int:
     return int(budget)
 
 
+def _check_exploration(epsilon, restart) -> None:
+    if isinstance(epsilon, bool) or not isinstance(epsilon, Real) or not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
+    if restart not in ("uniform", "rho"):
+        raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
+
+
+def _visit_schedule(name: str, value):
+    """A TD step size as a function of the visit count n ≥ 1 of the updated (s, a): ``None``
+    for n^(−0.7) (Robbins–Monro), a constant in (0, 1], or a callable n -> step."""
+    if value is None:
+        return lambda n: n ** -0.7
+    if isinstance(value, Real) and not isinstance(value, bool):
+        if not 0 < value <= 1:
+            raise ValueError(f"{name} must lie in (0, 1], got {value}")
+        constant = float(value)
+        return lambda n: constant
+    if not callable(value):
+        raise TypeError(f"{name} must be a number in (0, 1] or a callable n -> step, got {type(value).__name__}")
+    return value
+
+
 class Simulator:
     """One task of a MultiTaskMDP as an environment, in Gymnasium's conventions.
 
@@ -244,22 +266,8 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
     budget = _check_budget(budget)
-    if isinstance(epsilon, bool) or not isinstance(epsilon, Real) or not 0.0 <= epsilon <= 1.0:
-        raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
-    if restart not in ("uniform", "rho"):
-        raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
-    if step_size is None:
-        def step_size(n):
-            return n ** -0.7
-    elif isinstance(step_size, Real) and not isinstance(step_size, bool):
-        if not 0 < step_size <= 1:
-            raise ValueError(f"step_size must lie in (0, 1], got {step_size}")
-        constant = float(step_size)
-
-        def step_size(n):
-            return constant
-    elif not callable(step_size):
-        raise TypeError(f"step_size must be a number in (0, 1] or a callable n -> α, got {type(step_size).__name__}")
+    _check_exploration(epsilon, restart)
+    step_size = _visit_schedule("step_size", step_size)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     q = np.zeros((S, A)) if q0 is None else np.array(q0, dtype=np.float64)
     if q.shape != (S, A):

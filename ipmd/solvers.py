@@ -57,15 +57,18 @@ def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progre
     start = time.perf_counter()
     objective0, v = evaluator.solve(pi, gradient[0])
     for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
+        # step [2]: Q_{π_k} of the drawn task
         if estimate is not None:
-            q, transitions[k] = estimate(pi, k)  # step [2] from samples
-            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])
+            q, transitions[k] = estimate(pi, k)  # from samples
         elif exact:
-            q = evaluator.q(gradient[k], v)  # step [2]: Q_{π_k} of the drawn task
-            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])  # step [3]: Eq. (3.1), closed form
-        else:  # steps [2] and [3] as Appendix A computes them
-            q = appendix_q(mdp, pi, gradient_rewards[gradient[k]])
-            pi = slsqp_mirror_step(pi, q, alphas[k])
+            q = evaluator.q(gradient[k], v)  # exactly, from the last factorization
+        else:
+            q = appendix_q(mdp, pi, gradient_rewards[gradient[k]])  # exactly, as Appendix A does
+        # step [3]: the mirror step of Eq. (3.1)
+        if exact:
+            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])  # closed form, log space
+        else:
+            pi = slsqp_mirror_step(pi, q, alphas[k])  # Appendix A's SLSQP per state
         objective[k], v = evaluator.solve(pi, gradient[min(k + 1, K - 1)])
         if keep_policies:
             policies[k + 1] = pi
