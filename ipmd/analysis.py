@@ -7,7 +7,17 @@ import pandas as pd
 
 from .run import Run
 
-__all__ = ["iterations_to_error", "spread", "run_errors", "REQUIRED_SPREAD_COLUMNS"]
+__all__ = ["iterations_to_error", "spread", "run_errors", "log_spaced", "thin", "REQUIRED_SPREAD_COLUMNS"]
+
+
+def log_spaced(n: int, points: int = 200) -> np.ndarray:
+    """About ``points`` indices into a length-``n`` record, spaced evenly in log(k), always
+    including the first and the last: for thinning long runs before they are written."""
+    if n < 1 or points < 2:
+        raise ValueError(f"need n >= 1 and points >= 2, got n={n}, points={points}")
+    if n <= points:
+        return np.arange(n)
+    return np.unique(np.concatenate(([0], np.geomspace(1, n, points).astype(int) - 1, [n - 1])))
 
 
 def iterations_to_error(errors, target: float) -> int | None:
@@ -52,3 +62,10 @@ def run_errors(run: Run, optimum: float, group: str, seed) -> pd.DataFrame:
     """A run's errors as tidy rows for :func:`spread` (x = iteration k, 1-based)."""
     return pd.DataFrame({"group": group, "seed": seed, "x": np.arange(1, run.iterations + 1),
                          "error": optimum - run.objective})
+
+
+def thin(frame: pd.DataFrame, by, points: int = 200) -> pd.DataFrame:
+    """Keep about ``points`` log-spaced rows of each group of ``frame`` (grouped by ``by``, in
+    their order of appearance), with every column."""
+    parts = [group.iloc[log_spaced(len(group), points)] for _, group in frame.groupby(by, sort=False)]
+    return pd.concat(parts, ignore_index=True)

@@ -45,7 +45,7 @@ final = cost.groupby("method", sort=False).last()
 print(final.to_string())
 # the linear-rate PMD beats every sublinear method at equal cost
 assert final.loc["PMD, α_k = 1/γᵏ (Xiao 2022)", "error"] < final.error.drop("PMD, α_k = 1/γᵏ (Xiao 2022)").min()
-save_table(cost, "beyond_pmd_vs_ipmd")
+save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 
 # %% [markdown]
 # ## 2. Task orders over 20 seeds
@@ -62,7 +62,7 @@ bands = analysis.spread(orders)
 at_end = bands[bands.x == K].set_index("group")
 print(at_end.to_string())
 assert (bands["low"] <= bands["median"]).all() and (bands["median"] <= bands["high"]).all()
-save_table(bands, "beyond_orders")
+save_table(analysis.thin(bands, "group", 300), "beyond_orders")
 
 # %% [markdown]
 # ## 3. Iterations to reach 1% of the initial error, over γ and N

@@ -77,7 +77,7 @@ for (gamma, method), group in runs.groupby(["gamma", "method"], sort=False):
                     "transitions to target": float(mean_samples[reached - 1]) if reached else np.nan})
 summary = pd.DataFrame(summary)
 print(summary.to_string(index=False))
-save_table(runs, "sample_complexity_runs")
+save_table(analysis.thin(runs, ["gamma", "method", "seed"], 150), "sample_complexity_runs")  # log-spaced rows
 save_table(summary, "sample_complexity")
 
 # %% [markdown]

@@ -24,3 +24,20 @@ def test_spread():
     assert bands["median"].tolist() == [3, 30] and bands["low"].tolist() == [1, 10] and bands["high"].tolist() == [5, 50]
     with pytest.raises(ValueError, match="missing the columns"):
         analysis.spread(frame.drop(columns="seed"))
+
+
+def test_log_spaced():
+    idx = analysis.log_spaced(10_000, 50)
+    assert idx[0] == 0 and idx[-1] == 9_999 and np.all(np.diff(idx) > 0) and len(idx) <= 52
+    assert analysis.log_spaced(1).tolist() == [0]
+    with pytest.raises(ValueError, match="points >= 2"):
+        analysis.log_spaced(10, 1)
+
+
+def test_thin_keeps_every_column_and_the_ends():
+    frame = pd.DataFrame({"group": ["a"] * 1000 + ["b"] * 10, "k": list(range(1000)) + list(range(10))})
+    thinned = analysis.thin(frame, "group", 20)
+    assert list(thinned.columns) == ["group", "k"]
+    a = thinned[thinned.group == "a"].k
+    assert a.iloc[0] == 0 and a.iloc[-1] == 999 and len(a) <= 22
+    assert thinned[thinned.group == "b"].k.tolist() == list(range(10))
