@@ -64,3 +64,15 @@ def test_mirror_step_with_zero_probability_keeps_it_zero():
     pi = np.array([[0.5, 0.5, 0.0]])
     out = ipmd.mirror_step(pi, np.array([[0.0, 1.0, 100.0]]), 1.0)
     assert out[0, 2] == 0.0 and np.isfinite(out).all() and out.sum() == pytest.approx(1.0)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-3, 1e6))
+def test_log_step_invariants_for_any_step(seed, step):
+    rng = np.random.default_rng(seed)
+    log_pi = np.log(rng.dirichlet(np.ones(4), size=5))
+    q = rng.normal(scale=50, size=(5, 4))
+    new_log, new_pi = ipmd.log_mirror_step(log_pi, q, step)
+    assert np.all(np.isfinite(new_log)) and np.all(new_log <= 0)
+    np.testing.assert_allclose(np.logaddexp.reduce(new_log, axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(new_pi.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(new_pi, np.exp(new_log), rtol=1e-12, atol=1e-300)

@@ -224,3 +224,10 @@ def test_step_size_formulas():
     assert steps.geometric(0.5, 2.0)(3) == 4.0
     np.testing.assert_array_equal(steps.constant(0.3)(np.arange(4)), 0.3)
     assert "sqrt" in repr(steps.theorem(6))
+
+
+@given(st.integers(1, 8), st.integers(0, 10**6), st.integers(1, 200))
+def test_shuffled_order_keeps_tau_below_2n(n_tasks, seed, K):
+    tasks = task_sequence("shuffled", n_tasks, K, np.random.default_rng(seed))
+    if K >= 2 * n_tasks:
+        assert realised_tau(tasks, n_tasks) <= 2 * n_tasks - 1
