@@ -13,10 +13,17 @@ from .evaluation import _Evaluator
 from .mirror import log_mirror_step
 from .orders import realised_tau, task_sequence
 from .run import Run
-from .sampling import _absorbing_without_reward, _check_exploration, _policy_cdf, _Sampler, _visit_schedule
+from .sampling import _absorbing_without_reward, _check_exploration, _Sampler, _visit_schedule
 from .solvers import _check_common
 
 __all__ = ["actor_critic"]
+
+
+def _row_cdf(row: np.ndarray) -> list[float]:
+    """The CDF of one policy row for inverse-CDF sampling, its last entry +inf."""
+    cdf = np.cumsum(row)
+    cdf[-1] = np.inf
+    return cdf.tolist()
 
 
 def actor_critic(
@@ -82,14 +89,13 @@ def actor_critic(
     for k in tqdm(range(iterations), desc="actor-critic", disable=not progress, leave=False):
         i = int(tasks[k])
         u_action, u_next, u_target, u_restart, u_explore = u[k]
-        cdf = _policy_cdf(pi)
         if u_explore < epsilon:
             action = min(int(u_action * A), A - 1)
         else:
-            action = bisect_right(cdf[state].tolist(), u_action)  # step [1]: a_k ∼ π_k(·|s_k)
+            action = bisect_right(_row_cdf(pi[state]), u_action)  # step [1]: a_k ∼ π_k(·|s_k)
         sa = state * A + action
         nxt = next_states[sa][bisect_right(next_cdf[sa], u_next)]
-        target_action = bisect_right(cdf[nxt].tolist(), u_target)
+        target_action = bisect_right(_row_cdf(pi[nxt]), u_target)
         q_k = critics[i].copy()  # Qⁱ_k, before step [2]
         visits[i, state, action] += 1
         beta = critic_step(visits[i, state, action])  # step [2]: the TD update of the critic

@@ -80,6 +80,11 @@ def slsqp_mirror_step(pi: np.ndarray, q: np.ndarray, step: float) -> np.ndarray:
     Σₐ x(a) = 1, same starting point x₀ = π_k(·|s), scipy's default SLSQP tolerances. The result
     is returned as SLSQP leaves it (rows sum to 1 only to the solver's accuracy), as the
     appendix feeds it to the next iteration unchanged.
+
+    Slow: 100 minimisations per iteration on the thesis mazes, ≈ 155 ms against ≈ 90 µs for the
+    closed form. And inexact: SLSQP stops at ``ftol = 1e-6``, so over the thesis run
+    (600 updates, α_k = 1/√(⌊k/6⌋+1)) it ends at f(π_600) = 3.7337 where the exact step reaches
+    3.9508 (f* = 4.2207); the trajectories drift apart by up to 0.217.
     """
     pi = np.asarray(pi, dtype=np.float64)
     n_actions = pi.shape[1]
