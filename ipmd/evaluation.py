@@ -129,10 +129,10 @@ class _Evaluator:
     also yields Q_{k+1}: one factorization per iteration.
 
     P_π is assembled from the non-zeros of P when P is sparse (the GridWorlds have one next
-    state per (s, a)), and by a dense product otherwise.
+    state per (s, a)), and by a dense product otherwise (``sparse`` forces either).
     """
 
-    def __init__(self, mdp: MultiTaskMDP, gradient_rewards: np.ndarray):
+    def __init__(self, mdp: MultiTaskMDP, gradient_rewards: np.ndarray, sparse: bool | None = None):
         S, A = mdp.n_states, mdp.n_actions
         self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
         self.rho = mdp.rho
@@ -141,7 +141,7 @@ class _Evaluator:
         flat = mdp.P.reshape(S * A, S)
         self.P_flat = np.ascontiguousarray(flat)
         s, a, t = np.nonzero(mdp.P)
-        self.sparse = s.size <= 0.25 * mdp.P.size
+        self.sparse = s.size <= 0.25 * mdp.P.size if sparse is None else bool(sparse)
         if self.sparse:
             self.nz_sa = s * A + a  # index into pi.ravel() and into Q.ravel()
             self.nz_st = s * S + t  # index into P_π.ravel()

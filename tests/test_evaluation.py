@@ -162,3 +162,20 @@ def test_mdp_argument_type():
         ipmd.evaluate("mdp", np.ones((1, 1)))
     with pytest.raises(TypeError, match="mdp must be a MultiTaskMDP"):
         ipmd.optimal_policy(None)
+
+
+@given(mdps(), st.integers(0, 2**32 - 1))
+def test_solver_fast_path_matches_evaluate(mdp, seed):
+    """The solvers' one-factorization evaluator (dense and sparse assembly of P_π) agrees with
+    evaluate() on f(π), Vⁱ and Qⁱ."""
+    from ipmd.evaluation import _Evaluator
+
+    pi = random_policy(mdp, seed)
+    V, Q = ipmd.evaluate(mdp, pi)
+    for sparse in (False, True):
+        evaluator = _Evaluator(mdp, mdp.R, sparse=sparse)
+        for task in range(mdp.n_tasks):
+            f, v = evaluator.solve(pi, task)
+            assert f == pytest.approx(mdp.rho @ V.sum(axis=0), rel=1e-10, abs=1e-10)
+            np.testing.assert_allclose(v, V[task], rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(evaluator.q(task, v), Q[task], rtol=1e-10, atol=1e-10)
