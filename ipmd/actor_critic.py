@@ -13,17 +13,15 @@ from .evaluation import _Evaluator
 from .mirror import log_mirror_step
 from .orders import realised_tau, task_sequence
 from .run import Run
-from .sampling import _absorbing_without_reward, _check_exploration, _Sampler, _visit_schedule
+from .sampling import _absorbing_without_reward, _cdf, _check_exploration, _Sampler, _visit_schedule
 from .solvers import _check_common
 
 __all__ = ["actor_critic"]
 
 
 def _row_cdf(row: np.ndarray) -> list[float]:
-    """The CDF of one policy row for inverse-CDF sampling, its last entry +inf."""
-    cdf = np.cumsum(row)
-    cdf[-1] = np.inf
-    return cdf.tolist()
+    """The CDF of one policy row for inverse-CDF sampling (see ``sampling._cdf``)."""
+    return _cdf(row)[0].tolist()
 
 
 def actor_critic(
@@ -72,8 +70,7 @@ def actor_critic(
     next_states, next_cdf = sampler.next_states.tolist(), sampler.cdf.tolist()
     terminal = [_absorbing_without_reward(mdp, i).tolist() for i in range(N)]
     rewards = mdp.R
-    rho_cdf = np.cumsum(mdp.rho)
-    rho_cdf[-1] = np.inf
+    rho_cdf = _cdf(mdp.rho)[0]
     critics = np.zeros((N, S, A))
     visits = np.zeros((N, S, A), dtype=np.int64)
     u = rng.random((iterations + 1, 5))
@@ -99,8 +96,8 @@ def actor_critic(
         q_k = critics[i].copy()  # Qⁱ_k, before step [2]
         visits[i, state, action] += 1
         beta = critic_step(visits[i, state, action])  # step [2]: the TD update of the critic
-        critics[i, state, action] += beta * (rewards[i, state, action] + gamma * critics[i, nxt, target_action]
-                                             - critics[i, state, action])
+        future = 0.0 if terminal[i][nxt] else critics[i, nxt, target_action]  # Q_π = 0 where absorbed
+        critics[i, state, action] += beta * (rewards[i, state, action] + gamma * future - critics[i, state, action])
         log_pi, pi = log_mirror_step(log_pi, q_k, alphas[k])  # step [3]: Eq. (2.4) for all s
         objective[k], _ = evaluator.solve(pi, 0)
         if keep_policies:

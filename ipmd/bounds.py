@@ -125,10 +125,10 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
         raise ValueError(f"gap0 = f(π*) − f(π0) must be finite and >= 0, got {gap0_}")
     if not (np.isfinite(D0_) and D0_ >= 0):
         raise ValueError(f"D0 = E_ρ*[D_π0^π*] must be finite and >= 0, got {D0_}")
-    try:
-        k_array = np.asarray(k_, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"k must be an integer or an array of integers, got {k_!r}") from None
+    k_array = np.asarray(k_)
+    if k_array.dtype.kind not in "iuf":  # not bool, str or object
+        raise TypeError(f"k must be an integer or an array of integers, got {k_!r}")
+    k_array = k_array.astype(np.float64)
     if k_array.size == 0 or not np.all(np.isfinite(k_array)) or np.any(k_array != np.floor(k_array)):
         raise ValueError(f"k must hold whole iteration counts, got {k_!r}")
     if np.any(k_array < min_k):
@@ -233,12 +233,15 @@ def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
             f"the stationary distribution of P_π is not unique: the chain has {len(closed)} closed "
             f"classes (states {[np.flatnonzero(labels == c).tolist()[:5] for c in closed]}…)"
         )
-    S = mdp.n_states
-    system = np.vstack([P_pi.T - np.eye(S), np.ones((1, S))])
-    target = np.concatenate([np.zeros(S), [1.0]])
-    distribution = np.linalg.lstsq(system, target, rcond=None)[0]
-    distribution = np.clip(distribution, 0.0, None)
-    return distribution / distribution.sum()
+    # Every stationary distribution lives on the closed class: solve there, exactly 0 elsewhere.
+    members = np.flatnonzero(labels == closed[0])
+    block = P_pi[np.ix_(members, members)]
+    system = np.vstack([block.T - np.eye(members.size), np.ones((1, members.size))])
+    target = np.concatenate([np.zeros(members.size), [1.0]])
+    on_class = np.clip(np.linalg.lstsq(system, target, rcond=None)[0], 0.0, None)
+    distribution = np.zeros(mdp.n_states)
+    distribution[members] = on_class / on_class.sum()
+    return distribution
 
 
 @dataclass(frozen=True)
@@ -257,7 +260,7 @@ def rho_star(mdp: MultiTaskMDP) -> RhoStar:
     """ρ* for ``mdp`` and whether the theorem's objective is informative under it."""
     pi_star = optimal_policy(mdp)
     distribution = stationary_distribution(mdp, pi_star)
-    support = np.flatnonzero(distribution > 1e-12)
+    support = np.flatnonzero(distribution > 0)
     absorbing = np.all(mdp.P[support, :, support] == 1.0, axis=1)
     rewardless = np.all(mdp.R[:, support, :] == 0.0, axis=(0, 2))
     if np.all(absorbing & rewardless):

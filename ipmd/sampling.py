@@ -25,6 +25,17 @@ __all__ = [
 ]  # fmt: skip
 
 
+def _cdf(probabilities: np.ndarray) -> np.ndarray:
+    """Row-wise CDFs for inverse-CDF sampling with ``bisect_right``/``searchsorted``: entries from
+    the last positive probability of each row on are +inf, so rounding (rows summing to
+    1 − 1e-16) can never select an outcome of probability 0. Works on 1-D and 2-D arrays."""
+    probabilities = np.atleast_2d(probabilities)
+    cdf = np.cumsum(probabilities, axis=1)
+    last = probabilities.shape[1] - 1 - np.argmax(probabilities[:, ::-1] > 0, axis=1)
+    cdf[np.arange(cdf.shape[1])[None, :] >= last[:, None]] = np.inf
+    return cdf
+
+
 class _Sampler:
     """Vectorised sampling of next states and actions by inverse CDF on padded supports."""
 
@@ -35,8 +46,7 @@ class _Sampler:
         order = np.argsort(-flat, axis=1, kind="stable")[:, :width]  # likeliest next states first
         probabilities = np.take_along_axis(flat, order, axis=1)
         self.next_states = order
-        self.cdf = np.cumsum(probabilities, axis=1)
-        self.cdf[:, -1] = np.inf  # rounding can leave the total at 1 − 1e-16
+        self.cdf = _cdf(probabilities)
         self.width = width
         self.n_actions = A
 
@@ -48,9 +58,7 @@ class _Sampler:
 
 
 def _policy_cdf(pi: np.ndarray) -> np.ndarray:
-    cdf = np.cumsum(pi, axis=1)
-    cdf[:, -1] = np.inf
-    return cdf
+    return _cdf(pi)
 
 
 def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -118,8 +126,7 @@ class Simulator:
         self.rng = np.random.default_rng(seed)
         self.max_steps = max_steps
         self._sampler = _Sampler(mdp)
-        self._rho_cdf = np.cumsum(mdp.rho)
-        self._rho_cdf[-1] = np.inf
+        self._rho_cdf = _cdf(mdp.rho)[0]
         self._terminal = _absorbing_without_reward(mdp, self.task)
         self.state: int | None = None
         self.steps = 0
@@ -180,6 +187,14 @@ def as_gymnasium(simulator: Simulator):
     return MultiTaskMDPEnv()
 
 
+def _geometric_sum_tail(n: int, p: float, budget: int) -> float:
+    """Chernoff bound on P(L₁ + … + L_n > budget) for i.i.d. L ∼ Geometric(p) on {1, 2, …}:
+    min over θ of exp(−θ(budget + 1))·E[e^{θL}]ⁿ, E[e^{θL}] = p·e^θ/(1 − (1−p)e^θ)."""
+    theta = np.linspace(0.0, -np.log1p(-p), 402)[1:-1]
+    log_mgf = np.log(p) + theta - np.log1p(-(1 - p) * np.exp(theta))
+    return float(np.exp(np.min(-theta * (budget + 1) + n * log_mgf)))
+
+
 def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> float:
     """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps."""
     return gamma**horizon * r_max / (1 - gamma)
@@ -192,8 +207,10 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
     geometric, P(L ≥ t + 1) = γᵗ, and the undiscounted sum of its L rewards is an unbiased
     estimate of Q(s, a) (E Σ_{t<L} r_t = Σ_t γᵗ E r_t). With ``horizon=H`` every rollout takes
     H steps and sums γᵗ r_t: biased by at most :func:`truncation_bias_bound` (γᴴ r_max/(1−γ)).
-    m is the largest number of rounds (one rollout per (s, a) each) that fits in ``budget``;
-    all rollouts advance together as arrays.
+    m, the number of rounds (one rollout per (s, a) each), is fixed from ``budget`` before any
+    length is drawn: the largest m whose total length exceeds the budget with probability
+    below 1e-9 (a Chernoff bound; in that event whole rounds are dropped). With truncation
+    m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together as arrays.
 
     Returns (Q, transitions): Q (n_states, n_actions) and the transitions sampled (≤ budget).
     """
@@ -212,14 +229,21 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
                              f"({pairs * horizon} transitions)")
         lengths = np.full(rounds * pairs, horizon)
     else:
-        expected = pairs / (1 - gamma)
-        draws = rng.geometric(1 - gamma, size=(max(1, int(2 * budget / expected) + 2), pairs))
-        totals = np.cumsum(draws.sum(axis=1))
-        rounds = int(np.searchsorted(totals, budget, side="right"))
+        # The number of rounds is fixed from the budget alone (drawing lengths first and keeping
+        # the rounds that fit would favour short rollouts and bias Q down): the largest m for
+        # which a Chernoff bound puts P(total length > budget) below 1e-9.
+        rounds = int(budget * (1 - gamma) // pairs)
+        while rounds >= 1 and _geometric_sum_tail(rounds * pairs, 1 - gamma, budget) > 1e-9:
+            rounds -= 1
         if rounds < 1:
-            raise ValueError(f"budget {budget} is too small for one rollout per (s, a) "
-                             f"(about {expected:.0f} transitions expected)")
-        lengths = draws[:rounds].ravel()
+            raise ValueError(f"budget {budget} is too small for one rollout per (s, a) without risking "
+                             f"the budget (expected length {pairs / (1 - gamma):.0f} transitions)")
+        lengths = rng.geometric(1 - gamma, size=rounds * pairs)
+        while lengths.sum() > budget:  # probability < 1e-9: drop whole rounds
+            rounds -= 1
+            if rounds < 1:
+                raise ValueError(f"budget {budget} was exceeded by a single round of rollouts")
+            lengths = lengths[: rounds * pairs]
     sampler = _Sampler(mdp)
     pi_cdf = _policy_cdf(pi)
     reward = mdp.R[task]
@@ -281,14 +305,12 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     pi_cdf = _policy_cdf(pi).tolist()
     terminal = _absorbing_without_reward(mdp, task).tolist()
     reward = mdp.R[task].tolist()
-    rho_cdf = np.cumsum(mdp.rho)
-    rho_cdf[-1] = np.inf
-    rho_cdf = rho_cdf.tolist()
+    rho_cdf = _cdf(mdp.rho)[0].tolist()
     table = q.tolist()
     visits = [[0] * A for _ in range(S)]
+    state = bisect_right(rho_cdf, rng.random())
     # All randomness drawn up front: explore?, uniform action, π-action, next state, a′, restart.
     u = rng.random((budget, 6)).tolist()
-    state = bisect_right(rho_cdf, u[0][5])
     for explore, u_action, u_pi, u_next, u_target, u_restart in u:
         if explore < epsilon:
             action = min(int(u_action * A), A - 1)
@@ -299,7 +321,8 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
         target_action = bisect_right(pi_cdf[nxt], u_target)
         n = visits[state][action] = visits[state][action] + 1
         row = table[state]
-        row[action] += step_size(n) * (reward[state][action] + gamma * table[nxt][target_action] - row[action])
+        future = 0.0 if terminal[nxt] else table[nxt][target_action]  # Q_π = 0 where absorbed
+        row[action] += step_size(n) * (reward[state][action] + gamma * future - row[action])
         if terminal[nxt]:
             nxt = min(int(u_restart * S), S - 1) if restart == "uniform" else bisect_right(rho_cdf, u_restart)
         state = nxt

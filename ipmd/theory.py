@@ -135,8 +135,7 @@ def lemma_3_4(traj: Trajectory, tolerance: float = 1e-9) -> Check:
     Slack is the smaller of the two differences.
     """
     K = traj.tasks.shape[0]
-    if np.any(traj.tasks < 0):
-        raise ValueError("Lemma 3.4 is about the drawn task of an incremental run (IPMD), not PMD")
+    _require_incremental(traj, "Lemma 3.4")
     idx = np.arange(K)
     q = traj.Q[idx, traj.tasks]
     gain = traj.V[idx + 1, traj.tasks] - traj.V[idx, traj.tasks]  # (K, S)
@@ -147,11 +146,22 @@ def lemma_3_4(traj: Trajectory, tolerance: float = 1e-9) -> Check:
     return _worst("Lemma 3.4 (drawn task improves)", slack, tolerance * scale, ("k", "s"))
 
 
+def _reward_scale(mdp: MultiTaskMDP) -> float:
+    """B with |ℛⁱ| ≤ B: 1 as the thesis assumes (rewards in [0, 1], or [−1, 1] for its mazes),
+    max |R| for larger rewards, so that |Qⁱ|, |Vⁱ| ≤ B/(1−γ)."""
+    return max(1.0, float(np.abs(mdp.R).max()))
+
+
+def _require_incremental(traj: Trajectory, name: str) -> None:
+    if np.any(traj.tasks < 0):
+        raise ValueError(f"{name} is about an incremental run (IPMD), not centralised PMD")
+
+
 def lemma_3_5(traj: Trajectory, tolerance: float = 1e-12) -> Check:
     """Lemma 3.5: ‖π_{k+1}(·|s) − π_k(·|s)‖₁ ≤ α_k·B/(1−γ) for every k and s, with B = 1 as
     printed (rewards in [−1, 1], so |Q| ≤ 1/(1−γ)), or B = max |R| for larger rewards."""
     mdp = traj.mdp
-    B = max(1.0, float(np.abs(mdp.R).max()))
+    B = _reward_scale(mdp)
     if np.all(traj.tasks < 0):  # PMD steps on Σᵢ Qⁱ, N times larger
         B *= mdp.n_tasks
     moved = np.abs(traj.pi[1:] - traj.pi[:-1]).sum(axis=2)
@@ -215,8 +225,10 @@ def eq_3_5(traj: Trajectory, tau_: int) -> tuple[Check, Check]:
         |Vⁱ_{π_{k+1}}(s) − Vⁱ_{π_{τ_k^i+1}}(s)| ≤ τα_{k−τ}/(1−γ)²   (printed last line)
         |Vⁱ_{π_{k+1}}(s) − Vⁱ_{π_{τ_k^i+1}}(s)| ≤ τα_{k−τ}/(1−γ)³   (what the line above it gives)
 
-    τ_k^i is the last time ≤ k that task i was drawn.
+    τ_k^i is the last time ≤ k that task i was drawn. For rewards beyond [−1, 1] both sides of
+    the chain scale with B = max |R|: the allowance is multiplied by B².
     """
+    _require_incremental(traj, "Eq. (3.5)")
     mdp = traj.mdp
     K = traj.tasks.shape[0]
     last = _last_draws(traj.tasks, mdp.n_tasks)
@@ -227,7 +239,7 @@ def eq_3_5(traj: Trajectory, tau_: int) -> tuple[Check, Check]:
         raise ValueError("some task was never drawn: Assumption 1 fails for this run")
     tasks = np.arange(mdp.n_tasks)
     difference = np.abs(traj.V[ks + 1][:, tasks] - traj.V[last[ks] + 1, tasks[None, :]])  # (k, N, S)
-    allowance = tau_ * traj.steps[ks - tau_]
+    allowance = tau_ * traj.steps[ks - tau_] * _reward_scale(mdp) ** 2
     checks = []
     for power, label in ((2, "printed"), (3, "corrected")):
         slack = allowance[:, None, None] / (1 - mdp.gamma) ** power - difference
@@ -258,9 +270,12 @@ def before_summing(traj: Trajectory, rho, tau_: int, v_power: int = 2) -> Check:
                               + Σᵢ E_ρ[D_{π_{τ_k^i}}^{π*} − D_{π_{τ_k^i+1}}^{π*}] + (2Nγ/(1−γ))(α_{k−τ} − α_k)
 
     with p = 2 as printed (3 after the Eq. 3.5 correction). α_k are the run's steps, which must
-    be the decreasing schedule the proof assumes (α_k = α₀ for k ≤ 0).
+    be the decreasing schedule the proof assumes (α_k = α₀ for k ≤ 0). For rewards beyond
+    [−1, 1] the α² term scales with B² and the last term with B (B = max |R|).
     """
+    _require_incremental(traj, "the display before summing")
     mdp = traj.mdp
+    B = _reward_scale(mdp)
     rho = np.asarray(rho, dtype=np.float64)
     K = traj.tasks.shape[0]
     pi_star = optimal_policy(mdp)
@@ -276,9 +291,9 @@ def before_summing(traj: Trajectory, rho, tau_: int, v_power: int = 2) -> Check:
     lhs = (1 - g) * alpha[ks + 1] * error[ks + 1]
     rhs = (
         g * (alpha[ks] * error[ks] - alpha[ks + 1] * error[ks + 1])
-        + n * (1 + g) * tau_ * alpha[ks - tau_] ** 2 / (1 - g) ** v_power
+        + n * (1 + g) * tau_ * alpha[ks - tau_] ** 2 * B**2 / (1 - g) ** v_power
         + (divergence[last[ks]] - divergence[last[ks] + 1]).sum(axis=1)
-        + 2 * n * g / (1 - g) * (alpha[ks - tau_] - alpha[ks])
+        + 2 * n * g * B / (1 - g) * (alpha[ks - tau_] - alpha[ks])
     )
     return _worst(f"display before summing (p = {v_power})", (rhs - lhs)[:, None], 1e-10, ("k−τ", "_"))
 

@@ -207,3 +207,23 @@ def test_trivial_bound_errors():
     assert bounds.trivial_bound(6, 0.99, 1, -1) == pytest.approx(1200)
     with pytest.raises(ValueError, match="r_max must be >= r_min"):
         bounds.trivial_bound(6, 0.99, 0, 1)
+
+
+def test_stationary_distribution_is_exactly_zero_on_transient_states():
+    P = np.zeros((3, 2, 3))
+    P[0, :, 1] = P[1, :, 0] = 1.0  # states 0 and 1 form the closed class
+    P[2, 0, 0] = P[2, 1, 2] = 1.0  # state 2 is transient under π* (action 0 leaves it)
+    R = np.zeros((1, 3, 2))
+    R[0, 0, :] = 1.0
+    mdp = ipmd.MultiTaskMDP(P, R, 0.9, [0, 0, 1.0])
+    star = bounds.rho_star(mdp)
+    assert star.distribution[2] == 0.0 and star.distribution[:2] == pytest.approx([0.5, 0.5])
+    pi0 = np.array([[0.5, 0.5], [0.5, 0.5], [0.0, 1.0]])  # excludes π*'s action where ρ* is 0
+    gap0, D0 = bounds.problem_terms(mdp, pi0)
+    assert D0 == pytest.approx(math.log(2)) and np.isfinite(gap0)
+
+
+@pytest.mark.parametrize("k", ["5", True, [2, "x"]])
+def test_k_must_be_numeric(k):
+    with pytest.raises(TypeError, match="k must be an integer"):
+        bounds.theorem_3_6(6, 6, 0.99, k, 1, 1)

@@ -175,3 +175,38 @@ def test_sampling_is_reproducible(small):
 def test_bad_sampling_input(small, call, error, message):
     with pytest.raises(error, match=message):
         call(small, ipmd.uniform_policy(small))
+
+
+def test_monte_carlo_is_unbiased_at_the_smallest_budgets():
+    """The number of rounds is fixed before any length is drawn; keeping the rounds that fit
+    after drawing would favour short rollouts (at budget 8 here: Q ≈ [0.88, 1.89] for [1, 2]).
+    Budgets that could be exceeded with probability > 1e-9 are refused; at the smallest
+    accepted budget the estimate is unbiased."""
+    P = np.array([[[0.5, 0.5]], [[0.5, 0.5]]])
+    mdp = ipmd.MultiTaskMDP(P, [[[0.0], [1.0]]], 0.5, [0.5, 0.5])
+    pi = np.ones((2, 1))
+    _, Q = ipmd.evaluate(mdp, pi)
+    for budget in (8, 16):
+        with pytest.raises(ValueError, match="too small for one rollout"):
+            sampling.monte_carlo_q(mdp, pi, 0, budget, seed=0)
+    budget = 17
+    while True:
+        try:
+            sampling.monte_carlo_q(mdp, pi, 0, budget, seed=0)
+            break
+        except ValueError:
+            budget += 1
+    estimates = np.array([sampling.monte_carlo_q(mdp, pi, 0, budget, seed=s)[0] for s in range(6000)])
+    standard_error = estimates.std(axis=0, ddof=1) / np.sqrt(len(estimates))
+    assert np.all(np.abs(estimates.mean(axis=0) - Q[0]) <= 4 * standard_error), budget
+
+
+def test_td_does_not_bootstrap_from_an_absorbing_goal():
+    """Q_π is 0 at a state absorbing with reward 0; TD must not bootstrap from its table entry
+    (which a non-zero q0 would leave wrong forever, since it is never updated there)."""
+    mdp = gw.multitask(2, [[]], goals=[(1, 1)], gamma=0.8)
+    pi = ipmd.uniform_policy(mdp)
+    _, Q = ipmd.evaluate(mdp, pi)
+    q, _ = sampling.td_q(mdp, pi, 0, 200_000, seed=0, q0=np.ones((4, 4)), restart="rho")
+    goal = gw.state_of(1, 1, 2)
+    np.testing.assert_allclose(np.delete(q, goal, axis=0), np.delete(Q[0], goal, axis=0), atol=0.02)

@@ -198,3 +198,17 @@ def test_display_before_summing_holds_on_real_runs_and_fails_when_corrupted():
     policies[301] = 0.97 * np.eye(3)[np.argmin(policies[300], axis=1)] + 0.01  # a bad iterate
     check = theory.before_summing(theory.trajectory(small, with_policies(run, policies)), star.distribution, 3)
     assert not check.passed
+
+
+def test_checks_scale_with_rewards_beyond_one():
+    """Rewards × 20: the chain's allowances scale with B = max |R|, so real runs still pass."""
+    mdp = random_mdp(3, n_tasks=3, n_states=6, n_actions=3, gamma=0.5)
+    scaled = mdp.with_rewards(20 * mdp.R)
+    run = ipmd.ipmd(scaled, 300, steps.theorem(3), keep_policies=True)
+    traj = theory.trajectory(scaled, run)
+    assert theory.lemma_3_5(traj).passed and all(c.passed for c in theory.eq_3_5(traj, 3))
+    star = bounds.rho_star(scaled)
+    assert theory.before_summing(traj, star.distribution, 3).passed
+    pmd_run = ipmd.pmd(scaled, 10, 0.1, keep_policies=True)
+    with pytest.raises(ValueError, match="incremental run"):
+        theory.eq_3_5(theory.trajectory(scaled, pmd_run), 3)
