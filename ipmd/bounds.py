@@ -193,8 +193,10 @@ class Informative:
 def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6") -> Informative:
     """The smallest k ≤ ``horizon`` at which ``form`` < the trivial bound N(r_max − r_min)/(1 − γ).
 
-    Every form is decreasing in k from k = 8 on (the terms are (a + b ln k)/√k and
-    (a + b ln(k+τ))/Δ with a ≥ 2b), so k < 8 is checked directly and a bisection finds the rest.
+    Every form is decreasing in k from k = 8 on (its terms are (a + b ln k)/√k with a, b ≥ 0, which
+    decreases once ln k ≥ 2, and (a + b ln(k+τ))/Δ, whose denominator grows like √k while the
+    numerator grows like ln k; checked against a brute-force scan in the tests), so k < 8 is
+    checked directly and a bisection finds the rest.
     """
     trivial = trivial_bound(N, gamma, r_max, r_min)
     start = _MIN_K.get(form, 1)
