@@ -45,7 +45,7 @@ from numbers import Integral, Real
 import numpy as np
 import sympy as sp
 
-from .evaluation import evaluate, optimal_policy
+from .evaluation import evaluate, optimal_policy, transition_matrix
 from .mdp import MultiTaskMDP
 from .policy import bregman_kl, check_policy, uniform_policy
 
@@ -227,7 +227,7 @@ def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
     from scipy.sparse.csgraph import connected_components
 
     pi = check_policy(pi, mdp)
-    P_pi = np.einsum("sa,sat->st", pi, mdp.P)
+    P_pi = transition_matrix(mdp, pi)
     n_classes, labels = connected_components(P_pi > 0, directed=True, connection="strong")
     closed = [c for c in range(n_classes) if not np.any(P_pi[labels == c][:, labels != c] > 0)]
     if len(closed) != 1:

@@ -16,11 +16,11 @@ from scipy.linalg import lapack, lu_factor, lu_solve
 from .mdp import MultiTaskMDP
 from .policy import check_policy
 
-__all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective"]
+__all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
 
 
-def _transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray) -> np.ndarray:
-    """P_π, (n_states, n_states)."""
+def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray) -> np.ndarray:
+    """P_π[s, s'] = Σₐ π(a|s) P[s, a, s'], (n_states, n_states); ``pi`` is not validated."""
     return np.einsum("sa,sat->st", pi, mdp.P)
 
 
@@ -39,7 +39,7 @@ def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
     Q : (n_tasks, n_states, n_actions)
     """
     pi = check_policy(pi, mdp)
-    system = np.eye(mdp.n_states) - mdp.gamma * _transition_matrix(mdp, pi)
+    system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
     rewards = np.einsum("sa,nsa->sn", pi, mdp.R)  # (S, N): one column per task
     V = lu_solve(lu_factor(system, check_finite=False), rewards, check_finite=False).T
     Q = mdp.R + mdp.gamma * np.einsum("sat,nt->nsa", mdp.P, V)

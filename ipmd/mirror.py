@@ -21,6 +21,8 @@ import warnings
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
+from .policy import bregman_kl
+
 __all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective"]
 
 
@@ -63,9 +65,7 @@ def mirror_objective(mu: np.ndarray, pi: np.ndarray, q: np.ndarray, step: float)
 
     Shapes: ``mu``, ``pi``, ``q`` (n_states, n_actions) → (n_states,).
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kl = np.where(mu > 0, mu * (np.log(mu) - np.log(pi)), 0.0).sum(axis=1)
-    return step * np.einsum("sa,sa->s", q, mu) - kl
+    return step * np.einsum("sa,sa->s", q, mu) - bregman_kl(pi, mu)
 
 
 def _appendix_objective(x, a, b, c):

@@ -48,17 +48,12 @@ class _Sampler:
         self.next_states = order
         self.cdf = _cdf(probabilities)
         self.width = width
-        self.n_actions = A
 
     def next_state(self, sa: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self.width == 1:
             return self.next_states[sa, 0]
         column = (self.cdf[sa] <= u[:, None]).sum(axis=1)
         return self.next_states[sa, column]
-
-
-def _policy_cdf(pi: np.ndarray) -> np.ndarray:
-    return _cdf(pi)
 
 
 def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -245,7 +240,7 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
                 raise ValueError(f"budget {budget} was exceeded by a single round of rollouts")
             lengths = lengths[: rounds * pairs]
     sampler = _Sampler(mdp)
-    pi_cdf = _policy_cdf(pi)
+    pi_cdf = _cdf(pi)
     reward = mdp.R[task]
     start_sa = np.tile(np.arange(pairs), rounds)
     states, actions = start_sa // A, start_sa % A
@@ -302,7 +297,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     sampler = _Sampler(mdp)
     next_states = sampler.next_states.tolist()
     next_cdf = sampler.cdf.tolist()
-    pi_cdf = _policy_cdf(pi).tolist()
+    pi_cdf = _cdf(pi).tolist()
     terminal = _absorbing_without_reward(mdp, task).tolist()
     reward = mdp.R[task].tolist()
     rho_cdf = _cdf(mdp.rho)[0].tolist()

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from . import bounds
-from .evaluation import evaluate, optimal_policy
+from .evaluation import evaluate, optimal_policy, transition_matrix
 from .mdp import MultiTaskMDP
 from .policy import bregman_kl
 from .run import Run
@@ -117,7 +117,7 @@ def lemma_3_3(traj: Trajectory, tolerance: float = 1e-10) -> Check:
     worst, where = 0.0, ""
     for k in range(traj.pi.shape[0] - 1):
         for label, new_pi, new_V in (("π_{k+1}", traj.pi[k + 1], traj.V[k + 1]), ("π*", pi_star, V_star)):
-            occupancy = np.linalg.inv(eye - mdp.gamma * np.einsum("sa,sat->st", new_pi, mdp.P))  # d/(1−γ)
+            occupancy = np.linalg.inv(eye - mdp.gamma * transition_matrix(mdp, new_pi))  # d/(1−γ)
             advantage = np.einsum("nsa,sa->ns", traj.Q[k], new_pi - traj.pi[k])  # (N, S)
             error = np.abs(new_V - traj.V[k] - advantage @ occupancy.T) / (1.0 + np.abs(new_V).max())
             if error.max() > worst:
