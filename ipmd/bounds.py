@@ -1,9 +1,15 @@
-"""Theorem 3.6 as code: the printed bound, the proof's last display, and a corrected bound.
+"""Theorem 3.6 as code: the printed bound, the proof's last display, the audit's corrected
+chain, and a repaired bound whose derivation is complete.
 
 sympy expressions are the single source of truth; the numeric functions are made from them with
 :func:`sympy.lambdify` and are vectorised over k. Symbols: ``N`` tasks, ``tau`` (τ of
-Assumption 1), ``gamma``, ``k`` iterations, ``gap0`` = f(π*) − f(π₀) and
-``D0`` = E_{s∼ρ*}[D_{π₀}^{π*}(s)], with f(π) = Σᵢ E_{s∼ρ*}[Vⁱ_π(s)] (Eq. 2.5).
+Assumption 1, or the block length for ``repaired``), ``gamma``, ``k`` iterations,
+``gap0`` = f(π*) − f(π₀), ``D0`` = E_{s∼ρ*}[D_{π₀}^{π*}(s)] and, for ``repaired`` only,
+``r_range`` = r_max − r_min, with f(π) = Σᵢ E_{s∼ρ*}[Vⁱ_π(s)] (Eq. 2.5).
+
+Every form is listed in :data:`FORMS` with a one-line verdict (:class:`Form`). Only
+``repaired`` is proven; the derivation, step by step against Eqs. (3.3)–(3.7), is in
+``docs/theorem_3_6.md``.
 
 Forms
 -----
@@ -20,21 +26,24 @@ Forms
 
     It divides by zero at k = 1 (Δ = 0), so it needs k ≥ 2.
 ``CORRECTED``
-    The same chain redone from Eq. (3.7) by :func:`chain_from_3_7` with the two slips found in
-    the audit mended (see the README, "What the theory checks found"):
+    The same chain redone from Eq. (3.7) by :func:`chain_from_3_7` with two slips mended:
+    the last line of Eq. (3.5) (and so 3.6) drops a factor 1/(1−γ), and "summing over
+    τ_k^i = k−τ+1, …, k" multiplies every term by τ except (2Nγ/(1−γ))(α_{k−τ} − α_k).
+    ``chain_from_3_7(v_power=2, difference_factor=1)`` reproduces ``PROOF_FINAL`` exactly.
+    It still rests on three unproven steps (see its verdict).
+``REPAIRED``
+    A bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] proven in full
+    (:func:`chain_repaired`, ``docs/theorem_3_6.md``) for *block orders*: the iterations fall
+    into consecutive blocks of τ in which every task is drawn exactly τ/N times (cyclic and
+    shuffled orders with τ = N), the exact mirror step (3.1), α_t = 2/√(t+τ+1) and rewards in
+    [r_min, r_max]. With B = ⌊k/τ⌋ complete blocks, ΔR = r_max − r_min::
 
-    1. the last line of Eq. (3.5) (and so 3.6) drops a factor 1/(1−γ): Lemma 3.5 gives
-       Σ α_t/(1−γ), multiplied by 1/(1−γ)², so |V_{π_{k+1}} − V_{τ_k^i+1}| ≤ τα_{k−τ}/(1−γ)³,
-       not /(1−γ)²; the (α_{k−τ})² term of (3.7) becomes N(1+γ)τ²(α_{t−τ})²/(1−γ)³;
-    2. "summing over τ_k^i = k−τ+1, …, k" multiplies every term by τ except
-       (2Nγ/(1−γ))(α_{k−τ} − α_k), which must be multiplied too.
+        N·[D0 + ΔR(τ−1)α₀ + ΔR²(τ+2)(1+ln B)/(2(1−γ)²)] / (4√τ(1−γ)(√(B+2) − √2)),  k ≥ τ,
 
-    ``chain_from_3_7(v_power=2, difference_factor=1)`` reproduces ``PROOF_FINAL`` exactly
-    (a test checks it symbolically), so the thesis' algebra after (3.7) is right and the
-    difference between the forms is only the two slips.
-
-All three bound the **best** iterate min_{t=1..k} [f(π*) − f(π_t)]: the proof lower-bounds
-Σ_t α_{t+1}[f* − f(π_{t+1})] by (Σ_t α_{t+1})·min_t, not max_t as (3.2) prints.
+    and the trivial bound NΔR/(1−γ) for k < τ. It does not use gap0. It does not cover every
+    order of Assumption 1: an order that draws some task more often than others can keep the
+    best iterate's error bounded away from 0 (``docs/theorem_3_6.md``, §5), so no bound that
+    tends to 0 holds under Assumption 1 alone.
 """
 
 from __future__ import annotations
@@ -51,8 +60,9 @@ from .policy import bregman_kl, check_policy, uniform_policy
 
 __all__ = [
     "N", "tau", "gamma", "k", "gap0", "D0",
-    "THEOREM_3_6", "PROOF_FINAL", "CORRECTED", "FORMS",
-    "chain_from_3_7", "theorem_3_6", "proof_final", "corrected", "evaluate_form",
+    "r_range", "THEOREM_3_6", "PROOF_FINAL", "CORRECTED", "REPAIRED", "TRIVIAL", "FORMS", "Form",
+    "BLOCK_ORDERS", "chain_from_3_7", "chain_repaired", "theorem_3_6", "proof_final", "corrected",
+    "repaired", "repaired_from_steps", "evaluate_form",
     "trivial_bound", "informative_from", "Informative",
     "stationary_distribution", "RhoStar", "rho_star", "problem_terms",
 ]  # fmt: skip
@@ -102,10 +112,100 @@ def chain_from_3_7(v_power=2, difference_factor=1) -> sp.Expr:
 
 CORRECTED = chain_from_3_7(v_power=3, difference_factor=tau)
 
-FORMS = {"theorem_3_6": THEOREM_3_6, "proof_final": PROOF_FINAL, "corrected": CORRECTED}
-_MIN_K = {"theorem_3_6": 1, "proof_final": 2, "corrected": 2}
-_SYMBOLS = (N, tau, gamma, k, gap0, D0)
-_NUMERIC = {name: sp.lambdify(_SYMBOLS, expression, modules="numpy") for name, expression in FORMS.items()}
+# --- the repaired bound (docs/theorem_3_6.md) ------------------------------------------------
+
+r_range = sp.Symbol("r_range", positive=True)  # ΔR = r_max − r_min
+_blocks = sp.floor(k / tau)  # B, the complete blocks of τ iterations among the first k
+# Symbols for the three step-size sums of the summed block inequality (R5):
+S_min, S_var, S_sq, B_ = sp.symbols("S_min S_var S_sq B", positive=True)
+
+
+def chain_repaired() -> dict[str, sp.Expr]:
+    """The repaired chain, step by step, as sympy expressions (``docs/theorem_3_6.md``).
+
+    With c = ΔR/(2(1−γ)), e_t = f(π*) − f(π_t), m = τ/N draws of each task per block and, for
+    block b (iterations bτ, …, (b+1)τ − 1), α_b^min = α_{(b+1)τ−1}, the summed block inequality
+    (R5) reads::
+
+        m(1−γ)·S_min·min_b e_{(b+1)τ} ≤ D0 + ΔR·S_var + c²·S_sq
+
+    with S_min = Σ_b α_b^min, S_var = Σ_b Σ_{t∈b}(α_t − α_b^min) and
+    S_sq = Σ_b [½(Σ_{t∈b} α_t)² + Σ_{t∈b} α_t²]. Returns
+
+    ``sum_form``
+        the bound on min_b e_{(b+1)τ} in terms of ``S_min``, ``S_var``, ``S_sq`` (R6);
+    ``S_min_lower``, ``S_var_upper``, ``S_sq_upper``
+        the closed-form bounds on the three sums for α_t = 2/√(t+τ+1), in B = ⌊k/τ⌋ (R7);
+    ``bound``
+        ``sum_form`` with the three bounds substituted (valid because ``sum_form`` decreases
+        in S_min and increases in S_var and S_sq), in terms of ``B``;
+    ``repaired``
+        ``bound`` with B = ⌊k/τ⌋: :data:`REPAIRED`, for k ≥ τ.
+    """
+    c = r_range / (2 * (1 - gamma))
+    m = tau / N
+    sum_form = (D0 + r_range * S_var + c**2 * S_sq) / (m * (1 - gamma) * S_min)
+    x = sp.Symbol("x", positive=True)
+    # Σ_{b<B} α_{(b+1)τ−1} = (2/√τ) Σ_{j=2}^{B+1} j^(−1/2) ≥ (2/√τ) ∫_2^{B+2} x^(−1/2) dx
+    S_min_lower = 2 / sp.sqrt(tau) * sp.integrate(1 / sp.sqrt(x), (x, 2, B_ + 2))
+    # Σ_{t∈b}(α_t − α_b^min) ≤ (τ−1)(α_{bτ} − α_{(b+1)τ}), which telescopes to ≤ (τ−1)α₀
+    S_var_upper = (tau - 1) * _alpha0
+    # ½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t² ≤ (τ²/2 + τ)α_{bτ}², α_{bτ}² ≤ 4/((b+1)τ), Σ_{j≤B} 1/j ≤ 1 + ∫_1^B dx/x
+    S_sq_upper = (tau**2 / 2 + tau) * 4 / tau * (1 + sp.integrate(1 / x, (x, 1, B_)))
+    bound = sum_form.subs({S_min: S_min_lower, S_var: S_var_upper, S_sq: S_sq_upper})
+    return {"sum_form": sum_form, "S_min_lower": S_min_lower, "S_var_upper": S_var_upper,
+            "S_sq_upper": S_sq_upper, "bound": bound, "repaired": bound.subs(B_, _blocks)}
+
+
+REPAIRED = chain_repaired()["repaired"]
+TRIVIAL = N * r_range / (1 - gamma)
+
+
+@dataclass(frozen=True)
+class Form:
+    """A bound form: its sympy ``expression``, ``status`` (``"proven"``, ``"unproven"`` or
+    ``"false"``) and a one-line ``verdict`` saying why."""
+
+    name: str
+    expression: sp.Expr
+    status: str
+    verdict: str
+    min_k: int
+
+
+FORMS: dict[str, Form] = {
+    "theorem_3_6": Form(
+        "theorem_3_6", THEOREM_3_6, "false",
+        "false as printed for the worst iterate it names (it tends to 0, f* − f(π₁) does not); for the best "
+        "iterate not implied by the proof's own last display for k ≤ 3 and for large k (its ln k coefficient "
+        "Nτ/2 is 2(1+γ) times too small), and false under Assumption 1 for orders that draw tasks unequally often",
+        1,
+    ),
+    "proof_final": Form(
+        "proof_final", PROOF_FINAL, "unproven",
+        "unproven: rests on Eq. (3.5)'s lost 1/(1−γ), the un-multiplied term when summing over τ_k^i, "
+        "α_{τ_k^i} → α_{k+1} in front of per-task gaps that can be negative, the start-up k < τ and a telescoping "
+        "that needs each task once per window",
+        2,
+    ),
+    "corrected": Form(
+        "corrected", CORRECTED, "unproven",
+        "unproven: mends (3.5) and the summation, but still replaces α_{τ_k^i} by α_{k+1} in front of per-task gaps "
+        "that can be negative, treats the start-up k < τ by π_t = π₀, and telescopes the D-terms as only "
+        "once-per-window orders allow",
+        2,
+    ),
+    "repaired": Form(
+        "repaired", REPAIRED, "proven",
+        "proven (docs/theorem_3_6.md) for the best iterate min_{1≤t≤k}, block orders (every task τ/N times in "
+        "each block of τ: cyclic, shuffled with τ = N), the exact step (3.1), α_t = 2/√(t+τ+1), rewards in "
+        "[r_min, r_max]",
+        1,
+    ),
+}
+_SYMBOLS = (N, tau, gamma, k, gap0, D0, r_range)
+_NUMERIC = {name: sp.lambdify(_SYMBOLS, form.expression, modules="numpy") for name, form in FORMS.items()}
+BLOCK_ORDERS = ("cyclic", "shuffled", "block")
 
 
 def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
@@ -137,30 +237,112 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     return k_array
 
 
-def evaluate_form(form: str, N, tau, gamma, k, gap0, D0):
-    """A bound form (``"theorem_3_6"``, ``"proof_final"`` or ``"corrected"``) at the given
-    arguments; vectorised over ``k`` (a float for scalar k, an array otherwise)."""
+def _reward_range(r_min, r_max) -> float:
+    for name, value in (("r_min", r_min), ("r_max", r_max)):
+        if isinstance(value, bool) or not isinstance(value, Real):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+        if not np.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    if not r_max > r_min:
+        raise ValueError(f"r_max must be > r_min, got r_max={r_max}, r_min={r_min}")
+    return float(r_max) - float(r_min)
+
+
+def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic"):
+    """A bound form (a key of :data:`FORMS`) at the given arguments; vectorised over ``k`` (a
+    float for scalar k, an array otherwise). ``r_min``, ``r_max`` and ``order`` are used by
+    ``"repaired"`` only (see :func:`repaired`)."""
     if form not in FORMS:
         raise ValueError(f"form must be one of {tuple(FORMS)}, got {form!r}")
-    k_array = _check_arguments(N, tau, gamma, k, gap0, D0, _MIN_K[form])
-    value = _NUMERIC[form](N, tau, float(gamma), k_array, float(gap0), float(D0))
+    k_array = _check_arguments(N, tau, gamma, k, gap0, D0, FORMS[form].min_k)
+    r = _reward_range(r_min, r_max)
+    if form == "repaired":
+        _check_block(N, tau, order)
+        value = np.full(k_array.shape, N * r / (1 - gamma))  # k < τ: no complete block yet
+        full = k_array >= tau
+        if np.any(full):
+            value[full] = _NUMERIC[form](N, tau, float(gamma), k_array[full], float(gap0), float(D0), r)
+    else:
+        value = _NUMERIC[form](N, tau, float(gamma), k_array, float(gap0), float(D0), r)
     value = np.broadcast_to(value, k_array.shape).astype(np.float64)
     return float(value) if value.ndim == 0 else value
 
 
+def _check_block(n_tasks, tau_, order) -> None:
+    if not isinstance(order, str) or order not in BLOCK_ORDERS:
+        raise ValueError(
+            f"repaired is proven for block orders only, {BLOCK_ORDERS} (every task τ/N times in each block of τ "
+            f"iterations), got order={order!r}: an order of Assumption 1 that draws tasks unequally often can keep "
+            f"the error away from 0 (docs/theorem_3_6.md, §5)"
+        )
+    if tau_ % n_tasks:
+        raise ValueError(f"repaired: tau is the block length and must be a multiple of N = {n_tasks} "
+                         f"(tau = N for cyclic and shuffled orders), got tau = {tau_}")
+    if order in ("cyclic", "shuffled") and tau_ != n_tasks:
+        raise ValueError(f"repaired: order={order!r} has blocks of N = {n_tasks}, so tau must be {n_tasks} "
+                         f"(use order='block' for longer blocks), got tau = {tau_}")
+
+
 def theorem_3_6(N, tau, gamma, k, gap0, D0):
-    """Right-hand side of Eq. (3.2) exactly as printed (k ≥ 1)."""
+    """Right-hand side of Eq. (3.2) exactly as printed (k ≥ 1). Not a valid bound: see
+    ``FORMS["theorem_3_6"].verdict``."""
     return evaluate_form("theorem_3_6", N, tau, gamma, k, gap0, D0)
 
 
 def proof_final(N, tau, gamma, k, gap0, D0):
-    """The last display of the proof of Theorem 3.6 (k ≥ 2)."""
+    """The last display of the proof of Theorem 3.6 (k ≥ 2). Unproven: see
+    ``FORMS["proof_final"].verdict``."""
     return evaluate_form("proof_final", N, tau, gamma, k, gap0, D0)
 
 
 def corrected(N, tau, gamma, k, gap0, D0):
-    """The proof's chain from Eq. (3.7) with the audit's two corrections (k ≥ 2)."""
+    """The proof's chain from Eq. (3.7) with the audit's two corrections (k ≥ 2). Unproven:
+    see ``FORMS["corrected"].verdict``."""
     return evaluate_form("corrected", N, tau, gamma, k, gap0, D0)
+
+
+def repaired(N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic"):
+    """A proven bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] (``docs/theorem_3_6.md``).
+
+    Holds for Algorithm 3.1 with the exact mirror step (3.1), the step α_t = 2/√(t+τ+1)
+    (``steps.theorem(tau)``), rewards in [``r_min``, ``r_max``] (the thesis' [0, 1] by default;
+    its mazes need ``r_min=-1``) and a block order: ``order`` is ``"cyclic"`` or ``"shuffled"``
+    (``tau`` must then be N) or ``"block"`` (``tau`` a multiple of N, every task drawn exactly
+    tau/N times in each block of ``tau`` iterations). Other orders are refused with a
+    ``ValueError``. ``gap0`` is accepted for the common signature and not used. Vectorised over
+    k ≥ 1; for k < τ it is the trivial bound NΔR/(1−γ). Tends to 0 like ln k/√k.
+    """
+    return evaluate_form("repaired", N, tau, gamma, k, gap0, D0, r_min=r_min, r_max=r_max, order=order)
+
+
+def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0) -> np.ndarray:
+    """The summed block inequality (R6 of ``docs/theorem_3_6.md``) with the exact sums of a
+    given step sequence, for any positive non-increasing ``steps`` α₀, …, α_{K−1}.
+
+    Returns, for B = 1, …, ⌊K/τ⌋, a bound on min_{b<B} e_{(b+1)τ}, the best error among the
+    block ends τ, 2τ, …, Bτ, under the same block-order assumption as :func:`repaired`
+    (``tau`` the block length, a multiple of N). With ``steps = steps.theorem(tau)(range(K))``
+    it is at most :func:`repaired` at k = Bτ.
+    """
+    _check_arguments(N, tau, gamma, tau, 0.0, D0, 1)
+    if tau % N:
+        raise ValueError(f"tau is the block length and must be a multiple of N = {N}, got {tau}")
+    r = _reward_range(r_min, r_max)
+    alpha = np.asarray(steps, dtype=np.float64)
+    if alpha.ndim != 1 or alpha.size < tau:
+        raise ValueError(f"steps must be a 1-D array of at least tau = {tau} step sizes, got shape {alpha.shape}")
+    if not (np.all(np.isfinite(alpha)) and np.all(alpha > 0)):
+        raise ValueError("steps must be finite and > 0")
+    if np.any(np.diff(alpha) > 1e-15 * alpha[:-1]):
+        raise ValueError("steps must be non-increasing (the block inequality uses α_b^min = the block's last step)")
+    n_blocks = alpha.size // tau
+    block = alpha[: n_blocks * tau].reshape(n_blocks, tau)
+    smallest = block[:, -1]
+    s_min = np.cumsum(smallest)
+    s_var = np.cumsum((block - smallest[:, None]).sum(axis=1))
+    s_sq = np.cumsum(0.5 * block.sum(axis=1) ** 2 + (block**2).sum(axis=1))
+    c = r / (2 * (1 - gamma))
+    return (D0 + r * s_var + c**2 * s_sq) / ((tau / N) * (1 - gamma) * s_min)
 
 
 def trivial_bound(N: int, gamma: float, r_max: float = 1.0, r_min: float = 0.0) -> float:
@@ -190,30 +372,36 @@ class Informative:
         return f"{self.form} is informative from k = {self.k} (bound {self.bound:.6g} < trivial {self.trivial:.6g})"
 
 
-def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6") -> Informative:
+def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6",
+                     *, order="cyclic") -> Informative:
     """The smallest k ≤ ``horizon`` at which ``form`` < the trivial bound N(r_max − r_min)/(1 − γ).
 
-    Every form is decreasing in k from k = 8 on (its terms are (a + b ln k)/√k with a, b ≥ 0, which
-    decreases once ln k ≥ 2, and (a + b ln(k+τ))/Δ, whose denominator grows like √k while the
-    numerator grows like ln k; checked against a brute-force scan in the tests), so k < 8 is
-    checked directly and a bisection finds the rest.
+    The thesis' forms decrease in k from k = 8 on (their terms are (a + b ln k)/√k with a, b ≥ 0,
+    which decreases once ln k ≥ 2, and (a + b ln(k+τ))/Δ, whose denominator grows like √k while
+    the numerator grows like ln k; checked against a brute-force scan in the tests), so k < 8 is
+    checked directly and a bisection finds the rest. ``repaired`` is constant on each block
+    [Bτ, (B+1)τ) and, as (a + b(1 + ln B))/(√(B+2) − √2) with a, b ≥ 0, decreases in B once
+    2(B+2) ≤ B(1 + ln B), i.e. from B = 6; B < 8 is checked directly, the rest by bisection on B.
     """
     trivial = trivial_bound(N, gamma, r_max, r_min)
-    start = _MIN_K.get(form, 1)
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {tuple(FORMS)}, got {form!r}")
+    unit = tau if form == "repaired" else 1  # repaired changes only at multiples of τ
+    start = max(FORMS[form].min_k, unit)
 
     def value(kk):
-        return evaluate_form(form, N, tau, gamma, kk, gap0, D0)
+        return evaluate_form(form, N, tau, gamma, kk, gap0, D0, r_min=r_min, r_max=r_max, order=order)
 
-    for kk in range(start, min(8, horizon + 1)):
+    for kk in range(start, min(8 * unit, horizon + 1), unit):
         if value(kk) < trivial:
             return Informative(form, kk, horizon, value(kk), trivial)
     if value(horizon) >= trivial:
         return Informative(form, None, horizon, value(horizon), trivial)
-    lo, hi = max(start, 7), int(horizon)  # value(lo) ≥ trivial > value(hi)
+    lo, hi = max(start, 7 * unit) // unit, int(horizon) // unit  # value(lo·unit) ≥ trivial > value(hi·unit)
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if value(mid) < trivial else (mid, hi)
-    return Informative(form, hi, horizon, value(hi), trivial)
+        lo, hi = (lo, mid) if value(mid * unit) < trivial else (mid, hi)
+    return Informative(form, hi * unit, horizon, value(hi * unit), trivial)
 
 
 # --- the data-dependent terms -----------------------------------------------------------------

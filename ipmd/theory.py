@@ -26,7 +26,9 @@ from .run import Run
 __all__ = [
     "Check", "Trajectory", "trajectory", "lemma_3_2", "lemma_3_3", "lemma_3_4", "lemma_3_5",
     "assumption_1", "step_size_sums", "eq_3_5", "per_task_gaps", "before_summing", "lemma_checks",
-    "iterate_errors", "against_bound", "fitted_rate",
+    "iterate_errors", "against_bound", "fitted_rate", "reward_interval", "block_order", "step_length",
+    "stationary_average", "descent_step", "value_drift", "block_inequality", "summed_blocks",
+    "repaired_step_sums", "repaired_holds", "repaired_checks", "search_violations",
 ]  # fmt: skip
 
 
@@ -298,6 +300,231 @@ def before_summing(traj: Trajectory, rho, tau_: int, v_power: int = 2) -> Check:
     return _worst(f"display before summing (p = {v_power})", (rhs - lhs)[:, None], 1e-10, ("k−τ", "_"))
 
 
+# --- the repaired chain (docs/theorem_3_6.md, steps R1–R7) ---------------------------------
+
+def reward_interval(mdp: MultiTaskMDP) -> tuple[float, float]:
+    """[r_min, r_max] for the repaired chain: the thesis' [0, 1], widened to hold every reward
+    of ``mdp`` (the mazes' [−1, 1])."""
+    return min(0.0, float(mdp.R.min())), max(1.0, float(mdp.R.max()))
+
+
+def _half_span(mdp: MultiTaskMDP) -> float:
+    """c = ΔR/(2(1−γ)): every Qⁱ_π(s,·) lies in an interval of length 2c."""
+    r_min, r_max = reward_interval(mdp)
+    return (r_max - r_min) / (2 * (1 - mdp.gamma))
+
+
+def _rho_errors(traj: Trajectory, rho) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """π*, per-task gaps gⁱ_t = E_ρ[Vⁱ_* − Vⁱ_t] (K+1, N), e_t = Σᵢ gⁱ_t and
+    Φ_t = E_ρ[D_{π_t}^{π*}] (K+1,)."""
+    mdp = traj.mdp
+    pi_star = optimal_policy(mdp)
+    V_star, _ = evaluate(mdp, pi_star)
+    rho = np.asarray(rho, dtype=np.float64)
+    gaps = np.einsum("s,kns->kn", rho, V_star[None] - traj.V)
+    divergence = bregman_kl(traj.pi, pi_star[None]) @ rho
+    return pi_star, gaps, gaps.sum(axis=1), divergence
+
+
+def block_order(tasks, n_tasks: int, block: int) -> Check:
+    """The order assumption of ``bounds.repaired``: in every complete block of ``block``
+    iterations (bτ, …, (b+1)τ − 1) every task is drawn exactly block/N times.
+
+    Slack is −(the largest deviation of a task's count from block/N); cyclic and shuffled orders
+    pass with block = N, an order that draws one task more often fails.
+    """
+    tasks = np.asarray(tasks)
+    if block % n_tasks:
+        raise ValueError(f"block must be a multiple of n_tasks = {n_tasks}, got {block}")
+    n_blocks = tasks.shape[0] // block
+    if n_blocks == 0:
+        raise ValueError(f"the run has no complete block of {block} iterations")
+    counts = np.stack([(tasks[: n_blocks * block].reshape(n_blocks, block) == i).sum(axis=1)
+                       for i in range(n_tasks)], axis=1)
+    deviation = np.abs(counts - block // n_tasks)
+    return _worst(f"block order (every task {block // n_tasks}× per block of {block})", -deviation, 0.0,
+                  ("block", "task"))
+
+
+def step_length(traj: Trajectory, tolerance: float = 1e-12) -> Check:
+    """(R1) Lemma 3.5 with the half-span of Q: ‖π_{t+1}(·|s) − π_t(·|s)‖₁ ≤ α_t·c,
+    c = ΔR/(2(1−γ)).
+
+    Lemma 3.2 with μ = π_t and Pinsker give ‖π_{t+1} − π_t‖₁² ≤ α_t⟨Q, π_{t+1} − π_t⟩, and
+    ⟨Q, x⟩ ≤ c‖x‖₁ for Σx = 0 because Q(s,·) lies in an interval of length 2c.
+    """
+    _require_incremental(traj, "step_length")
+    moved = np.abs(traj.pi[1:] - traj.pi[:-1]).sum(axis=2)
+    slack = traj.steps[:, None] * _half_span(traj.mdp) - moved
+    return _worst("(R1) step length ≤ α_t ΔR/(2(1−γ))", slack, tolerance, ("t", "s"))
+
+
+def stationary_average(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
+    """(R2a) Lemma 3.3 averaged over ρ* (used by the thesis after Eq. 3.3 and by R2), for the
+    drawn task i = i_t and every t:
+
+        E_{s∼ρ*}⟨Qⁱ_t(s,·), π*(·|s) − π_t(·|s)⟩ = (1−γ)·E_{s∼ρ*}[Vⁱ_*(s) − Vⁱ_t(s)],
+
+    an identity because ρ* is stationary for P_{π*}. Slack is −|left − right| (relative).
+    """
+    _require_incremental(traj, "stationary_average")
+    pi_star, gaps, _, _ = _rho_errors(traj, rho)
+    K = traj.tasks.shape[0]
+    q = _drawn_q(traj)
+    left = np.einsum("s,ts->t", np.asarray(rho), np.einsum("tsa,tsa->ts", q, pi_star[None] - traj.pi[:K]))
+    right = (1 - traj.mdp.gamma) * gaps[np.arange(K), traj.tasks]
+    error = np.abs(left - right) / (1.0 + np.abs(right).max())
+    return _worst("(R2a) E_ρ*⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t", -error[:, None], tolerance, ("t", "_"))
+
+
+def descent_step(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
+    """(R2) The per-iteration inequality of the repaired chain, for every t with i = i_t::
+
+        (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t² c²/2,
+
+    gⁱ_t = E_ρ*[Vⁱ_* − Vⁱ_t] (may be negative), Φ_t = E_ρ*[D_{π_t}^{π*}], c = ΔR/(2(1−γ)).
+    From Lemma 3.2 with μ = π* (3.3), R2a, and α⟨Q, π_{t+1} − π_t⟩ − D_{π_t}^{π_{t+1}} ≤ α²c²/2
+    (Pinsker and ⟨Q, x⟩ ≤ c‖x‖₁) in place of Lemma 3.4.
+    """
+    _require_incremental(traj, "descent_step")
+    _, gaps, _, phi = _rho_errors(traj, rho)
+    K = traj.tasks.shape[0]
+    alpha, g = traj.steps, traj.mdp.gamma
+    lhs = (1 - g) * alpha * gaps[np.arange(K), traj.tasks]
+    rhs = phi[:-1] - phi[1:] + alpha**2 * _half_span(traj.mdp) ** 2 / 2
+    scale = 1.0 + np.abs(phi).max()
+    return _worst("(R2) (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t²c²/2", (rhs - lhs)[:, None], tolerance * scale, ("t", "_"))
+
+
+def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10) -> Check:
+    """(R3) How far a task's value moves within a block, for every t in block b, task i and
+    state s, E = (b+1)τ the block's end::
+
+        |Vⁱ_E(s) − Vⁱ_t(s)| ≤ (c²/(1−γ)) Σ_{u=t}^{E−1} α_u.
+
+    Lemma 3.3 bounds |Vⁱ_{π'} − Vⁱ_π| by (c/(1−γ)) max_{s'}‖π' − π‖₁ (Q's half-span again), and
+    R1 sums the steps. This is Eq. (3.5) with the 1/(1−γ) the printed last line drops.
+    """
+    _require_incremental(traj, "value_drift")
+    K = traj.tasks.shape[0]
+    n_blocks = K // block
+    if n_blocks == 0:
+        raise ValueError(f"value_drift needs at least one complete block of {block} iterations")
+    c = _half_span(traj.mdp)
+    t = np.arange(n_blocks * block)
+    end = (t // block + 1) * block
+    remaining = np.concatenate(([0.0], np.cumsum(traj.steps)))  # Σ_{u<t} α_u
+    allowance = c**2 / (1 - traj.mdp.gamma) * (remaining[end] - remaining[t])
+    moved = np.abs(traj.V[end] - traj.V[t])  # (T, N, S)
+    return _worst("(R3) |Vⁱ_E − Vⁱ_t| ≤ c²/(1−γ) Σ α", allowance[:, None, None] - moved, tolerance, ("t", "i", "s"))
+
+
+def _block_terms(traj: Trajectory, block: int):
+    K = traj.tasks.shape[0]
+    n_blocks = K // block
+    if n_blocks == 0:
+        raise ValueError(f"the run has no complete block of {block} iterations")
+    steps_ = traj.steps[: n_blocks * block].reshape(n_blocks, block)
+    smallest = steps_[:, -1]
+    variation = (steps_ - smallest[:, None]).sum(axis=1)
+    squares = 0.5 * steps_.sum(axis=1) ** 2 + (steps_**2).sum(axis=1)
+    return n_blocks, smallest, variation, squares
+
+
+def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9) -> Check:
+    """(R4) The inequality of one block b (iterations bτ, …, E − 1, E = (b+1)τ), for a block
+    order with m = τ/N draws of each task per block::
+
+        m(1−γ)α_b^min e_E ≤ Φ_{bτ} − Φ_E + ΔR Σ_{t∈b}(α_t − α_b^min) + c²[½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t²],
+
+    α_b^min = α_{E−1}. Sum R2 over the block, move each gap to the block's end with R3, and
+    split α_t = α_b^min + (α_t − α_b^min): the first part weighs every task equally (m times,
+    so the gaps add up to e_E), the second is bounded with gⁱ ≥ −ΔR/(1−γ) (negative gaps).
+    """
+    _require_incremental(traj, "block_inequality")
+    mdp = traj.mdp
+    _, _, error, phi = _rho_errors(traj, rho)
+    n_blocks, smallest, variation, squares = _block_terms(traj, block)
+    r_min, r_max = reward_interval(mdp)
+    ends = (np.arange(n_blocks) + 1) * block
+    g = mdp.gamma
+    lhs = block / mdp.n_tasks * (1 - g) * smallest * error[ends]
+    rhs = phi[ends - block] - phi[ends] + (r_max - r_min) * variation + _half_span(mdp) ** 2 * squares
+    scale = 1.0 + np.abs(phi).max()
+    return _worst("(R4) block inequality", (rhs - lhs)[:, None], tolerance * scale, ("block", "_"))
+
+
+def summed_blocks(traj: Trajectory, rho, block: int, tolerance: float = 1e-9) -> Check:
+    """(R5–R6) R4 summed over the blocks b < B, divided by m(1−γ)Σ_b α_b^min: for every B,
+
+        min_{b<B} e_{(b+1)τ} ≤ [D0 + ΔR·S_var + c²·S_sq] / (m(1−γ)·S_min)
+
+    with the run's exact step sums (``bounds.repaired_from_steps``). Slack is bound − error.
+    """
+    _require_incremental(traj, "summed_blocks")
+    mdp = traj.mdp
+    _, _, error, phi = _rho_errors(traj, rho)
+    n_blocks = traj.tasks.shape[0] // block
+    r_min, r_max = reward_interval(mdp)
+    bound = bounds.repaired_from_steps(mdp.n_tasks, block, mdp.gamma, traj.steps, phi[0], r_min=r_min, r_max=r_max)
+    best = np.minimum.accumulate(error[(np.arange(n_blocks) + 1) * block])
+    return _worst("(R6) best block end ≤ summed bound", (bound - best)[:, None], tolerance, ("B−1", "_"))
+
+
+def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable = _theorem_steps) -> list[Check]:
+    """(R7) The three step-size bounds of the repaired chain, for α_t = 2/√(t+τ+1), every
+    B = 1..``n_blocks`` and every block length τ in ``taus``::
+
+        S_min = Σ_{b<B} α_{(b+1)τ−1}                        ≥ (4/√τ)(√(B+2) − √2)
+        S_var = Σ_{b<B} Σ_{t∈b}(α_t − α_{(b+1)τ−1})          ≤ (τ−1)·2/√(τ+1)
+        S_sq  = Σ_{b<B} [½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t²]       ≤ (2τ + 4)(1 + ln B)
+
+    ``step(t, tau)`` replaces the schedule (to show the checks can fail).
+    """
+    worst = [(np.inf, ""), (np.inf, ""), (np.inf, "")]
+    B = np.arange(1, n_blocks + 1, dtype=np.float64)
+    for tau_ in taus:
+        alpha = step(np.arange(n_blocks * tau_, dtype=np.float64), tau_).reshape(n_blocks, tau_)
+        smallest = alpha[:, -1]
+        sums = (
+            np.cumsum(smallest) - 4 / np.sqrt(tau_) * (np.sqrt(B + 2) - np.sqrt(2)),
+            (tau_ - 1) * 2 / np.sqrt(tau_ + 1) - np.cumsum((alpha - smallest[:, None]).sum(axis=1)),
+            (2 * tau_ + 4) * (1 + np.log(B)) - np.cumsum(0.5 * alpha.sum(axis=1) ** 2 + (alpha**2).sum(axis=1)),
+        )
+        for j, slack in enumerate(sums):
+            i = int(np.argmin(slack))
+            if slack[i] < worst[j][0]:
+                worst[j] = (float(slack[i]), f"B={i + 1}, τ={tau_}")
+    names = ("(R7) S_min ≥ (4/√τ)(√(B+2) − √2)", "(R7) S_var ≤ (τ−1)α₀", "(R7) S_sq ≤ (2τ+4)(1 + ln B)")
+    return [Check(name, slack, 1e-9, where) for name, (slack, where) in zip(names, worst)]
+
+
+def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tolerance: float = 1e-9) -> Check:
+    """The end of the chain: min_{1≤t≤k}[f(π*) − f(π_t)] ≤ ``bounds.repaired`` at every k of
+    the run (rewards in :func:`reward_interval`). The run must use ``steps.theorem(block)``."""
+    _require_incremental(traj, "repaired_holds")
+    mdp = traj.mdp
+    _, _, error, phi = _rho_errors(traj, rho)
+    K = traj.tasks.shape[0]
+    r_min, r_max = reward_interval(mdp)
+    ks = np.arange(1, K + 1)
+    bound = bounds.repaired(mdp.n_tasks, block, mdp.gamma, ks, 0.0, max(float(phi[0]), 0.0),
+                            r_min=r_min, r_max=r_max, order=order)
+    best = np.minimum.accumulate(error[1:])
+    return _worst("repaired bound ≥ best iterate", (bound - best)[:, None], tolerance, ("k−1", "_"))
+
+
+def repaired_checks(mdp: MultiTaskMDP, run: Run, rho, block: int | None = None) -> pd.DataFrame:
+    """Every step of the repaired chain (R1–R7 and the final bound) along one run, as a tidy
+    table. ``rho`` is ρ*; ``block`` defaults to N (cyclic or shuffled order)."""
+    block = mdp.n_tasks if block is None else block
+    traj = trajectory(mdp, run)
+    checks = [block_order(run.tasks, mdp.n_tasks, block), step_length(traj), stationary_average(traj, rho),
+              descent_step(traj, rho), value_drift(traj, block), block_inequality(traj, rho, block),
+              summed_blocks(traj, rho, block), repaired_holds(traj, rho, block)]
+    return pd.DataFrame([c.as_row() for c in checks])
+
+
 def lemma_checks(mdp: MultiTaskMDP, run: Run, tau_: int | None = None) -> pd.DataFrame:
     """All per-run checks of an IPMD run as a tidy table (one row per check)."""
     traj = trajectory(mdp, run)
@@ -332,15 +559,25 @@ def fitted_rate(k, error) -> float:
     return float(slope)
 
 
-def against_bound(errors: pd.DataFrame, N, tau_, gamma, gap0, D0, forms=("theorem_3_6", "corrected")) -> pd.DataFrame:
+def against_bound(errors: pd.DataFrame, N, tau_, gamma, gap0, D0, forms=("theorem_3_6", "corrected"), *,
+                  r_min=0.0, r_max=1.0, order="cyclic") -> pd.DataFrame:
     """``errors`` (from :func:`iterate_errors`) with a column per bound form and, for each, the
-    slack of the best, last and worst iterate (bound − error; negative = the bound fails)."""
+    slack of the best, last and worst iterate (bound − error; negative = the bound fails).
+    ``r_min``, ``r_max`` and ``order`` are passed to ``"repaired"``."""
     missing = {"k", "best", "last", "worst"} - set(errors.columns)
     if missing:
         raise ValueError(f"errors must have the columns of iterate_errors(), missing {sorted(missing)}")
     frame = errors[errors.k >= 2].copy()
     for form in forms:
-        frame[form] = bounds.evaluate_form(form, N, tau_, gamma, frame.k.to_numpy(), gap0, D0)
+        frame[form] = bounds.evaluate_form(form, N, tau_, gamma, frame.k.to_numpy(), gap0, D0,
+                                           r_min=r_min, r_max=r_max, order=order)
         for which in ("best", "last", "worst"):
             frame[f"{form} − {which}"] = frame[form] - frame[which]
     return frame
+
+
+def search_violations(**options) -> pd.DataFrame:
+    """Search small MDPs for runs that break a bound form; see :func:`ipmd._search.search_violations`."""
+    from ._search import search_violations as search
+
+    return search(**options)
