@@ -1,6 +1,6 @@
 """The ``ipmd`` command line (also ``python -m ipmd``).
 
-    ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1]
+    ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1] [--order cyclic]
     ipmd run --tasks thesis --order cyclic --step theorem --iterations 600 --out run.csv
     ipmd figures [--fast] [--force]
 
@@ -61,20 +61,29 @@ def _tasks(name: str, gamma: float):
 def _bound(args) -> int:
     from . import bounds
 
+    if not args.r_max > args.r_min:
+        raise UsageError(f"ipmd bound: --r-max must be > --r-min, got {args.r_max:g} and {args.r_min:g}")
     lines = [f"Theorem 3.6 at N = {args.N}, τ = {args.tau}, γ = {args.gamma}, k = {args.k}, "
-             f"gap0 = {args.gap0}, D0 = {args.D0}"]
-    printed = bounds.theorem_3_6(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
-    lines.append(f"  Eq. (3.2) as printed        : {printed:.10g}")
-    if args.k >= 2:
-        final = bounds.proof_final(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
-        fixed = bounds.corrected(args.N, args.tau, args.gamma, args.k, args.gap0, args.D0)
-        lines.append(f"  proof's last display        : {final:.10g}")
-        lines.append(f"  corrected (audit)           : {fixed:.10g}")
-    else:
-        lines.append("  proof's last display        : undefined at k = 1 (divides by zero)")
+             f"gap0 = {args.gap0}, D0 = {args.D0}, rewards in [{args.r_min:g}, {args.r_max:g}]"]
+    labels = {"theorem_3_6": "Eq. (3.2) as printed", "proof_final": "proof's last display",
+              "corrected": "corrected (audit)", "repaired": "repaired (best iterate)"}
+    for name, form in bounds.FORMS.items():
+        label = f"  {labels[name]:<26}: "
+        if args.k < form.min_k:
+            lines.append(label + f"undefined at k = {args.k} (divides by zero)   [{form.status}]")
+            continue
+        if name == "repaired":
+            try:
+                bounds._check_block(args.N, args.tau, args.order)
+            except ValueError as error:
+                lines.append(label + f"not covered: {error}")
+                continue
+        value = bounds.evaluate_form(name, args.N, args.tau, args.gamma, args.k, args.gap0, args.D0,
+                                     r_min=args.r_min, r_max=args.r_max, order=args.order)
+        lines.append(label + f"{value:.10g}   [{form.status}] {form.verdict}")
     trivial = bounds.trivial_bound(args.N, args.gamma, args.r_max, args.r_min)
-    lines.append(f"  trivial N(r_max−r_min)/(1−γ): {trivial:.10g}  (rewards in [{args.r_min:g}, {args.r_max:g}])")
-    lines.append("  (all forms bound the best iterate min_t f(π*) − f(π_t); see README)")
+    lines.append(f"  {'trivial NΔR/(1−γ)':<26}: {trivial:.10g}")
+    lines.append("  only 'proven' forms are bounds; derivation and verdicts: docs/theorem_3_6.md")
     print("\n".join(lines))
     return 0
 
@@ -117,7 +126,8 @@ def _parser() -> _Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
-                           description="Evaluate Eq. (3.2), the proof's last display and the corrected bound.")
+                           description="Evaluate every form of Theorem 3.6 with its verdict: Eq. (3.2), the proof's last "
+                                       "display, the corrected chain and the repaired (proven) bound.")
     bound.add_argument("--N", type=int, required=True, help="number of tasks")
     bound.add_argument("--tau", type=int, required=True, help="τ of Assumption 1 (≥ N)")
     bound.add_argument("--gamma", type=float, required=True, help="discount factor in (0, 1)")
@@ -126,6 +136,8 @@ def _parser() -> _Parser:
     bound.add_argument("--D0", type=float, default=0.0, help="E_ρ*[D_π0^π*] (default 0)")
     bound.add_argument("--r-min", type=float, default=0.0, help="smallest reward, for the trivial bound (default 0)")
     bound.add_argument("--r-max", type=float, default=1.0, help="largest reward (default 1)")
+    bound.add_argument("--order", default="cyclic", choices=("cyclic", "shuffled", "block", "random", "bounded"),
+                       help="the task order, for the repaired bound (proven for cyclic, shuffled, block)")
     bound.set_defaults(handler=_bound)
 
     run = sub.add_parser("run", help="run a solver and write the tidy per-iteration table",

@@ -78,12 +78,17 @@ def test_thesis_setting_by_hand():
 
 def test_vectorised_over_k_and_sympy_agrees():
     ks = np.array([2, 3, 10, 600, 10**6])
-    for form, expression in bounds.FORMS.items():
-        values = bounds.evaluate_form(form, 6, 8, 0.9, ks, 2.0, 0.5)
+    for form, entry in bounds.FORMS.items():
+        n_tasks, order = (4, "block") if form == "repaired" else (6, "cyclic")
+        values = bounds.evaluate_form(form, n_tasks, 8, 0.9, ks, 2.0, 0.5, order=order)
         assert values.shape == ks.shape
         for kk, value in zip(ks, values):
-            exact = expression.subs({bounds.N: 6, bounds.tau: 8, bounds.gamma: sp.Rational(9, 10),
-                                     bounds.k: int(kk), bounds.gap0: 2, bounds.D0: sp.Rational(1, 2)})
+            if form == "repaired" and kk < 8:  # no complete block: the trivial bound N·1/(1−γ)
+                assert value == pytest.approx(n_tasks / 0.1, rel=1e-13)
+                continue
+            exact = entry.expression.subs({bounds.N: n_tasks, bounds.tau: 8, bounds.gamma: sp.Rational(9, 10),
+                                           bounds.k: int(kk), bounds.gap0: 2, bounds.D0: sp.Rational(1, 2),
+                                           bounds.r_range: 1})
             assert value == pytest.approx(float(sp.N(exact, 30)), rel=1e-13)
 
 
@@ -97,11 +102,19 @@ def test_proof_final_is_the_chain_from_3_7_and_corrected_differs_only_by_the_sli
     assert sp.simplify(difference - slips) == 0
 
 
-def test_printed_form_is_not_implied_by_the_proof_at_small_k():
-    """(3.2) should be ≥ the last display it simplifies; at the thesis' N, τ, γ it is smaller
-    for small k (the simplification needs √(k+τ+2) − √(τ+3) ≥ √k/2)."""
-    assert bounds.theorem_3_6(6, 6, 0.99, 2, 1, 1) < bounds.proof_final(6, 6, 0.99, 2, 1, 1)
-    assert bounds.theorem_3_6(6, 6, 0.99, 600, 1, 1) > bounds.proof_final(6, 6, 0.99, 600, 1, 1)
+def test_printed_form_is_not_implied_by_the_proof_at_small_and_large_k():
+    """(3.2) should be ≥ the last display it simplifies. At the thesis' N, τ, γ it is smaller for
+    small k (the simplification needs √(k+τ+2) − √(τ+3) ≥ √k/2) and again for large k: its ln k
+    coefficient Nτ/(2(1−γ)³√k) is 2(1+γ) times smaller than the display's N(1+γ)τ/((1−γ)³√k)."""
+    args = (6, 6, 0.99)
+    assert bounds.theorem_3_6(*args, 2, 1, 1) < bounds.proof_final(*args, 2, 1, 1)
+    assert bounds.theorem_3_6(*args, 600, 1, 1) > bounds.proof_final(*args, 600, 1, 1)
+    large = 10**13
+    printed = independent_forms(*args, large, 53.219, math.log(4))[0]
+    display = independent_forms(*args, large, 53.219, math.log(4))[1]
+    assert printed < display
+    assert bounds.theorem_3_6(*args, large, 53.219, math.log(4)) == pytest.approx(printed, rel=1e-12)
+
 
 
 @pytest.mark.parametrize(

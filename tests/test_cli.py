@@ -15,6 +15,15 @@ def test_bound_prints_every_form(capsys):
     assert f"{by_hand:.10g}" in out and "proof's last display" in out and "1200" in out
 
 
+def test_bound_prints_the_verdicts(capsys):
+    assert main(["bound", "--N", "2", "--tau", "2", "--gamma", "0.5", "--k", "100"]) == 0
+    out = capsys.readouterr().out
+    for name, form in __import__("ipmd").bounds.FORMS.items():
+        assert f"[{form.status}] {form.verdict}" in out, name
+    assert main(["bound", "--N", "2", "--tau", "3", "--gamma", "0.5", "--k", "100", "--order", "bounded"]) == 0
+    assert "not covered: repaired is proven for block orders only" in capsys.readouterr().out
+
+
 def test_bound_at_k_1_has_no_proof_form(capsys):
     assert main(["bound", "--N", "1", "--tau", "1", "--gamma", "0.5", "--k", "1"]) == 0
     assert "undefined at k = 1" in capsys.readouterr().out

@@ -1,0 +1,250 @@
+"""The repaired bound (docs/theorem_3_6.md): its sympy chain, its validity along runs, each step's
+check failing on a corrupted run, the Assumption-1 counterexample, and the violation search."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import ipmd
+from ipmd import bounds, steps, theory
+from ipmd.theory import Trajectory
+from conftest import random_mdp
+
+
+def by_hand(N, t, g, k, D0, dR=1.0):
+    """docs/theorem_3_6.md, R7's last display, transcribed without sympy or ipmd."""
+    if k < t:
+        return N * dR / (1 - g)
+    B = k // t
+    numerator = D0 + dR * (t - 1) * 2 / math.sqrt(t + 1) + dR**2 * (t + 2) * (1 + math.log(B)) / (2 * (1 - g) ** 2)
+    return N * numerator / (4 * math.sqrt(t) * (1 - g) * (math.sqrt(B + 2) - math.sqrt(2)))
+
+
+@pytest.mark.parametrize("args", [(6, 6, 0.99, 600, math.log(4), 2.0), (1, 1, 0.5, 7, 0.3, 1.0),
+                                  (3, 3, 0.9, 2, 1.0, 1.0), (2, 4, 0.7, 10**9, 5.0, 3.0), (4, 4, 0.1, 4, 0.0, 1.0)])
+def test_repaired_matches_the_document(args):
+    N, t, g, kk, D0, dR = args
+    order = "cyclic" if t == N else "block"
+    assert bounds.repaired(N, t, g, kk, 0.0, D0, r_min=-dR / 2, r_max=dR / 2, order=order) == pytest.approx(
+        by_hand(N, t, g, kk, D0, dR), rel=1e-12)
+
+
+def test_chain_repaired_step_by_step():
+    chain = bounds.chain_repaired()
+    S_min, S_var, S_sq, B = bounds.S_min, bounds.S_var, bounds.S_sq, bounds.B_
+    t, n, g = bounds.tau, bounds.N, bounds.gamma
+    # R6: the sum form decreases in S_min and increases in S_var and S_sq, so the R7 bounds may be substituted
+    form = chain["sum_form"]
+    positive = {S_min: 1, S_var: 1, S_sq: 1, bounds.D0: 1, bounds.r_range: 1, t: 2, n: 1, g: sp.Rational(1, 2)}
+    assert sp.diff(form, S_min).subs(positive) < 0
+    assert sp.diff(form, S_var).subs(positive) > 0 and sp.diff(form, S_sq).subs(positive) > 0
+    h = sp.Symbol("h", positive=True)  # 1 − γ > 0
+    for symbol, sign in ((S_var, 1), (S_sq, 1), (S_min, -1)):  # the sign holds at every admissible point
+        assert (sign * sp.diff(form, symbol)).subs(g, 1 - h).is_positive, symbol
+    # R7: the closed-form sums as written in the document
+    assert sp.simplify(chain["S_min_lower"] - 4 / sp.sqrt(t) * (sp.sqrt(B + 2) - sp.sqrt(2))) == 0
+    assert sp.simplify(chain["S_var_upper"] - (t - 1) * 2 / sp.sqrt(t + 1)) == 0
+    assert sp.simplify(chain["S_sq_upper"] - (2 * t + 4) * (1 + sp.log(B))) == 0
+    # and the final expression is the substitution, with B = ⌊k/τ⌋
+    assert sp.simplify(chain["repaired"] - bounds.REPAIRED) == 0
+    assert bounds.REPAIRED.has(sp.floor(bounds.k / t)) and not bounds.REPAIRED.has(bounds.gap0)
+
+
+def test_repaired_tends_to_zero_and_decreases():
+    ks = np.array([10**3, 10**6, 10**9, 10**12, 10**15, 10**18]) * 6
+    values = bounds.repaired(6, 6, 0.99, ks, 0.0, math.log(4), r_min=-1)
+    assert np.all(np.diff(values) < 0) and values[-1] < 1e-1 * values[0]
+    assert bounds.repaired(1, 1, 0.5, 1e30, 0.0, 1.0) < 1e-12
+
+
+def test_repaired_from_steps_is_tighter_than_the_closed_form():
+    for N, t, g in ((1, 1, 0.5), (3, 3, 0.9), (2, 6, 0.99)):
+        alpha = steps.theorem(t)(np.arange(2000 * t))
+        exact = bounds.repaired_from_steps(N, t, g, alpha, 0.7)
+        B = np.arange(1, 2001)
+        closed = bounds.repaired(N, t, g, B * t, 0.0, 0.7, order="block" if t != N else "cyclic")
+        assert np.all(exact <= closed * (1 + 1e-12))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"order": "random"}, "proven for block orders only"),
+    ({"order": "bounded"}, "proven for block orders only"),
+    ({"order": [0, 1]}, "proven for block orders only"),
+    ({"order": "shuffled", "tau": 4}, "has blocks of N = 2, so tau must be 2"),
+    ({"order": "block", "tau": 3}, "must be a multiple of N = 2"),
+    ({"r_min": 1.0, "r_max": 1.0}, "r_max must be > r_min"),
+    ({"r_max": float("inf")}, "r_max must be finite"),
+])
+def test_repaired_refuses_what_it_does_not_cover(kwargs, message):
+    tau_ = kwargs.pop("tau", 2)
+    with pytest.raises(ValueError, match=message):
+        bounds.repaired(2, tau_, 0.9, 100, 0.0, 1.0, **kwargs)
+
+
+def test_every_form_has_an_honest_status():
+    assert {name: form.status for name, form in bounds.FORMS.items()} == {
+        "theorem_3_6": "false", "proof_final": "unproven", "corrected": "unproven", "repaired": "proven"}
+    assert all(form.verdict for form in bounds.FORMS.values())
+    assert "valid" not in bounds.__doc__.lower().replace("invalid", "")
+
+
+# --- along runs ---------------------------------------------------------------------------
+
+def _ergodic(seed, n_tasks, n_states=4, n_actions=3, gamma=0.7):
+    mdp = random_mdp(seed, n_tasks=n_tasks, n_states=n_states, n_actions=n_actions, gamma=gamma)
+    star = bounds.rho_star(mdp)
+    return mdp.with_rho(star.distribution), star.distribution
+
+
+def _biased(mdp, seed):
+    pi0 = np.random.default_rng(seed).dirichlet(np.full(mdp.n_actions, 0.2), size=mdp.n_states) + 1e-4
+    return pi0 / pi0.sum(axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("seed, order, n_tasks, gamma", [(1, "cyclic", 3, 0.7), (2, "shuffled", 2, 0.5),
+                                                          (3, "cyclic", 1, 0.9), (4, "shuffled", 3, 0.95)])
+def test_every_step_of_the_chain_holds_along_runs(seed, order, n_tasks, gamma):
+    mdp, rho = _ergodic(seed, n_tasks, gamma=gamma)
+    run = ipmd.ipmd(mdp, 300, steps.theorem(n_tasks), order=order, seed=seed, pi0=_biased(mdp, seed),
+                    keep_policies=True)
+    table = theory.repaired_checks(mdp, run, rho)
+    assert table.passed.all(), table[~table.passed].to_string()
+
+
+def test_repaired_holds_on_the_continuing_mazes():
+    mdp = ipmd.gridworld.thesis_tasks(continuing=True)
+    star = bounds.rho_star(mdp)
+    mdp = mdp.with_rho(star.distribution)
+    run = ipmd.ipmd(mdp, 120, steps.theorem(6), keep_policies=True)
+    table = theory.repaired_checks(mdp, run, star.distribution)
+    assert table.passed.all(), table[~table.passed].to_string()
+
+
+def test_repaired_step_sums_hold_and_fail_for_a_larger_step():
+    assert all(c.passed for c in theory.repaired_step_sums(n_blocks=10**4, taus=range(1, 21)))
+    bigger = theory.repaired_step_sums(n_blocks=10**3, taus=[3], step=lambda t, tau_: 3.0 / np.sqrt(t + tau_ + 1.0))
+    assert not bigger[2].passed  # S_sq grows by 9/4
+    flat = theory.repaired_step_sums(n_blocks=10**3, taus=[3], step=lambda t, tau_: np.full(t.shape, 0.5))
+    assert not flat[2].passed
+
+
+@pytest.fixture(scope="module")
+def clean():
+    mdp, rho = _ergodic(7, 2, gamma=0.6)
+    run = ipmd.ipmd(mdp, 200, steps.theorem(2), pi0=_biased(mdp, 7), keep_policies=True)
+    return mdp, rho, theory.trajectory(mdp, run), run
+
+
+def _with(traj, **changes):
+    fields = {name: getattr(traj, name) for name in ("mdp", "pi", "V", "Q", "tasks", "steps")}
+    fields.update(changes)
+    return Trajectory(**fields)
+
+
+def test_the_checks_pass_on_the_clean_run(clean):
+    mdp, rho, traj, run = clean
+    for check in (theory.step_length(traj), theory.stationary_average(traj, rho), theory.descent_step(traj, rho),
+                  theory.value_drift(traj, 2), theory.block_inequality(traj, rho, 2),
+                  theory.summed_blocks(traj, rho, 2), theory.repaired_holds(traj, rho, 2),
+                  theory.block_order(run.tasks, 2, 2)):
+        assert check.passed, check
+
+
+def test_step_length_and_drift_fail_when_the_recorded_steps_are_too_small(clean):
+    mdp, rho, traj, _ = clean
+    shrunk = _with(traj, steps=traj.steps / 50)
+    assert not theory.step_length(shrunk).passed
+    assert not theory.value_drift(shrunk, 2).passed
+
+
+def test_descent_and_block_inequality_fail_when_the_policy_jumps(clean):
+    mdp, rho, traj, _ = clean
+    pi = traj.pi.copy()
+    worst = np.zeros_like(pi[0])
+    worst[np.arange(mdp.n_states), np.argmin(ipmd.optimal_policy(mdp), axis=1)] = 1.0
+    t = 40  # a block end (block length 2): π_40 replaced by a bad, almost deterministic policy
+    pi[t] = 0.98 * worst + 0.02 / mdp.n_actions
+    V, Q = ipmd.evaluate(mdp, pi[t])
+    values, qs = traj.V.copy(), traj.Q.copy()
+    values[t], qs[t] = V, Q
+    jumped = _with(traj, pi=pi, V=values, Q=qs)
+    assert not theory.descent_step(jumped, rho).passed
+    assert not theory.block_inequality(jumped, rho, 2).passed
+
+
+def test_stationary_average_fails_under_a_wrong_rho(clean):
+    mdp, rho, traj, _ = clean
+    wrong = np.roll(rho, 1)
+    assert not theory.stationary_average(traj, wrong).passed
+
+
+def test_summed_and_final_bound_fail_for_an_inflated_error(clean):
+    mdp, rho, traj, _ = clean
+    lowered = _with(traj, V=traj.V - 1.5 / (1 - mdp.gamma) * (np.arange(traj.V.shape[0]) > 0)[:, None, None])
+    assert not theory.summed_blocks(lowered, rho, 2).passed
+    assert not theory.repaired_holds(lowered, rho, 2).passed
+
+
+# --- Assumption 1 is not enough ------------------------------------------------------------
+
+def skewed_counterexample():
+    """One state, two actions, two tasks; task 0 is drawn twice per window of τ = 3."""
+    P = np.ones((1, 2, 1))
+    R = np.array([[[0.4, 0.0]], [[0.0, 0.6]]])
+    return ipmd.MultiTaskMDP(P, R, 0.5, [1.0])
+
+
+def test_an_assumption_1_order_keeps_the_best_iterate_away_from_zero():
+    mdp = skewed_counterexample()
+    K = 30_000
+    order = np.resize([0, 0, 1], K)
+    run = ipmd.ipmd(mdp, K, steps.theorem(3), order=order, keep_policies=True)
+    assert run.tau == 3  # Assumption 1 holds with τ = 3
+    error = ipmd.optimal_objective(mdp) - run.objective
+    plateau = error.min()
+    assert plateau > 0.2 and error[-1] > error[K // 2] > plateau  # drifting to the wrong action
+    # the log-odds of the wrong action increase from window to window (the document's argument)
+    log_odds = np.log(run.policies[::3, 0, 0]) - np.log(run.policies[::3, 0, 1])
+    assert np.all(np.diff(log_odds) > 0)
+    assert not theory.block_order(run.tasks, 2, 2).passed
+    # every thesis form tends to 0, so each eventually claims less than the plateau
+    for form in ("theorem_3_6", "proof_final", "corrected"):
+        assert bounds.evaluate_form(form, 2, 3, 0.5, 10**14, 0.0, math.log(2)) < plateau
+    with pytest.raises(ValueError, match="block orders only"):
+        bounds.repaired(2, 3, 0.5, 10**14, 0.0, math.log(2), order=list(order))
+
+
+# --- the violation search ------------------------------------------------------------------
+
+def test_batched_runner_equals_ipmd():
+    from ipmd._search import _Setting, _batched_errors, _problem
+
+    setting = _Setting(3, 2, 2, "cyclic", 2, ("repaired",), True, (0.1, 0.99))
+    box = np.array(setting.bounds())
+    x = box[:, 0] + (box[:, 1] - box[:, 0]) * np.random.default_rng(0).random((3, setting.size))
+    P, R, gamma, log_pi0, rho, f_star, _, _ = _problem(setting, x)
+    K = 200
+    errors = _batched_errors(P, R, gamma, rho, log_pi0, np.tile(np.arange(K) % 2, (3, 1)),
+                             np.tile(steps.theorem(2)(np.arange(K)), (3, 1)), f_star)
+    for m in range(3):
+        run = ipmd.ipmd(ipmd.MultiTaskMDP(P[m], R[m], gamma[m], rho[m]), K, steps.theorem(2), pi0=np.exp(log_pi0[m]))
+        np.testing.assert_allclose(errors[m, 1:], f_star[m] - run.objective, atol=1e-12)
+        assert errors[m, 0] == pytest.approx(f_star[m] - run.objective0, abs=1e-12)
+
+
+def test_small_search_finds_the_printed_form_false_and_repaired_holds():
+    table = theory.search_violations(states=(2,), actions=(2,), tasks=(1, 2), orders=("cyclic", "shuffled"),
+                                     horizon=3000, screen_horizon=200, population=8, generations=2, seed=0)
+    ratio = table.set_index(["form", "iterate"]).ratio
+    assert ratio["theorem_3_6", "worst"] > 1  # Eq. (3.2) names the worst iterate; it fails
+    assert ratio["repaired", "best"] <= 1
+    assert set(table.form) == set(bounds.FORMS)
+
+
+def test_search_rejects_bad_options():
+    with pytest.raises(ValueError, match="orders must be among"):
+        theory.search_violations(orders=("zigzag",))
+    with pytest.raises(ValueError, match="screen_horizon"):
+        theory.search_violations(horizon=10, screen_horizon=100)
