@@ -58,7 +58,7 @@ for name, run in runs.items():
     k = np.arange(1, run.iterations + 1)
     error = f_star - run.objective
     bound = bounds.theorem_3_6(N, TAU, mdp.gamma, k, gap0, D0)
-    assert np.all(error <= bound), name  # the (vacuous) bound holds at every k
+    assert np.all(error <= bound), name  # the printed form (not a proven bound) lies above the error at every k
     assert np.all(error <= trivial), name
     print(f"{name:45s} bound/error ≥ {np.min(bound / error):.3g}; bound/trivial ≥ {np.min(bound / trivial):.3g}")
     rows.append(pd.DataFrame({"line": name, "k": k, "objective": run.objective, "error": error,

@@ -11,7 +11,8 @@ NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 EXPECTED = {
     "figure_4_1_gridworlds": ["figure_4_1.pdf", "figure_4_1.png", "figure_4_1.csv"],
     "figure_4_2_convergence": ["figure_4_2.pdf", "figure_4_2.png", "figure_4_2.csv"],
-    "theory": ["theory_iterates.png", "theory_iterates.csv", "theory_rates.csv", "theory_checks.csv"],
+    "theory": ["theory_iterates.png", "theory_iterates.csv", "theory_rates.csv", "theory_checks.csv",
+               "theory_claims.csv", "theory_search.csv"],
     "beyond_the_thesis": ["beyond_the_thesis.png", "beyond_pmd_vs_ipmd.csv", "beyond_orders.csv", "beyond_sweep.csv"],
     "sample_complexity": ["sample_complexity.png", "sample_complexity.csv", "sample_complexity_runs.csv"],
 }

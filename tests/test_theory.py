@@ -32,6 +32,13 @@ def test_every_lemma_check_passes_on_real_runs(which, request):
     table = theory.lemma_checks(mdp, run, tau_=run.tau)
     assert len(table) == 7
     assert table.passed.all(), table.to_string()
+    # the repaired bound covers the cyclic thesis run, not the bounded order of the random run
+    traj = theory.trajectory(mdp, run)
+    rho = bounds.rho_star(mdp).distribution
+    if which == "thesis_run":
+        assert theory.block_order(run.tasks, 6, 6).passed and theory.repaired_holds(traj, rho, 6).passed
+    else:
+        assert not theory.block_order(run.tasks, mdp.n_tasks, mdp.n_tasks).passed
 
 
 def test_lemma_3_2_holds_with_equality_for_the_exact_step(random_run):
@@ -174,6 +181,10 @@ def test_printed_max_form_fails_and_best_iterate_form_holds():
     for form in ("theorem_3_6", "proof_final", "corrected"):
         assert (table[f"{form} − best"] >= 0).all()
     assert errors["best"].iloc[-1] < 1e-9
+    assert (table["corrected − best"] >= 0).all()
+    repaired = bounds.repaired(2, 2, 0.5, errors.k.to_numpy(), gap0, D0)
+    assert (errors["best"].to_numpy() <= repaired).all()  # the proven form holds, and is the smallest
+    assert repaired[-1] < table["proof_final"].iloc[-1]
     # and for every larger k the best iterate stays ≤ its value at k = 400 ≤ the bound
     assert errors["best"].iloc[-1] <= bounds.corrected(2, 2, 0.5, 10**12, gap0, D0)
 
@@ -189,11 +200,13 @@ def test_display_before_summing_holds_on_real_runs_and_fails_when_corrupted():
     assert star.informative
     run = ipmd.ipmd(mdp, 600, steps.theorem(6), keep_policies=True)
     assert theory.before_summing(theory.trajectory(mdp, run), star.distribution, 6).passed
+    assert theory.repaired_holds(theory.trajectory(mdp, run), star.distribution, 6).passed
     # At γ = 0.99 its slack is thousands; a small γ makes it tight enough to fail.
     small = random_mdp(5, n_tasks=3, n_states=4, n_actions=3, gamma=0.3)
     star = bounds.rho_star(small)
     run = ipmd.ipmd(small, 400, steps.theorem(3), keep_policies=True)
     assert theory.before_summing(theory.trajectory(small, run), star.distribution, 3).passed
+    assert theory.repaired_holds(theory.trajectory(small, run), star.distribution, 3).passed
     policies = run.policies.copy()
     policies[301] = 0.97 * np.eye(3)[np.argmin(policies[300], axis=1)] + 0.01  # a bad iterate
     check = theory.before_summing(theory.trajectory(small, with_policies(run, policies)), star.distribution, 3)
@@ -209,6 +222,7 @@ def test_checks_scale_with_rewards_beyond_one():
     assert theory.lemma_3_5(traj).passed and all(c.passed for c in theory.eq_3_5(traj, 3))
     star = bounds.rho_star(scaled)
     assert theory.before_summing(traj, star.distribution, 3).passed
+    assert theory.repaired_checks(scaled, run, star.distribution).passed.all()  # rewards in [0, 20]
     pmd_run = ipmd.pmd(scaled, 10, 0.1, keep_policies=True)
     with pytest.raises(ValueError, match="incremental run"):
         theory.eq_3_5(theory.trajectory(scaled, pmd_run), 3)
