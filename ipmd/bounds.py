@@ -57,6 +57,7 @@ import sympy as sp
 from .evaluation import evaluate, optimal_policy, transition_matrix
 from .mdp import MultiTaskMDP
 from .policy import bregman_kl, check_policy, uniform_policy
+from ._validate import integer, real
 
 __all__ = [
     "N", "tau", "gamma", "k", "gap0", "D0",
@@ -212,6 +213,8 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     for name, value in (("N", n_tasks), ("tau", tau_)):
         if isinstance(value, bool) or not isinstance(value, Integral):
             raise TypeError(f"{name} must be an integer, got {value!r}")
+        if value > 2**53:
+            raise ValueError(f"{name} must be at most 2**53 (exact in float64), got a {len(str(value))}-digit number")
     if n_tasks < 1:
         raise ValueError(f"N must be >= 1, got {n_tasks}")
     if tau_ < n_tasks:
@@ -226,6 +229,12 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     if not (np.isfinite(D0_) and D0_ >= 0):
         raise ValueError(f"D0 = E_ρ*[D_π0^π*] must be finite and >= 0, got {D0_}")
     k_array = np.asarray(k_)
+    if k_array.dtype.kind == "O":  # Python ints beyond int64, say 10**30
+        try:
+            if all(isinstance(v, Integral) and not isinstance(v, bool) for v in np.ravel(k_array)):
+                k_array = k_array.astype(np.float64)
+        except OverflowError:
+            raise ValueError(f"k is too large for float64, got {k_!r}") from None
     if k_array.dtype.kind not in "iuf":  # not bool, str or object
         raise TypeError(f"k must be an integer or an array of integers, got {k_!r}")
     k_array = k_array.astype(np.float64)
@@ -347,11 +356,16 @@ def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0) -> np
 
 def trivial_bound(N: int, gamma: float, r_max: float = 1.0, r_min: float = 0.0) -> float:
     """N(r_max − r_min)/(1 − γ): no policy's error f(π*) − f(π) can exceed it."""
-    if not 0 < gamma < 1:
-        raise ValueError(f"gamma must lie in the open interval (0, 1), got {gamma}")
+    N = integer("N", N, minimum=1, maximum=2**53)
+    gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    r_max, r_min = real("r_max", r_max), real("r_min", r_min)
     if not r_max >= r_min:
         raise ValueError(f"r_max must be >= r_min, got r_max={r_max}, r_min={r_min}")
-    return N * (r_max - r_min) / (1 - gamma)
+    value = N * (r_max - r_min) / (1 - gamma)
+    if not np.isfinite(value):
+        raise ValueError(f"the trivial bound N(r_max − r_min)/(1 − γ) overflows for N={N}, r_max={r_max}, "
+                         f"r_min={r_min}, gamma={gamma}")
+    return value
 
 
 @dataclass(frozen=True)

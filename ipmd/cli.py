@@ -35,7 +35,7 @@ def _step(text: str, n_tasks: int, tau):
             return steps.thesis_code(n_tasks)
         if name == "constant":
             return steps.constant(float(value))
-        if name == "geometric":
+        if name == "geometric" and value.count(",") == 1:
             alpha0, ratio = value.split(",")
             return steps.geometric(float(alpha0), float(ratio))
     except ValueError as error:
@@ -63,6 +63,8 @@ def _bound(args) -> int:
 
     if not args.r_max > args.r_min:
         raise UsageError(f"ipmd bound: --r-max must be > --r-min, got {args.r_max:g} and {args.r_min:g}")
+    if args.k < 1:
+        raise UsageError(f"ipmd bound: --k must be >= 1, got {args.k}")
     lines = [f"Theorem 3.6 at N = {args.N}, τ = {args.tau}, γ = {args.gamma}, k = {args.k}, "
              f"gap0 = {args.gap0}, D0 = {args.D0}, rewards in [{args.r_min:g}, {args.r_max:g}]"]
     labels = {"theorem_3_6": "Eq. (3.2) as printed", "proof_final": "proof's last display",
@@ -91,6 +93,16 @@ def _bound(args) -> int:
 def _run(args) -> int:
     import ipmd
 
+    from ._io import atomic_path, check_output_file
+
+    if args.out:
+        check_output_file(args.out, "--out")  # before any work is done
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"ipmd run: --seed must be a non-negative integer, got {args.seed}")
+    if args.order == "bounded" and args.tau is None:
+        raise UsageError("ipmd run: --order bounded needs --tau, the window of Assumption 1")
+    if args.iterations < 1:
+        raise UsageError(f"ipmd run: --iterations must be >= 1, got {args.iterations}")
     mdp = _tasks(args.tasks, args.gamma)
     step = _step(args.step, mdp.n_tasks, args.tau)
     if args.method == "pmd":
@@ -107,7 +119,8 @@ def _run(args) -> int:
     optimum = ipmd.optimal_objective(mdp)
     frame = run.to_frame(optimum=optimum)
     if args.out:
-        frame.to_csv(args.out, index=False, float_format="%.12g")
+        with atomic_path(args.out) as temporary:  # a failed write leaves the old file intact
+            frame.to_csv(temporary, index=False, float_format="%.12g")
     print(f"{run.method}: f(π_0) = {run.objective0:.6f}, f(π_{run.iterations}) = {run.objective[-1]:.6f}, "
           f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, τ = {run.tau}, "
           f"{run.wall_time:.3f} s" + (f"; wrote {args.out}" if args.out else ""))
@@ -116,7 +129,10 @@ def _run(args) -> int:
 
 def _figures(args) -> int:
     from . import figures
+    from ._io import check_output_dir
 
+    check_output_dir(args.output, "--output")
+    figures.notebook_paths(args.notebooks)  # refuses a missing notebooks directory
     figures.build(args.notebooks, args.output, fast=args.fast, force=args.force)
     return 0
 
@@ -148,7 +164,8 @@ def _parser() -> _Parser:
     run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded or e.g. 0,1,2,…")
     run.add_argument("--step", default="theorem", help="theorem, thesis, constant:ALPHA or geometric:ALPHA0,RATIO")
     run.add_argument("--iterations", type=int, default=600)
-    run.add_argument("--tau", type=int, default=None, help="τ for --order bounded and --step theorem (default N)")
+    run.add_argument("--tau", type=int, default=None,
+                     help="τ: required with --order bounded; for --step theorem (default N)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact")
     run.add_argument("--out", default=None, help="CSV file for the per-iteration table")
@@ -166,15 +183,29 @@ def _parser() -> _Parser:
 
 
 def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0, 2 for a usage error, 130 after Ctrl-C)."""
     try:
         args = _parser().parse_args(argv)
         return args.handler(args)
     except UsageError as error:
         print(error, file=sys.stderr)
         return 2
-    except (ValueError, TypeError) as error:
-        print(f"ipmd: error: {error}", file=sys.stderr)
+    except (ValueError, TypeError, OverflowError) as error:
+        print(f"ipmd: error: {_one_line(error)}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print("ipmd: error: out of memory (try fewer iterations or a smaller budget)", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"ipmd: error: {_one_line(error)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ipmd: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split()) or type(error).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

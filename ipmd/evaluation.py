@@ -15,6 +15,7 @@ from scipy.linalg import lapack, lu_factor, lu_solve
 
 from .mdp import MultiTaskMDP
 from .policy import check_policy
+from ._validate import integer
 
 __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
 
@@ -68,6 +69,7 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     """
     if not isinstance(mdp, MultiTaskMDP):
         raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    max_iterations = integer("max_iterations", max_iterations, minimum=1)
     reward = mdp.reward_sum
     n_states = mdp.n_states
     states = np.arange(n_states)

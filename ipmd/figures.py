@@ -3,15 +3,22 @@
 The notebooks are jupytext percent scripts (``notebooks/*.py``). Each is executed headless with
 nbclient on the ``python3`` kernel of this environment; a failing assertion in any cell fails
 the build. A notebook is re-executed only when it or the package changed since its last
-successful run (a SHA-256 stamp in ``<output>/.stamps``), unless ``force``.
+successful run, unless ``force``: a stamp in ``<output>/.stamps`` records the SHA-256 of the
+notebook with the package and of every file the notebook wrote, so a notebook whose outputs
+were deleted or altered is executed again. Outputs and stamps are written atomically.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import subprocess
+import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+from ._io import atomic_write_text, check_output_dir, sha256
 
 __all__ = ["notebook_paths", "execute_notebook", "build"]
 
@@ -49,10 +56,25 @@ def _environment(**variables):
                 os.environ[key] = value
 
 
-def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600):
+def _kill_kernels() -> None:
+    """Stop any kernel process this process started (after an interrupt left one behind)."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with ipykernel
+        return
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if "ipykernel" in " ".join(child.cmdline()):
+                child.kill()
+        except psutil.Error:
+            pass
+
+
+def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600, manifest=None):
     """Execute one notebook; its figures and CSVs land in ``output_dir``. Returns the executed
     notebook (an ``nbformat.NotebookNode``); raises ``nbclient.exceptions.CellExecutionError``
-    when a cell (an assertion) fails."""
+    when a cell (an assertion) fails, and ``KeyboardInterrupt`` after a Ctrl-C, with the kernel
+    shut down. ``manifest``: a file to which the notebook's outputs are appended, one name a line."""
     import jupytext
     from nbclient import NotebookClient
 
@@ -63,27 +85,72 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
     client = NotebookClient(
         nb, kernel_name="python3", timeout=timeout, resources={"metadata": {"path": str(notebook.parent)}}
     )
-    with _environment(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
-                      SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1"):
-        client.execute()
+    variables = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
+                     SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1")
+    if manifest is not None:
+        variables["IPMD_OUTPUT_MANIFEST"] = manifest
+    with _environment(**variables):
+        try:
+            # The kernel's own stdout/stderr (its start-up chatter, and its complaints when an
+            # interrupt closes its sockets) are not the notebook's output, which comes as messages.
+            client.execute(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except BaseException as error:
+            # nbclient turns SIGINT into a kernel shutdown, after which the cell fails with
+            # DeadKernelError and friends: report all of it as the interrupt it was.
+            interrupted = isinstance(error, KeyboardInterrupt) or hasattr(client, "_async_cleanup_kernel_future")
+            if interrupted:
+                _kill_kernels()
+                raise KeyboardInterrupt(f"interrupted while executing {notebook.name}") from None
+            raise
     return nb
+
+
+def _read_stamp(stamp: Path) -> dict | None:
+    try:
+        return json.loads(stamp.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _up_to_date(stamp: Path, digest: str, output_dir: Path) -> bool:
+    """The stamp matches the notebook and package, and every output it vouches for is there
+    with the hash it had."""
+    recorded = _read_stamp(stamp)
+    if not isinstance(recorded, dict) or recorded.get("digest") != digest:
+        return False
+    outputs = recorded.get("outputs")
+    if not isinstance(outputs, dict):
+        return False
+    for name, expected in outputs.items():
+        path = output_dir / name
+        if not path.is_file() or sha256(path) != expected:
+            return False
+    return True
 
 
 def build(notebooks_dir="notebooks", output_dir="paper_figures", fast=False, force=False, log=print) -> list[Path]:
     """Execute every notebook whose stamp is out of date; returns the notebooks executed."""
-    output_dir = Path(output_dir)
+    output_dir = check_output_dir(Path(output_dir), "output")
+    notebooks = notebook_paths(Path(notebooks_dir))
     stamps = output_dir / ".stamps"
     stamps.mkdir(parents=True, exist_ok=True)
     executed = []
-    for notebook in notebook_paths(Path(notebooks_dir)):
+    for notebook in notebooks:
         digest = _digest(notebook, fast)
-        stamp = stamps / f"{notebook.stem}.sha256"
-        if not force and stamp.exists() and stamp.read_text() == digest:
+        stamp = stamps / f"{notebook.stem}.json"
+        if not force and _up_to_date(stamp, digest, output_dir):
             log(f"{notebook.name}: up to date")
             continue
         log(f"{notebook.name}: executing{' (fast)' if fast else ''} …")
         stamp.unlink(missing_ok=True)
-        execute_notebook(notebook, output_dir, fast=fast)
-        stamp.write_text(digest)
+        handle, manifest = tempfile.mkstemp(prefix=f".{notebook.stem}.", suffix=".outputs", dir=stamps)
+        os.close(handle)
+        try:
+            execute_notebook(notebook, output_dir, fast=fast, manifest=manifest)
+            names = sorted(set(Path(manifest).read_text().split()))
+        finally:
+            Path(manifest).unlink(missing_ok=True)
+        outputs = {name: sha256(output_dir / name) for name in names}
+        atomic_write_text(stamp, json.dumps({"digest": digest, "outputs": outputs}, indent=1, sort_keys=True))
         executed.append(notebook)
     return executed

@@ -24,9 +24,19 @@ PROBABILITY_ATOL = 1e-9
 
 def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
     try:
-        array = np.array(value, dtype=np.float64)  # a private copy
+        raw = np.asarray(value)
     except (TypeError, ValueError) as error:
         raise TypeError(f"{name} must be an array of real numbers ({error})") from None
+    if raw.dtype.kind not in "iuf":  # not complex, bool, strings or objects
+        if raw.dtype.kind == "O":
+            try:
+                raw = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise TypeError(f"{name} must be an array of real numbers ({error})") from None
+        else:
+            kind = {"c": "complex numbers", "b": "booleans", "U": "strings", "S": "bytes"}.get(raw.dtype.kind, raw.dtype)
+            raise TypeError(f"{name} must be an array of real numbers, got {kind}")
+    array = np.array(raw, dtype=np.float64)  # a private copy
     if array.ndim != ndim:
         raise ValueError(f"{name} must have {ndim} dimensions, got shape {array.shape}")
     if array.size == 0:
@@ -98,6 +108,13 @@ class MultiTaskMDP:
         gamma = float(self.gamma)
         if not 0.0 < gamma < 1.0:
             raise ValueError(f"gamma must lie in the open interval (0, 1), got {gamma}")
+        with np.errstate(over="ignore"):
+            scale = R.shape[0] * float(np.abs(R).max()) / (1.0 - gamma)
+        if not np.isfinite(scale) or scale > 1e300:
+            raise ValueError(
+                f"R is too large for gamma = {gamma}: values reach N·max|R|/(1−γ) = {scale:.3g}, which overflows "
+                f"float64 arithmetic (keep it below 1e300; rescale the rewards)"
+            )
         for array in (P, R, rho):
             array.setflags(write=False)
         object.__setattr__(self, "P", P)

@@ -17,13 +17,39 @@ thesis' own numbers and is slow: one scipy minimisation per state per iteration.
 from __future__ import annotations
 
 import warnings
+from numbers import Real
 
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from .policy import bregman_kl
 
-__all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective"]
+__all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective", "LOG_FLOOR"]
+
+
+#: The smallest log-probability kept: entries the step would push lower (an action with
+#: α·(Q − max Q) below −10³⁰⁰) are held here, so the log-policy stays finite for any finite step.
+#: exp(−10³⁰⁰) is 0 in floating point long before this, so the policy itself is unchanged.
+LOG_FLOOR = -1e300
+
+
+def _log_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The step without argument checks (the solvers' inner loop; q and step are known finite)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        z = log_pi + step * q
+    if not np.all(np.isfinite(z)):
+        # α·Q overflowed: shift Q by its row maximum first (the softmax is unchanged), so that
+        # α·(Q − max Q) ≤ 0 can only underflow towards −inf, which the floor catches.
+        with np.errstate(over="ignore"):
+            z = log_pi + step * (q - q.max(axis=1, keepdims=True))
+        np.maximum(z, LOG_FLOOR, out=z)
+    z -= z.max(axis=1, keepdims=True)
+    weights = np.exp(z)
+    total = weights.sum(axis=1, keepdims=True)  # in [1, n_actions]: never 0 or inf
+    weights /= total
+    z -= np.log(total)
+    np.maximum(z, LOG_FLOOR, out=z)
+    return z, weights
 
 
 def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -32,32 +58,47 @@ def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.
     Parameters
     ----------
     log_pi : (n_states, n_actions)
-        log π_k; entries may be very negative but must not be NaN.
+        log π_k; entries may be very negative (down to :data:`LOG_FLOOR`) but not NaN or +inf.
     q : (n_states, n_actions)
-        The Q-function of the step (Qⁱ_k for IPMD, Σᵢ Qⁱ_k for centralised PMD).
+        The Q-function of the step (Qⁱ_k for IPMD, Σᵢ Qⁱ_k for centralised PMD), finite.
     step : float
-        α_k > 0.
+        α_k, finite and > 0. (α = inf, the greedy step, is refused: take a large finite step.)
 
     Returns
     -------
     log_pi_next, pi_next : (n_states, n_actions)
-        log π_{k+1}, normalised so that each row's largest entry is ≤ 0 and logsumexp = 0,
-        and π_{k+1} = exp(log π_{k+1}).
+        log π_{k+1}, normalised so that each row's largest entry is ≤ 0 and logsumexp = 0, finite
+        and ≥ :data:`LOG_FLOOR` for every finite step; and π_{k+1} = exp(log π_{k+1}).
     """
-    z = log_pi + step * q
-    z -= z.max(axis=1, keepdims=True)
-    weights = np.exp(z)
-    total = weights.sum(axis=1, keepdims=True)  # in [1, n_actions]: never 0 or inf
-    weights /= total
-    z -= np.log(total)
-    return z, weights
+    log_pi = np.asarray(log_pi, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    if log_pi.ndim != 2 or q.shape != log_pi.shape:
+        raise ValueError(f"log_pi and q must be (n_states, n_actions) arrays of one shape, got {log_pi.shape} and {q.shape}")
+    if np.any(np.isnan(log_pi)) or np.any(log_pi == np.inf):
+        raise ValueError("log_pi must not contain NaN or +inf")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q must contain only finite values (found NaN or inf)")
+    step = _check_step(step)
+    return _log_step(np.maximum(log_pi, LOG_FLOOR), q, step)
+
+
+def _check_step(step) -> float:
+    if isinstance(step, bool) or not isinstance(step, (Real, np.floating, np.integer)):
+        raise TypeError(f"step must be a real number, got {step!r}")
+    step = float(step)
+    if not (np.isfinite(step) and step > 0):
+        raise ValueError(f"step must be finite and > 0, got {step}")
+    return step
 
 
 def mirror_step(pi, q, step: float) -> np.ndarray:
     """π_{k+1} from π_k by the closed form π_{k+1}(a|s) ∝ π_k(a|s)·exp(α_k Q(s, a)) (Eq. 3.1)."""
+    pi = np.asarray(pi, dtype=np.float64)
+    if pi.ndim != 2 or np.any(~np.isfinite(pi)) or np.any(pi < 0):
+        raise ValueError("pi must be a (n_states, n_actions) array of non-negative finite probabilities")
     with np.errstate(divide="ignore"):
-        log_pi = np.log(np.asarray(pi, dtype=np.float64))
-    return log_mirror_step(log_pi, np.asarray(q, dtype=np.float64), float(step))[1]
+        log_pi = np.log(pi)
+    return log_mirror_step(log_pi, q, step)[1]
 
 
 def mirror_objective(mu: np.ndarray, pi: np.ndarray, q: np.ndarray, step: float) -> np.ndarray:

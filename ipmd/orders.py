@@ -65,6 +65,7 @@ def _bounded(n_tasks: int, iterations: int, rng: np.random.Generator, tau) -> np
         raise TypeError(f"tau must be an integer, got {tau!r}")
     if tau < n_tasks:
         raise ValueError(f"tau must be >= n_tasks = {n_tasks} (Assumption 1), got {tau}")
+    tau = min(int(tau), iterations + 1)  # a window longer than the run constrains nothing more
     # deadline[i]: the last iteration at which task i may next be drawn.
     deadline = np.full(n_tasks, tau - 1)
     positions = np.arange(n_tasks)

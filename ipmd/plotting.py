@@ -13,6 +13,8 @@ from pathlib import Path
 import matplotlib
 import pandas as pd
 
+from ._io import atomic_path
+
 __all__ = ["figures_dir", "fast", "save_figure", "save_table", "THESIS_COLORS"]
 
 #: Appendix A, maze_env.py.
@@ -38,18 +40,34 @@ def fast() -> bool:
     return os.environ.get("IPMD_FAST", "") not in ("", "0")
 
 
+def _record(path: Path) -> None:
+    """Note an output in ``$IPMD_OUTPUT_MANIFEST`` (set by ``ipmd figures``), whose stamp then
+    vouches for the file's hash."""
+    manifest = os.environ.get("IPMD_OUTPUT_MANIFEST")
+    if manifest:
+        with open(manifest, "a") as stream:
+            stream.write(f"{path.name}\n")
+
+
 def save_figure(fig, name: str) -> list[Path]:
-    """Write ``name.pdf`` and ``name.png``, byte-for-byte reproducible."""
+    """Write ``name.pdf`` and ``name.png``, byte-for-byte reproducible, each atomically."""
     matplotlib.rcParams["svg.hashsalt"] = "ipmd"
     out = figures_dir()
     paths = [out / f"{name}.pdf", out / f"{name}.png"]
-    fig.savefig(paths[0], bbox_inches="tight", metadata={"CreationDate": None, "ModDate": None, "Producer": None, "Creator": None})
-    fig.savefig(paths[1], bbox_inches="tight", dpi=150, metadata={"Software": None})
+    with atomic_path(paths[0]) as temporary:
+        fig.savefig(temporary, bbox_inches="tight",
+                    metadata={"CreationDate": None, "ModDate": None, "Producer": None, "Creator": None})
+    with atomic_path(paths[1]) as temporary:
+        fig.savefig(temporary, bbox_inches="tight", dpi=150, metadata={"Software": None})
+    for path in paths:
+        _record(path)
     return paths
 
 
 def save_table(frame: pd.DataFrame, name: str) -> Path:
-    """Write ``name.csv`` with 12 significant digits."""
+    """Write ``name.csv`` with 12 significant digits, atomically."""
     path = figures_dir() / f"{name}.csv"
-    frame.to_csv(path, index=False, float_format="%.12g")
+    with atomic_path(path) as temporary:
+        frame.to_csv(temporary, index=False, float_format="%.12g")
+    _record(path)
     return path

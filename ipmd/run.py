@@ -87,6 +87,10 @@ class Run:
         if self.samples is not None:
             frame["samples"] = self.samples
         if optimum is not None:
+            if isinstance(optimum, bool) or not isinstance(optimum, (int, float, np.floating, np.integer)):
+                raise TypeError(f"optimum must be a real number, got {optimum!r}")
+            if not np.isfinite(optimum):
+                raise ValueError(f"optimum must be finite, got {optimum}")
             frame["error"] = float(optimum) - self.objective
         return frame
 

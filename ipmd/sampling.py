@@ -18,6 +18,7 @@ import numpy as np
 
 from .mdp import MultiTaskMDP
 from .policy import check_policy
+from ._validate import check_memory, integer, real
 
 __all__ = [
     "Simulator", "as_gymnasium", "monte_carlo_q", "td_q", "truncation_bias_bound", "ESTIMATORS",
@@ -92,17 +93,25 @@ def _check_exploration(epsilon, restart) -> None:
 
 def _visit_schedule(name: str, value):
     """A TD step size as a function of the visit count n ≥ 1 of the updated (s, a): ``None``
-    for n^(−0.7) (Robbins–Monro), a constant in (0, 1], or a callable n -> step."""
+    for n^(−0.7) (Robbins–Monro), a constant in (0, 1], or a callable n -> step whose every
+    value is checked to lie in (0, 1] when it is used."""
     if value is None:
         return lambda n: n ** -0.7
-    if isinstance(value, Real) and not isinstance(value, bool):
+    if isinstance(value, (Real, np.floating)) and not isinstance(value, bool):
         if not 0 < value <= 1:
             raise ValueError(f"{name} must lie in (0, 1], got {value}")
         constant = float(value)
         return lambda n: constant
     if not callable(value):
         raise TypeError(f"{name} must be a number in (0, 1] or a callable n -> step, got {type(value).__name__}")
-    return value
+
+    def checked(n):
+        step = value(n)
+        if isinstance(step, bool) or not isinstance(step, (Real, np.floating, np.integer)) or not 0 < step <= 1:
+            raise ValueError(f"{name}({n}) must be a number in (0, 1], got {step!r}")
+        return float(step)
+
+    return checked
 
 
 class Simulator:
@@ -119,29 +128,37 @@ class Simulator:
         self.mdp = mdp
         self.task = _check_task(mdp, task)
         self.rng = np.random.default_rng(seed)
-        self.max_steps = max_steps
+        self.max_steps = None if max_steps is None else integer("max_steps", max_steps, minimum=1)
         self._sampler = _Sampler(mdp)
         self._rho_cdf = _cdf(mdp.rho)[0]
         self._terminal = _absorbing_without_reward(mdp, self.task)
         self.state: int | None = None
         self.steps = 0
+        self._ended = False
 
     def reset(self, seed=None, options=None):
         """Start an episode: s₀ ∼ ρ (or ``options={"state": s}``). Returns (s₀, info)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+        unknown = set(options or {}) - {"state"}
+        if unknown:
+            raise ValueError(f"options may only hold 'state', got {sorted(map(str, unknown))}")
         if options and "state" in options:
-            state = int(options["state"])
-            if not 0 <= state < self.mdp.n_states:
-                raise ValueError(f"options['state'] must lie in [0, {self.mdp.n_states - 1}], got {state}")
+            state = integer("options['state']", options["state"], 0, self.mdp.n_states - 1)
         else:
             state = int(np.searchsorted(self._rho_cdf, self.rng.random(), side="right"))
-        self.state, self.steps = state, 0
+        self.state, self.steps, self._ended = state, 0, False
         return state, {}
 
     def step(self, action):
+        """One transition: (s', reward, terminated, truncated, info). After an episode has
+        terminated or been truncated, ``step`` raises until ``reset()`` (Gymnasium's contract)."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError("the episode has ended (terminated or truncated): call reset() before step()")
         if isinstance(action, bool) or not isinstance(action, (Integral, np.integer)):
             raise TypeError(f"action must be an integer, got {action!r}")
         if not 0 <= action < self.mdp.n_actions:
@@ -154,6 +171,7 @@ class Simulator:
         self.steps += 1
         terminated = bool(self._terminal[nxt])
         truncated = self.max_steps is not None and self.steps >= self.max_steps
+        self._ended = terminated or truncated
         return nxt, reward, terminated, truncated, {}
 
 
@@ -187,12 +205,25 @@ def _geometric_sum_tail(n: int, p: float, budget: int) -> float:
     min over θ of exp(−θ(budget + 1))·E[e^{θL}]ⁿ, E[e^{θL}] = p·e^θ/(1 − (1−p)e^θ)."""
     theta = np.linspace(0.0, -np.log1p(-p), 402)[1:-1]
     log_mgf = np.log(p) + theta - np.log1p(-(1 - p) * np.exp(theta))
-    return float(np.exp(np.min(-theta * (budget + 1) + n * log_mgf)))
+    return float(np.exp(min(np.min(-theta * (budget + 1) + n * log_mgf), 700.0)))  # ≥ 1 above e⁷⁰⁰: no overflow
 
 
 def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> float:
-    """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps."""
+    """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps
+    (``r_max`` bounds |ℛ|)."""
+    gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    horizon = integer("horizon", horizon, minimum=0)
+    r_max = real("r_max", r_max, 0.0)
     return gamma**horizon * r_max / (1 - gamma)
+
+
+#: Bytes per rollout the Monte Carlo estimator holds at once (lengths, start pairs, returns and
+#: the live states, actions and indices, with numpy's temporaries).
+_BYTES_PER_ROLLOUT = 96
+
+
+def _check_rollout_memory(rollouts: int, budget: int) -> None:
+    check_memory(f"monte_carlo_q with budget = {budget} ({rollouts} rollouts at once)", rollouts * _BYTES_PER_ROLLOUT)
 
 
 def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, horizon: int | None = None):
@@ -222,17 +253,22 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
         if rounds < 1:
             raise ValueError(f"budget {budget} is smaller than one rollout of horizon {horizon} per (s, a) "
                              f"({pairs * horizon} transitions)")
+        _check_rollout_memory(rounds * pairs, budget)
         lengths = np.full(rounds * pairs, horizon)
     else:
         # The number of rounds is fixed from the budget alone (drawing lengths first and keeping
         # the rounds that fit would favour short rollouts and bias Q down): the largest m for
         # which a Chernoff bound puts P(total length > budget) below 1e-9.
-        rounds = int(budget * (1 - gamma) // pairs)
-        while rounds >= 1 and _geometric_sum_tail(rounds * pairs, 1 - gamma, budget) > 1e-9:
-            rounds -= 1
+        # The tail bound grows with the number of rollouts: bisect for the largest safe m.
+        low, high = 0, int(budget * (1 - gamma) // pairs)
+        while low < high:
+            mid = (low + high + 1) // 2
+            low, high = (mid, high) if _geometric_sum_tail(mid * pairs, 1 - gamma, budget) <= 1e-9 else (low, mid - 1)
+        rounds = low
         if rounds < 1:
             raise ValueError(f"budget {budget} is too small for one rollout per (s, a) without risking "
                              f"the budget (expected length {pairs / (1 - gamma):.0f} transitions)")
+        _check_rollout_memory(rounds * pairs, budget)
         lengths = rng.geometric(1 - gamma, size=rounds * pairs)
         while lengths.sum() > budget:  # probability < 1e-9: drop whole rounds
             rounds -= 1
@@ -304,9 +340,13 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     table = q.tolist()
     visits = [[0] * A for _ in range(S)]
     state = bisect_right(rho_cdf, rng.random())
-    # All randomness drawn up front: explore?, uniform action, π-action, next state, a′, restart.
-    u = rng.random((budget, 6)).tolist()
-    for explore, u_action, u_pi, u_next, u_target, u_restart in u:
+    # Randomness in chunks (the same stream as drawing it all at once): explore?, uniform
+    # action, π-action, next state, a′, restart; memory stays bounded whatever the budget.
+    def draws():
+        for start in range(0, budget, _TD_CHUNK):
+            yield from rng.random((min(_TD_CHUNK, budget - start), 6)).tolist()
+
+    for explore, u_action, u_pi, u_next, u_target, u_restart in draws():
         if explore < epsilon:
             action = min(int(u_action * A), A - 1)
         else:
@@ -325,6 +365,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     return q, budget
 
 
+_TD_CHUNK = 1 << 16
 ESTIMATORS = {"monte_carlo": monte_carlo_q, "td": td_q}
 
 

@@ -11,23 +11,32 @@ from tqdm.auto import tqdm
 from . import steps as _steps
 from .evaluation import _Evaluator, appendix_q
 from .mdp import MultiTaskMDP
-from .mirror import log_mirror_step, slsqp_mirror_step
+from .mirror import _log_step, slsqp_mirror_step
 from .orders import realised_tau, task_sequence
 from .policy import check_policy, uniform_policy
 from .run import Run
+from ._validate import check_memory
 
 __all__ = ["ipmd", "pmd", "MIRRORS"]
 
 MIRRORS = ("exact", "slsqp")
 
 
-def _check_common(mdp, iterations, pi0, mirror) -> np.ndarray:
+#: Bytes a run records per iteration (objective, task, step, Q-evaluations, samples, the order
+#: and the step schedule as they are generated): the basis of the memory check.
+_BYTES_PER_ITERATION = 8 * 8
+
+
+def _check_common(mdp, iterations, pi0, mirror, keep_policies=False) -> np.ndarray:
     if not isinstance(mdp, MultiTaskMDP):
         raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
-    if isinstance(iterations, bool) or not isinstance(iterations, Integral):
+    if isinstance(iterations, bool) or not isinstance(iterations, (Integral, np.integer)):
         raise TypeError(f"iterations must be an integer, got {iterations!r}")
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
+    per_iteration = _BYTES_PER_ITERATION + (8 * mdp.n_states * mdp.n_actions if keep_policies else 0)
+    check_memory(f"iterations = {iterations}" + (" with keep_policies=True" if keep_policies else ""),
+                 float(iterations) * per_iteration)
     if mirror not in MIRRORS:
         raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
     if pi0 is None:
@@ -66,7 +75,7 @@ def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progre
             q = appendix_q(mdp, pi, gradient_rewards[gradient[k]])  # exactly, as Appendix A does
         # step [3]: the mirror step of Eq. (3.1)
         if exact:
-            log_pi, pi = log_mirror_step(log_pi, q, alphas[k])  # closed form, log space
+            log_pi, pi = _log_step(log_pi, q, alphas[k])  # closed form, log space
         else:
             pi = slsqp_mirror_step(pi, q, alphas[k])  # Appendix A's SLSQP per state
         objective[k], v = evaluator.solve(pi, gradient[min(k + 1, K - 1)])
@@ -142,7 +151,7 @@ def ipmd(
         With a ``q_estimator``, ``Run.samples[k]`` counts the transitions sampled up to and
         including update k.
     """
-    pi0 = _check_common(mdp, iterations, pi0, mirror)
+    pi0 = _check_common(mdp, iterations, pi0, mirror, keep_policies)
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
@@ -184,9 +193,24 @@ def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
     options = dict(options or {})
     seeds = rng.integers(2**63, size=tasks.shape[0])
 
+    name = getattr(estimator, "__name__", repr(estimator))
+    shape = (mdp.n_states, mdp.n_actions)
+
     def estimate(pi, k):
-        q, used = estimator(mdp, pi, int(tasks[k]), budget, seed=int(seeds[k]), **options)
-        return q, used
+        result = estimator(mdp, pi, int(tasks[k]), budget, seed=int(seeds[k]), **options)
+        try:
+            q, used = result
+            q = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"q_estimator {name} must return (Q, transitions), got {type(result).__name__}") from None
+        if q.shape != shape:
+            raise ValueError(f"q_estimator {name} returned Q of shape {q.shape} at k = {k}, expected {shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"q_estimator {name} returned a Q with NaN or inf at k = {k}")
+        if isinstance(used, bool) or not isinstance(used, (Integral, np.integer)) or not 0 <= used <= budget:
+            raise ValueError(f"q_estimator {name} must report transitions as an integer in [0, {budget}], "
+                             f"got {used!r} at k = {k}")
+        return q, int(used)
 
     return estimate
 
@@ -209,7 +233,7 @@ def pmd(
     counts as N task Q-evaluations per iteration in ``Run.q_evaluations``. Arguments as
     :func:`ipmd`; ``Run.tasks`` is −1 (all tasks) throughout.
     """
-    pi0 = _check_common(mdp, iterations, pi0, mirror)
+    pi0 = _check_common(mdp, iterations, pi0, mirror, keep_policies)
     alphas = _steps.resolve(step, iterations)
     gradient = np.zeros(iterations, dtype=np.intp)
     objective0, objective, pi, log_pi, policies, wall_time, _ = _mirror_descent(

@@ -24,7 +24,13 @@ class StepSize:
     function: Callable[[np.ndarray], np.ndarray]
 
     def __call__(self, k):
-        values = self.function(np.asarray(k, dtype=np.float64))
+        try:
+            k = np.asarray(k, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"k must be an iteration count (an integer >= 0) or an array of them, got {k!r}") from None
+        if not np.all(np.isfinite(k)) or np.any(k < 0) or np.any(k != np.floor(k)):
+            raise ValueError(f"k must hold iteration counts (integers >= 0), got {k if k.ndim == 0 else 'an array with other values'}")
+        values = self.function(k)
         return float(values) if np.ndim(values) == 0 else values
 
     def __repr__(self) -> str:
@@ -88,10 +94,12 @@ def resolve(step, iterations: int) -> np.ndarray:
     elif isinstance(step, Real) and not isinstance(step, bool):
         alphas = np.full(iterations, _positive_real("step", step))
     elif callable(step):
-        try:
-            alphas = np.array([float(step(k)) for k in range(iterations)], dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise TypeError(f"step(k) must return a real number ({error})") from None
+        alphas = np.empty(iterations)
+        for k in range(iterations):
+            value = step(k)
+            if isinstance(value, bool) or not isinstance(value, (Real, np.floating, np.integer)):
+                raise TypeError(f"step(k) must return a real number, got step({k}) = {value!r}")
+            alphas[k] = float(value)
     else:
         raise TypeError(
             f"step must be a StepSize from ipmd.steps, a positive number or a callable k -> α_k, "

@@ -47,6 +47,12 @@ def test_build_reruns_only_what_changed(tmp_path):
     (notebooks / "tiny.py").write_text(source + "\n# changed\n")
     assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
     assert pd.read_csv(out / "tiny.csv").a.tolist() == [1]
+    assert figures.build(notebooks, out, log=lambda _: None) == []
+    (out / "tiny.csv").unlink()  # a missing output makes the notebook stale
+    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    (out / "tiny.csv").write_text("a\n")  # so does a truncated or altered one
+    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert pd.read_csv(out / "tiny.csv").a.tolist() == [1]
 
 
 def test_a_failing_assertion_fails_the_build(tmp_path):
@@ -57,7 +63,7 @@ def test_a_failing_assertion_fails_the_build(tmp_path):
     (notebooks / "bad.py").write_text("# %%\nassert 1 == 2, 'the figure is wrong'\n")
     with pytest.raises(CellExecutionError, match="the figure is wrong"):
         figures.build(notebooks, tmp_path / "out", log=lambda _: None)
-    assert not (tmp_path / "out" / ".stamps" / "bad.sha256").exists()
+    assert not (tmp_path / "out" / ".stamps" / "bad.json").exists()
 
 
 FIGURES = Path(__file__).parents[1] / "paper_figures"
