@@ -428,10 +428,17 @@ def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
     """
     from scipy.sparse.csgraph import connected_components
 
+    import scipy.sparse as sps
+    from scipy.sparse.linalg import spsolve
+
     pi = check_policy(pi, mdp)
-    P_pi = transition_matrix(mdp, pi)
-    n_classes, labels = connected_components(P_pi > 0, directed=True, connection="strong")
-    closed = [c for c in range(n_classes) if not np.any(P_pi[labels == c][:, labels != c] > 0)]
+    P_pi = sps.csr_array(transition_matrix(mdp, pi))
+    P_pi.eliminate_zeros()
+    n_classes, labels = connected_components(P_pi, directed=True, connection="strong")
+    coo = P_pi.tocoo()
+    leaving = labels[coo.row] != labels[coo.col]  # an edge out of its class: that class is not closed
+    open_classes = np.unique(labels[coo.row[leaving]])
+    closed = sorted(set(range(n_classes)) - set(open_classes.tolist()))
     if len(closed) != 1:
         raise ValueError(
             f"the stationary distribution of P_π is not unique: the chain has {len(closed)} closed "
@@ -439,10 +446,19 @@ def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
         )
     # Every stationary distribution lives on the closed class: solve there, exactly 0 elsewhere.
     members = np.flatnonzero(labels == closed[0])
-    block = P_pi[np.ix_(members, members)]
-    system = np.vstack([block.T - np.eye(members.size), np.ones((1, members.size))])
-    target = np.concatenate([np.zeros(members.size), [1.0]])
-    on_class = np.clip(np.linalg.lstsq(system, target, rcond=None)[0], 0.0, None)
+    if mdp.is_sparse:
+        # (Pᵀ − I)d = 0 on the class with its last equation replaced by Σd = 1: a sparse solve.
+        block = sps.csr_array(P_pi[members][:, members])
+        system = sps.lil_array(block.T - sps.identity(members.size, format="csr"))
+        system[members.size - 1, :] = np.ones(members.size)
+        target = np.zeros(members.size)
+        target[-1] = 1.0
+        on_class = np.clip(np.atleast_1d(spsolve(sps.csc_array(system), target)), 0.0, None)
+    else:
+        block = P_pi.toarray()[np.ix_(members, members)]
+        system = np.vstack([block.T - np.eye(members.size), np.ones((1, members.size))])
+        target = np.concatenate([np.zeros(members.size), [1.0]])
+        on_class = np.clip(np.linalg.lstsq(system, target, rcond=None)[0], 0.0, None)
     distribution = np.zeros(mdp.n_states)
     distribution[members] = on_class / on_class.sum()
     return distribution
@@ -465,7 +481,7 @@ def rho_star(mdp: MultiTaskMDP) -> RhoStar:
     pi_star = optimal_policy(mdp)
     distribution = stationary_distribution(mdp, pi_star)
     support = np.flatnonzero(distribution > 0)
-    absorbing = np.all(mdp.P[support, :, support] == 1.0, axis=1)
+    absorbing = mdp.absorbing[support]
     rewardless = np.all(mdp.R[:, support, :] == 0.0, axis=(0, 2))
     if np.all(absorbing & rewardless):
         reason = (

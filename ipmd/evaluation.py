@@ -5,13 +5,17 @@ For a policy π the task values solve the Bellman equation (Eq. 2.2) in matrix f
     (I − γ P_π) Vⁱ_π = rⁱ_π,    P_π[s, s'] = Σₐ π(a|s) P[s, a, s'],   rⁱ_π[s] = Σₐ π(a|s) ℛⁱ(s, a),
     Qⁱ_π(s, a) = ℛⁱ(s, a) + γ Σ_s' P[s, a, s'] Vⁱ_π(s'),
 
-and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides.
+and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides. In the
+sparse layout (``mdp.is_sparse``) I − γ P_π is assembled as a sparse CSC matrix and factorised
+with SuperLU (``scipy.sparse.linalg.splu``); the dense layout uses LAPACK.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
+from scipy.sparse.linalg import splu
 
 from .mdp import MultiTaskMDP
 from .policy import check_policy
@@ -20,9 +24,39 @@ from ._validate import integer
 __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
 
 
-def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray) -> np.ndarray:
-    """P_π[s, s'] = Σₐ π(a|s) P[s, a, s'], (n_states, n_states); ``pi`` is not validated."""
+def _policy_weights(pi: np.ndarray) -> sps.csr_array:
+    """W (S, S·A) with W[s, s·A + a] = π(a|s), so that P_π = W @ P_flat."""
+    S, A = pi.shape
+    return sps.csr_array((np.ascontiguousarray(pi).ravel(), np.arange(S * A), np.arange(0, S * A + 1, A)),
+                         shape=(S, S * A))
+
+
+def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray):
+    """P_π[s, s'] = Σₐ π(a|s) P[s, a, s'], (n_states, n_states): dense for a dense MDP, CSR for a
+    sparse one; ``pi`` is not validated."""
+    if mdp.is_sparse:
+        return (_policy_weights(pi) @ mdp.P).tocsr()
     return np.einsum("sa,sat->st", pi, mdp.P)
+
+
+def expected_next(mdp: MultiTaskMDP, V: np.ndarray) -> np.ndarray:
+    """Σ_s' P[s, a, s'] V(s') for V of shape (S,) → (S, A), or (N, S) → (N, S, A)."""
+    S, A = mdp.n_states, mdp.n_actions
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim == 1:
+        return np.asarray(mdp.P_flat @ V).reshape(S, A)
+    return np.asarray(mdp.P_flat @ V.T).T.reshape(V.shape[0], S, A)
+
+
+def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+    """V solving (I − γP_π)V = r_π for each reward in ``rewards`` (M, S, A) → (M, S), with one
+    factorisation (LAPACK for dense P, SuperLU for sparse); ``pi`` is not validated."""
+    r_pi = np.einsum("sa,msa->sm", pi, rewards)  # (S, M)
+    if mdp.is_sparse:
+        system = sps.identity(mdp.n_states, format="csc") - mdp.gamma * transition_matrix(mdp, pi).tocsc()
+        return np.atleast_2d(splu(sps.csc_matrix(system)).solve(r_pi).T)
+    system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
+    return lu_solve(lu_factor(system, check_finite=False), r_pi, check_finite=False).T
 
 
 def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
@@ -40,22 +74,22 @@ def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
     Q : (n_tasks, n_states, n_actions)
     """
     pi = check_policy(pi, mdp)
-    system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
-    rewards = np.einsum("sa,nsa->sn", pi, mdp.R)  # (S, N): one column per task
-    V = lu_solve(lu_factor(system, check_finite=False), rewards, check_finite=False).T
-    Q = mdp.R + mdp.gamma * np.einsum("sat,nt->nsa", mdp.P, V)
+    V = solve_values(mdp, pi, mdp.R)
+    Q = mdp.R + mdp.gamma * expected_next(mdp, V)
     return V, Q
 
 
 def objective(mdp: MultiTaskMDP, pi) -> float:
     """f(π) = Σᵢ ρᵀ Vⁱ_π, the multi-task objective of Eq. (2.5) with ρ = ``mdp.rho``.
 
+    P is shared, so Σᵢ Vⁱ_π is the value of the summed reward Σᵢ ℛⁱ: one solve, whatever N is.
     The thesis writes f with ρ* (the stationary distribution of π*) in Eq. (2.5) but its
     experiment, Appendix A, evaluates V(s₀) with s₀ the start state; ``mdp.rho`` is whichever
     distribution the problem was built with.
     """
-    V, _ = evaluate(mdp, pi)
-    return float(mdp.rho @ V.sum(axis=0))
+    pi = check_policy(pi, mdp)
+    V = solve_values(mdp, pi, mdp.reward_sum[None])[0]
+    return float(mdp.rho @ V)
 
 
 def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarray:
@@ -74,11 +108,15 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     n_states = mdp.n_states
     states = np.arange(n_states)
     actions = np.zeros(n_states, dtype=np.intp)
-    identity = np.eye(n_states)
+    identity = sps.identity(n_states, format="csc") if mdp.is_sparse else np.eye(n_states)
     for _ in range(max_iterations):
-        P_pi = mdp.P[states, actions]  # (S, S)
-        v = np.linalg.solve(identity - mdp.gamma * P_pi, reward[states, actions])
-        q = reward + mdp.gamma * mdp.P @ v
+        if mdp.is_sparse:
+            P_pi = mdp.P[states * mdp.n_actions + actions]  # rows of the chosen actions, (S, S)
+            v = splu(sps.csc_matrix(identity - mdp.gamma * sps.csc_matrix(P_pi))).solve(reward[states, actions])
+        else:
+            P_pi = mdp.P[states, actions]  # (S, S)
+            v = np.linalg.solve(identity - mdp.gamma * P_pi, reward[states, actions])
+        q = reward + mdp.gamma * expected_next(mdp, v)
         tolerance = 1e-10 * max(1.0, float(np.abs(q).max()))
         current = q[states, actions]
         improvable = q.max(axis=1) > current + tolerance
@@ -108,6 +146,8 @@ def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndar
     ~1e-4 differences in its iterates. ``mirror="slsqp"`` uses this to follow the appendix's
     trajectory to the last bits rather than to ~1e-2.
     """
+    if mdp.is_sparse:
+        raise ValueError("appendix_q reproduces Appendix A's dense explicit inverse: it needs the dense layout")
     S, A = mdp.n_states, mdp.n_actions
     P_pi = np.zeros((S, S))
     r_pi = np.zeros(S)
@@ -125,13 +165,16 @@ def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndar
 class _Evaluator:
     """The solvers' per-iteration linear algebra, with everything constant hoisted out.
 
-    One call to :meth:`solve` builds I − γP_π, factorizes it once (LAPACK ``dgesv``) and solves
-    for two right-hand sides: the summed reward (giving f(π) = ρᵀ Σᵢ Vⁱ_π) and the reward of the
-    task whose Q the *next* iteration needs. So the factorization that evaluates f(π_{k+1})
-    also yields Q_{k+1}: one factorization per iteration.
+    One call to :meth:`solve` builds I − γP_π, factorizes it once and solves for two right-hand
+    sides: the summed reward (giving f(π) = ρᵀ Σᵢ Vⁱ_π) and the reward of the task whose Q the
+    *next* iteration needs. So the factorization that evaluates f(π_{k+1}) also yields Q_{k+1}:
+    one factorization per iteration.
 
-    P_π is assembled from the non-zeros of P when P is sparse (the GridWorlds have one next
-    state per (s, a)), and by a dense product otherwise (``sparse`` forces either).
+    Dense layout: LAPACK ``dgesv``; P_π is assembled from the non-zeros of P when few (the
+    GridWorlds have one next state per (s, a)), by a dense product otherwise (``sparse`` forces
+    either). Sparse layout: I − γP_π is a CSC matrix with a sparsity pattern fixed once (the
+    union over actions of P's pattern, and the diagonal); each iteration only refills its values
+    and factorises it with SuperLU.
     """
 
     def __init__(self, mdp: MultiTaskMDP, gradient_rewards: np.ndarray, sparse: bool | None = None):
@@ -140,6 +183,10 @@ class _Evaluator:
         self.rho = mdp.rho
         self.reward_sum = np.ascontiguousarray(mdp.reward_sum)
         self.gradient_rewards = np.ascontiguousarray(gradient_rewards)  # (M, S, A)
+        self.layout_sparse = mdp.is_sparse
+        if self.layout_sparse:
+            self._init_sparse(mdp)
+            return
         flat = mdp.P.reshape(S * A, S)
         self.P_flat = np.ascontiguousarray(flat)
         s, a, t = np.nonzero(mdp.P)
@@ -152,6 +199,23 @@ class _Evaluator:
         self.diagonal = np.arange(S) * (S + 1)
         self.rhs = np.empty((S, 2), order="F")
         self._dgesv = lapack.dgesv
+
+    def _init_sparse(self, mdp: MultiTaskMDP) -> None:
+        S, A = self.n_states, self.n_actions
+        P = mdp.P
+        self.P_flat = P
+        rows = np.repeat(np.arange(S * A), np.diff(P.indptr))  # s·A + a of each non-zero
+        self.nz_sa = rows
+        self.nz_p = P.data
+        # Column-major keys t·S + s of P_π's entries, and of the diagonal.
+        keys = np.concatenate((P.indices.astype(np.int64) * S + rows // A, np.arange(S, dtype=np.int64) * (S + 1)))
+        pattern, position = np.unique(keys, return_inverse=True)
+        self.nz_position = position[: rows.size]
+        self.diagonal_position = position[rows.size:]
+        self.pattern_size = pattern.size
+        self.csc_indices = (pattern % S).astype(np.int32)
+        self.csc_indptr = np.concatenate(([0], np.cumsum(np.bincount(pattern // S, minlength=S)))).astype(np.int32)
+        self.rhs = np.empty((S, 2), order="F")
 
     #: Probabilities below this are read as 0 when P_π is assembled. Their effect on V is below
     #: 1e-140 relative (far under float64's 1e-16), but left in they fill the LU factors with
@@ -167,14 +231,26 @@ class _Evaluator:
         pi = np.where(pi < self.FLUSH, 0.0, pi)
         return np.matmul(pi[:, None, :], self.P_flat.reshape(S, self.n_actions, S))[:, 0, :]
 
+    def system_matrix(self, pi: np.ndarray) -> sps.csc_matrix:
+        """I − γP_π as CSC on the fixed pattern (sparse layout)."""
+        weights = self.nz_p * pi.ravel()[self.nz_sa]
+        values = np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size)
+        values *= -self.gamma
+        values[self.diagonal_position] += 1.0
+        S = self.n_states
+        return sps.csc_matrix((values, self.csc_indices, self.csc_indptr), shape=(S, S))
+
     def solve(self, pi: np.ndarray, gradient: int) -> tuple[float, np.ndarray]:
         """f(π) and V^g_π for the gradient reward ``gradient_rewards[g]``, from one factorization."""
-        system = self.transition_matrix(pi)
-        system *= -self.gamma
-        system.ravel()[self.diagonal] += 1.0
         rhs = self.rhs
         rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
         rhs[:, 1] = np.einsum("sa,sa->s", pi, self.gradient_rewards[gradient])
+        if self.layout_sparse:
+            values = splu(self.system_matrix(pi)).solve(rhs)
+            return float(self.rho @ values[:, 0]), values[:, 1].copy()
+        system = self.transition_matrix(pi)
+        system *= -self.gamma
+        system.ravel()[self.diagonal] += 1.0
         _, _, values, info = self._dgesv(system, rhs, overwrite_a=True, overwrite_b=False)
         if info != 0:  # pragma: no cover - I − γP_π is an M-matrix, never singular
             raise np.linalg.LinAlgError(f"dgesv failed with info={info}")
@@ -183,7 +259,9 @@ class _Evaluator:
     def q(self, gradient: int, v: np.ndarray) -> np.ndarray:
         """Q^g(s, a) = ℛ^g(s, a) + γ Σ_s' P[s, a, s'] V^g(s'), (n_states, n_actions)."""
         S, A = self.n_states, self.n_actions
-        if self.sparse:
+        if self.layout_sparse:
+            expected = self.P_flat @ v
+        elif self.sparse:
             expected = np.bincount(self.nz_sa, weights=self.nz_p * v[self.nz_next], minlength=S * A)
         else:
             expected = self.P_flat @ v

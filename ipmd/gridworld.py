@@ -22,7 +22,9 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+import scipy.sparse as sps
 
+from ._validate import integer, real
 from .mdp import MultiTaskMDP
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "multitask",
     "thesis_tasks",
     "thesis_union",
+    "random_mazes",
     "greedy_path",
 ]
 
@@ -154,6 +157,65 @@ def thesis_union(gamma: float = 0.99, continuing: bool = False) -> MultiTaskMDP:
     return multitask(THESIS_SIZE, [HELL_COORD_TOTAL], (GOAL_COORD,), START_COORD, gamma, continuing)
 
 
+def _grid(side: int, obstacles: np.ndarray, slip: float, continuing: bool, gamma: float) -> MultiTaskMDP:
+    """The thesis' maze semantics on a side×side grid in the sparse layout: start (0, 0), goal
+    (side−1, side−1), ``obstacles`` an (N, S) boolean mask per task. With probability ``slip``
+    a move leaves the agent in place; the reward of (s, a) is the expected reward of the cell
+    entered: (1 − slip)·r(next) + slip·r(s), with r = +1 at the goal, −1 on the task's
+    obstacles, 0 elsewhere."""
+    S, A = side * side, len(MOVES)
+    states = np.arange(S)
+    x, y = states % side, states // side
+    goal, start = S - 1, 0
+    rows, columns, values = [], [], []
+    next_cell = np.empty((S, A), dtype=np.int64)
+    for a, (dx, dy) in enumerate(MOVES):
+        nx, ny = np.clip(x + dx, 0, side - 1), np.clip(y + dy, 0, side - 1)
+        next_cell[:, a] = ny * side + nx
+    next_cell[goal] = start if continuing else goal
+    row = states[:, None] * A + np.arange(A)[None, :]
+    moving = np.ones((S, A), dtype=bool)
+    moving[goal] = False
+    rows.append(row.ravel())
+    columns.append(next_cell.ravel())
+    values.append(np.where(moving, 1.0 - slip, 1.0).ravel())
+    if slip > 0:
+        rows.append(row[moving].ravel())
+        columns.append(np.broadcast_to(states[:, None], (S, A))[moving].ravel())
+        values.append(np.full(int(moving.sum()), slip))
+    P = sps.coo_array((np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))),
+                      shape=(S * A, S)).tocsr()  # duplicates (a blocked move that slips) are summed
+    cell_reward = np.where(obstacles, -1.0, 0.0)
+    cell_reward[:, goal] = 1.0
+    R = (1.0 - slip) * cell_reward[:, next_cell] + slip * cell_reward[:, states][:, :, None]
+    R[:, goal, :] = 0.0
+    rho = np.zeros(S)
+    rho[start] = 1.0
+    return MultiTaskMDP(P, R, gamma, rho)
+
+
+def random_mazes(side: int, n_tasks: int, density: float = 0.15, seed=None, slip: float = 0.0,
+                 continuing: bool = False, *, gamma: float = 0.99) -> MultiTaskMDP:
+    """N random mazes on a side×side grid with the thesis' semantics, in the sparse layout.
+
+    The start is (0, 0) and the goal (side−1, side−1); each task draws its own obstacles, each
+    cell independently with probability ``density`` and never the start or the goal; entering
+    the goal pays +1 and an obstacle −1, as in Chapter 4. ``slip`` is the probability that a
+    move leaves the agent where it is (rewards are then the expected reward of the cell
+    entered). ``continuing`` sends the goal back to the start. Reproducible from ``seed``.
+    Memory: about 16·S·A bytes for P and 8·N·S·A for R (≈ 260 MB at side = 1000, N = 6).
+    """
+    side = integer("side", side, minimum=2, maximum=10**4)
+    n_tasks = integer("n_tasks", n_tasks, minimum=1)
+    density = real("density", density, 0.0, 1.0, open_maximum=True)
+    slip = real("slip", slip, 0.0, 1.0, open_maximum=True)
+    S = side * side
+    rng = np.random.default_rng(seed)
+    obstacles = rng.random((n_tasks, S)) < density
+    obstacles[:, [0, S - 1]] = False
+    return _grid(side, obstacles, slip, bool(continuing), gamma)
+
+
 def greedy_path(mdp: MultiTaskMDP, pi, start: int | None = None, max_steps: int | None = None) -> list[int]:
     """States visited from ``start`` (default: the mode of ρ) following argmax π and the most
     likely next state, until a state repeats or an absorbing state is reached."""
@@ -162,7 +224,13 @@ def greedy_path(mdp: MultiTaskMDP, pi, start: int | None = None, max_steps: int 
     max_steps = mdp.n_states if max_steps is None else max_steps
     path = [state]
     for _ in range(max_steps):
-        nxt = int(np.argmax(mdp.P[state, int(np.argmax(pi[state]))]))
+        row = state * mdp.n_actions + int(np.argmax(pi[state]))
+        if mdp.is_sparse:
+            start_, end_ = mdp.P.indptr[row], mdp.P.indptr[row + 1]
+            columns, values = mdp.P.indices[start_:end_], mdp.P.data[start_:end_]
+            nxt = int(columns[np.lexsort((columns, -values))[0]])  # likeliest, lowest index on ties
+        else:
+            nxt = int(np.argmax(mdp.P_flat[row]))
         if nxt in path:
             break
         path.append(nxt)

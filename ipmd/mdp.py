@@ -3,7 +3,9 @@
 A multi-task MDP is the collection ℳⁱ = (𝒮, 𝒜, 𝒫, ℛⁱ, γ), i = 1..N, of discounted MDPs that
 differ only in their reward ℛⁱ. Axis order throughout the package:
 
-    P   : (n_states, n_actions, n_states)     P[s, a, s'] = 𝒫(s' | s, a)
+    P   : (n_states, n_actions, n_states)     P[s, a, s'] = 𝒫(s' | s, a)    (dense layout)
+          or a scipy.sparse (n_states·n_actions, n_states) matrix, row s·A + a = 𝒫(·|s, a)
+                                                                      (sparse layout)
     R   : (n_tasks, n_states, n_actions)      R[i, s, a]  = ℛⁱ(s, a)
     rho : (n_states,)                          initial-state distribution ρ
     pi  : (n_states, n_actions)                pi[s, a]    = π(a | s)
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sps
 
 __all__ = ["MultiTaskMDP", "PROBABILITY_ATOL"]
 
@@ -46,17 +49,51 @@ def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
     return array
 
 
+def _as_sparse_transitions(P, n_states: int, n_actions: int) -> sps.csr_array:
+    """Validate a sparse (S·A, S) transition matrix without densifying it; a read-only CSR copy."""
+    if P.dtype.kind not in "iuf":
+        raise TypeError(f"P must hold real numbers, got dtype {P.dtype}")
+    expected = (n_states * n_actions, n_states)
+    if P.shape != expected:
+        raise ValueError(f"a sparse P must have shape (n_states·n_actions, n_states) = {expected} to match R, "
+                         f"got {P.shape}")
+    flat = sps.csr_array(P, dtype=np.float64, copy=True)
+    flat.sum_duplicates()
+    if not np.all(np.isfinite(flat.data)):
+        raise ValueError("P must contain only finite values (found NaN or inf)")
+    if np.any(flat.data < 0):
+        row = int(np.searchsorted(flat.indptr, int(np.argmax(flat.data < 0)), side="right") - 1)
+        raise ValueError(f"P must be non-negative, found a negative entry in row {row} (s = {row // n_actions}, "
+                         f"a = {row % n_actions})")
+    sums = np.asarray(flat.sum(axis=1)).ravel()
+    row_error = np.abs(sums - 1.0)
+    if np.any(row_error > PROBABILITY_ATOL):
+        row = int(np.argmax(row_error))
+        raise ValueError(
+            f"every P[s, a] must sum to 1 (tolerance {PROBABILITY_ATOL:g}); row {row} (s = {row // n_actions}, "
+            f"a = {row % n_actions}) sums to {sums[row]:.12g}"
+        )
+    flat.eliminate_zeros()
+    for array in (flat.data, flat.indices, flat.indptr):
+        array.setflags(write=False)
+    return flat
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class MultiTaskMDP:
     """N discounted tasks that share transitions and differ in reward.
 
     Parameters
     ----------
-    P : array_like, (n_states, n_actions, n_states)
-        Shared transition kernel; every ``P[s, a]`` must be a distribution over next states
-        (non-negative, summing to 1 within :data:`PROBABILITY_ATOL`).
+    P : array_like (n_states, n_actions, n_states), or a scipy.sparse matrix or array
+        (n_states·n_actions, n_states)
+        Shared transition kernel; every ``P[s, a]`` (in the sparse layout, row s·A + a: the
+        reshape of the dense layout) must be a distribution over next states (non-negative,
+        summing to 1 within :data:`PROBABILITY_ATOL`). The layout alone decides how the MDP is
+        treated: a sparse P is stored as CSR and every solver uses sparse factorisations.
     R : array_like, (n_tasks, n_states, n_actions)
-        Per-task rewards ℛⁱ(s, a), finite.
+        Per-task rewards ℛⁱ(s, a), finite. Dense in both layouts: 8·N·S·A bytes (192 MB for six
+        tasks on a 1000×1000 maze with 4 actions).
     gamma : float
         Discount factor, 0 < γ < 1.
     rho : array_like, (n_states,)
@@ -72,9 +109,14 @@ class MultiTaskMDP:
     rho: np.ndarray
 
     def __post_init__(self) -> None:
-        P = _as_float_array("P", self.P, 3)
         R = _as_float_array("R", self.R, 3)
         rho = _as_float_array("rho", self.rho, 1)
+        if sps.issparse(self.P):
+            n_states, n_actions = R.shape[1:]
+            P = _as_sparse_transitions(self.P, n_states, n_actions)
+            self._finish(P, R, rho, n_states, n_actions)
+            return
+        P = _as_float_array("P", self.P, 3)
         n_states, n_actions, n_next = P.shape
         if n_next != n_states:
             raise ValueError(
@@ -86,8 +128,6 @@ class MultiTaskMDP:
                 f"R must have shape (n_tasks, {n_states}, {n_actions}) to match P {P.shape}, "
                 f"got {R.shape}"
             )
-        if rho.shape != (n_states,):
-            raise ValueError(f"rho must have shape ({n_states},) to match P, got {rho.shape}")
         if np.any(P < 0):
             s, a, t = np.argwhere(P < 0)[0]
             raise ValueError(f"P must be non-negative, got P[{s}, {a}, {t}] = {P[s, a, t]}")
@@ -98,6 +138,11 @@ class MultiTaskMDP:
                 f"every P[s, a] must sum to 1 (tolerance {PROBABILITY_ATOL:g}); "
                 f"P[{s}, {a}] sums to {P[s, a].sum():.12g}"
             )
+        self._finish(P, R, rho, n_states, n_actions)
+
+    def _finish(self, P, R, rho, n_states: int, n_actions: int) -> None:
+        if rho.shape != (n_states,):
+            raise ValueError(f"rho must have shape ({n_states},) to match P, got {rho.shape}")
         if np.any(rho < 0) or abs(rho.sum() - 1.0) > PROBABILITY_ATOL:
             raise ValueError(
                 f"rho must be a probability distribution (non-negative, summing to 1 within "
@@ -115,7 +160,7 @@ class MultiTaskMDP:
                 f"R is too large for gamma = {gamma}: values reach N·max|R|/(1−γ) = {scale:.3g}, which overflows "
                 f"float64 arithmetic (keep it below 1e300; rescale the rewards)"
             )
-        for array in (P, R, rho):
+        for array in (R, rho) if sps.issparse(P) else (P, R, rho):
             array.setflags(write=False)
         object.__setattr__(self, "P", P)
         object.__setattr__(self, "R", R)
@@ -130,12 +175,52 @@ class MultiTaskMDP:
     @property
     def n_states(self) -> int:
         """|𝒮|."""
-        return self.P.shape[0]
+        return self.R.shape[1]
 
     @property
     def n_actions(self) -> int:
         """|𝒜|."""
-        return self.P.shape[1]
+        return self.R.shape[2]
+
+    @property
+    def is_sparse(self) -> bool:
+        """True when P is stored sparse, (S·A, S) CSR; False for the dense (S, A, S) layout."""
+        return sps.issparse(self.P)
+
+    @cached_property
+    def P_flat(self):
+        """P as (S·A, S): row s·A + a is 𝒫(·|s, a). CSR in the sparse layout, a read-only dense
+        view otherwise."""
+        if self.is_sparse:
+            return self.P
+        return self.P.reshape(self.n_states * self.n_actions, self.n_states)
+
+    @cached_property
+    def absorbing(self) -> np.ndarray:
+        """(S,) bool: states that every action leaves with probability 0 (P(s|s, a) = 1 ∀a)."""
+        S, A = self.n_states, self.n_actions
+        if self.is_sparse:
+            rows = np.arange(S * A)
+            stay = np.asarray(self.P[rows, np.repeat(np.arange(S), A)]).ravel()
+            flags = (stay == 1.0).reshape(S, A).all(axis=1)
+        else:
+            states = np.arange(S)
+            flags = np.all(self.P[states, :, states] == 1.0, axis=1)
+        flags.setflags(write=False)
+        return flags
+
+    def dense(self) -> "MultiTaskMDP":
+        """The same MDP in the dense layout (S, A, S): S²·A·8 bytes."""
+        if not self.is_sparse:
+            return self
+        S, A = self.n_states, self.n_actions
+        return MultiTaskMDP(self.P.toarray().reshape(S, A, S), self.R, self.gamma, self.rho)
+
+    def sparse(self) -> "MultiTaskMDP":
+        """The same MDP in the sparse layout, (S·A, S) CSR."""
+        if self.is_sparse:
+            return self
+        return MultiTaskMDP(sps.csr_array(self.P_flat), self.R, self.gamma, self.rho)
 
     @cached_property
     def reward_sum(self) -> np.ndarray:
@@ -153,7 +238,8 @@ class MultiTaskMDP:
         return MultiTaskMDP(self.P, self.R, self.gamma, rho)
 
     def __repr__(self) -> str:
+        layout = ", sparse" if self.is_sparse else ""
         return (
             f"MultiTaskMDP(n_tasks={self.n_tasks}, n_states={self.n_states}, "
-            f"n_actions={self.n_actions}, gamma={self.gamma})"
+            f"n_actions={self.n_actions}, gamma={self.gamma}{layout})"
         )

@@ -42,13 +42,16 @@ class _Sampler:
 
     def __init__(self, mdp: MultiTaskMDP):
         S, A = mdp.n_states, mdp.n_actions
-        flat = mdp.P.reshape(S * A, S)
-        width = int((flat > 0).sum(axis=1).max())
-        order = np.argsort(-flat, axis=1, kind="stable")[:, :width]  # likeliest next states first
-        probabilities = np.take_along_axis(flat, order, axis=1)
+        if mdp.is_sparse:
+            order, probabilities = _padded_rows(mdp.P)
+        else:
+            flat = mdp.P.reshape(S * A, S)
+            width = int((flat > 0).sum(axis=1).max())
+            order = np.argsort(-flat, axis=1, kind="stable")[:, :width]  # likeliest next states first
+            probabilities = np.take_along_axis(flat, order, axis=1)
         self.next_states = order
         self.cdf = _cdf(probabilities)
-        self.width = width
+        self.width = order.shape[1]
 
     def next_state(self, sa: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self.width == 1:
@@ -57,13 +60,29 @@ class _Sampler:
         return self.next_states[sa, column]
 
 
+def _padded_rows(P) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of a CSR matrix as (rows, width) arrays of column indices and values, each row's
+    entries by decreasing value (ties by column, as a stable sort of the dense row gives),
+    padded with column 0 and probability 0."""
+    n_rows = P.shape[0]
+    counts = np.diff(P.indptr)
+    width = int(counts.max())
+    rows = np.repeat(np.arange(n_rows), counts)
+    order = np.lexsort((P.indices, -P.data, rows))  # by row, then decreasing value, then column
+    slot = np.arange(P.data.size) - np.repeat(P.indptr[:-1], counts)
+    columns = np.zeros((n_rows, width), dtype=np.intp)
+    values = np.zeros((n_rows, width))
+    columns[rows, slot] = P.indices[order]
+    values[rows, slot] = P.data[order]
+    return columns, values
+
+
 def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np.ndarray:
     return (pi_cdf[states] <= u[:, None]).sum(axis=1)
 
 
 def _absorbing_without_reward(mdp: MultiTaskMDP, task: int) -> np.ndarray:
-    states = np.arange(mdp.n_states)
-    return np.all(mdp.P[states, :, states] == 1.0, axis=1) & np.all(mdp.R[task] == 0.0, axis=1)
+    return mdp.absorbing & np.all(mdp.R[task] == 0.0, axis=1)
 
 
 def _check_task(mdp: MultiTaskMDP, task) -> int:

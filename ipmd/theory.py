@@ -32,6 +32,10 @@ __all__ = [
 ]  # fmt: skip
 
 
+#: Above this many states, checks that need a dense S×S matrix refuse with an error.
+DENSE_LIMIT = 5_000
+
+
 @dataclass(frozen=True)
 class Check:
     """The outcome of one theory check."""
@@ -113,13 +117,18 @@ def lemma_3_3(traj: Trajectory, tolerance: float = 1e-10) -> Check:
     Slack is −max |left − right| (relative to 1 + |V|).
     """
     mdp = traj.mdp
+    if mdp.n_states > DENSE_LIMIT:
+        raise ValueError(f"lemma_3_3 inverts I − γP_π as a dense {mdp.n_states}×{mdp.n_states} matrix: "
+                         f"refused above {DENSE_LIMIT} states")
     pi_star = optimal_policy(mdp)
     V_star, _ = evaluate(mdp, pi_star)
     eye = np.eye(mdp.n_states)
     worst, where = 0.0, ""
     for k in range(traj.pi.shape[0] - 1):
         for label, new_pi, new_V in (("π_{k+1}", traj.pi[k + 1], traj.V[k + 1]), ("π*", pi_star, V_star)):
-            occupancy = np.linalg.inv(eye - mdp.gamma * transition_matrix(mdp, new_pi))  # d/(1−γ)
+            P_pi = transition_matrix(mdp, new_pi)
+            P_pi = P_pi.toarray() if hasattr(P_pi, "toarray") else P_pi
+            occupancy = np.linalg.inv(eye - mdp.gamma * P_pi)  # d/(1−γ)
             advantage = np.einsum("nsa,sa->ns", traj.Q[k], new_pi - traj.pi[k])  # (N, S)
             error = np.abs(new_V - traj.V[k] - advantage @ occupancy.T) / (1.0 + np.abs(new_V).max())
             if error.max() > worst:
