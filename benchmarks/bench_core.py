@@ -101,5 +101,42 @@ def main() -> None:
               f"  → exact IPMD is {appendix / per_iteration:,.0f}× faster   (target ≥ 500×)")
 
 
+def sparse_benchmarks(sides=(100, 316)) -> None:
+    """Sparse layout: per exact IPMD iteration on random mazes (6 tasks), against a bare SuperLU
+    factorisation plus 2-RHS solve of the same I − γP_π (target ≤ 1.3); ``objective`` at
+    N = 600 against one solve (target ≤ 1.5). ``IPMD_BENCH_LARGE=1`` adds side 1000 (10⁶ states)."""
+    import os
+
+    import scipy.sparse as sps
+    from scipy.sparse.linalg import splu
+
+    from ipmd.evaluation import _Evaluator
+
+    if os.environ.get("IPMD_BENCH_LARGE"):
+        sides = (*sides, 1000)
+    print("sparse layout (random mazes, 6 tasks, |A| = 4, γ = 0.99)")
+    for side in sides:
+        mdp = gridworld.random_mazes(side, 6, density=0.05, seed=1)
+        S = mdp.n_states
+        pi = ipmd.uniform_policy(mdp)
+        evaluator = _Evaluator(mdp, mdp.R)
+        system = evaluator.system_matrix(pi)
+        rhs = np.random.default_rng(0).random((S, 2))
+        repeat = 5 if S <= 10**5 else 2
+        bare = best_of(lambda: splu(system).solve(rhs), number=1, repeat=repeat)
+        iterations = 3 if S <= 10**5 else 2
+        runs = [ipmd.ipmd(mdp, iterations, steps.theorem(6)) for _ in range(repeat)]
+        per_iteration = min(run.wall_time for run in runs) / (iterations + 1)  # K + 1 factorisations
+        print(f"  S = {S:>9,}: SuperLU factor + 2-RHS solve {bare * 1e3:9.1f} ms, IPMD iteration "
+              f"{per_iteration * 1e3:9.1f} ms, ratio {per_iteration / bare:5.2f}   (target ≤ 1.3)")
+    mdp = gridworld.random_mazes(30, 600, density=0.05, seed=2).dense()
+    pi = ipmd.uniform_policy(mdp)
+    one = best_of(lambda: ipmd.evaluation.solve_values(mdp, pi, mdp.reward_sum[None]), number=20)
+    full = best_of(lambda: ipmd.objective(mdp, pi), number=20)
+    print(f"  objective, N = 600, S = 900 (dense)    : {full * 1e3:7.2f} ms against one solve {one * 1e3:7.2f} ms, "
+          f"ratio {full / one:5.2f}   (target ≤ 1.5)")
+
+
 if __name__ == "__main__":
     main()
+    sparse_benchmarks()

@@ -2,6 +2,7 @@
 
     ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1] [--order cyclic]
     ipmd run --tasks thesis --order cyclic --step theorem --iterations 600 --out run.csv
+    ipmd run --tasks maze:side=1000,tasks=6,seed=1 --iterations 5
     ipmd figures [--fast] [--force]
 
 Mistakes in the arguments print one line and exit with status 2.
@@ -45,16 +46,55 @@ def _step(text: str, n_tasks: int, tau):
     )
 
 
+_FAMILIES = {
+    # family: (keyword of the CLI → argument of the generator, with its type)
+    "maze": {"side": ("side", int), "tasks": ("n_tasks", int), "density": ("density", float), "seed": ("seed", int),
+             "slip": ("slip", float), "continuing": ("continuing", int)},
+    "garnet": {"states": ("n_states", int), "actions": ("n_actions", int), "branching": ("branching", int),
+               "tasks": ("n_tasks", int), "seed": ("seed", int)},
+}
+
+
+def _family(text: str, gamma: float):
+    from . import generators, gridworld
+
+    family, _, spec = text.partition(":")
+    keys = _FAMILIES[family]
+    arguments = {}
+    for item in filter(None, spec.split(",")):
+        key, equals, value = item.partition("=")
+        if not equals or key not in keys:
+            raise UsageError(f"ipmd run: --tasks {family}: expected KEY=VALUE with KEY in {', '.join(keys)}, got {item!r}")
+        name, kind = keys[key]
+        try:
+            arguments[name] = kind(value)
+        except ValueError:
+            raise UsageError(f"ipmd run: --tasks {family}: {key} must be {kind.__name__}, got {value!r}") from None
+    if family == "maze":
+        missing = {"side", "n_tasks"} - set(arguments)
+        if missing:
+            raise UsageError(f"ipmd run: --tasks maze needs side= and tasks=, e.g. maze:side=1000,tasks=6,seed=1")
+        return gridworld.random_mazes(gamma=gamma, **arguments)
+    missing = {"n_states", "n_actions", "branching", "n_tasks"} - set(arguments)
+    if missing:
+        raise UsageError("ipmd run: --tasks garnet needs states=, actions=, branching= and tasks=, "
+                         "e.g. garnet:states=10000,actions=4,branching=5,tasks=10")
+    return generators.garnet(gamma=gamma, **arguments)
+
+
 def _tasks(name: str, gamma: float):
     from . import gridworld
 
+    if name.partition(":")[0] in _FAMILIES:
+        return _family(name, gamma)
     makers = {
         "thesis": lambda: gridworld.thesis_tasks(gamma),
         "thesis-continuing": lambda: gridworld.thesis_tasks(gamma, continuing=True),
         "union": lambda: gridworld.thesis_union(gamma),
     }
     if name not in makers:
-        raise UsageError(f"ipmd run: --tasks must be one of {', '.join(makers)}, got {name!r}")
+        raise UsageError(f"ipmd run: --tasks must be one of {', '.join(makers)}, maze:KEY=VALUE,… or "
+                         f"garnet:KEY=VALUE,…, got {name!r}")
     return makers[name]()
 
 
@@ -116,14 +156,14 @@ def _run(args) -> int:
                 raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, got {args.order!r}") from None
         run = ipmd.ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
                         progress=args.progress, tau=args.tau if args.order == "bounded" else None)
-    optimum = ipmd.optimal_objective(mdp)
+    optimum = None if args.no_optimum else ipmd.optimal_objective(mdp)
     frame = run.to_frame(optimum=optimum)
     if args.out:
         with atomic_path(args.out) as temporary:  # a failed write leaves the old file intact
             frame.to_csv(temporary, index=False, float_format="%.12g")
+    against = "" if optimum is None else f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, "
     print(f"{run.method}: f(π_0) = {run.objective0:.6f}, f(π_{run.iterations}) = {run.objective[-1]:.6f}, "
-          f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, τ = {run.tau}, "
-          f"{run.wall_time:.3f} s" + (f"; wrote {args.out}" if args.out else ""))
+          f"{against}τ = {run.tau}, {run.wall_time:.3f} s" + (f"; wrote {args.out}" if args.out else ""))
     return 0
 
 
@@ -158,7 +198,9 @@ def _parser() -> _Parser:
 
     run = sub.add_parser("run", help="run a solver and write the tidy per-iteration table",
                          description="Run IPMD (Algorithm 3.1) or centralised PMD on a problem.")
-    run.add_argument("--tasks", default="thesis", help="thesis, thesis-continuing or union (default thesis)")
+    run.add_argument("--tasks", default="thesis",
+                     help="thesis, thesis-continuing, union, maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1] "
+                          "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K] (default thesis)")
     run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
     run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd")
     run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded or e.g. 0,1,2,…")
@@ -170,6 +212,8 @@ def _parser() -> _Parser:
     run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact")
     run.add_argument("--out", default=None, help="CSV file for the per-iteration table")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
+    run.add_argument("--no-optimum", action="store_true",
+                     help="skip computing f(π*) (policy iteration) and the error column: for very large problems")
     run.set_defaults(handler=_run)
 
     figs = sub.add_parser("figures", help="regenerate the thesis' figures (what `make figures` does)",
