@@ -68,3 +68,14 @@ def test_console_entry_point_and_module():
     for command in (["bound", "--help"], ["run", "--help"], ["figures", "--help"]):
         done = subprocess.run([sys.executable, "-m", "ipmd", *command], capture_output=True, text=True)
         assert done.returncode == 0 and "usage: ipmd" in done.stdout
+
+
+def test_run_on_generated_families(tmp_path, capsys):
+    out = tmp_path / "maze.csv"
+    assert main(["run", "--tasks", "maze:side=12,tasks=3,seed=4,density=0.1", "--iterations", "20", "--out", str(out)]) == 0
+    frame = pd.read_csv(out)
+    assert len(frame) == 20 and "error" in frame
+    assert main(["run", "--tasks", "garnet:states=50,actions=3,branching=4,tasks=2,seed=1", "--iterations", "10",
+                 "--no-optimum"]) == 0
+    printed = capsys.readouterr().out
+    assert "f(π_10)" in printed and printed.count("f(π*)") == 1  # only the maze run computed the optimum

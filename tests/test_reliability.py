@@ -290,7 +290,7 @@ CLI_CASES = [
     (["run", "--seed", "-1"], "--seed must be a non-negative integer"),
     (["run", "--order", "bounded"], "--order bounded needs --tau"),
     (["run", "--order", "0,x"], "--order must be a name or comma-separated task indices"),
-    (["run", "--tasks", "maze"], "--tasks must be one of"),
+    (["run", "--tasks", "labyrinth"], "--tasks must be one of"),
     (["run", "--gamma", "1.0"], "gamma must lie in the open interval"),
     (["run", "--step", "geometric:1"], "--step must be theorem, thesis"),
     (["run", "--out", "/nonexistent-dir/run.csv"], "--out '/nonexistent-dir/run.csv': directory '/nonexistent-dir' does not exist"),
@@ -298,6 +298,12 @@ CLI_CASES = [
     (["figures", "--output", "README.md"], "--output 'README.md' is a file, not a directory"),
     (["figures", "--notebooks", "no-such-dir", "--output", "/tmp/ipmd-nowhere"], "notebooks directory 'no-such-dir' does not exist"),
     (["nonsense"], "invalid choice"),
+    (["run", "--tasks", "maze:side=30"], "--tasks maze needs side= and tasks="),
+    (["run", "--tasks", "maze:side=30,tasks=2,colour=3"], "expected KEY=VALUE with KEY in side, tasks"),
+    (["run", "--tasks", "maze:side=x,tasks=2"], "side must be int"),
+    (["run", "--tasks", "maze:side=1,tasks=2"], "side must be >= 2"),
+    (["run", "--tasks", "garnet:states=10,actions=2"], "--tasks garnet needs states=, actions=, branching= and tasks="),
+    (["run", "--tasks", "garnet:states=10,actions=2,branching=20,tasks=1"], "branching must be <= 10"),
 ]
 
 
