@@ -97,7 +97,8 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
 
     P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
     policy of that single MDP, optimal from every state at once. Found by Howard's policy
-    iteration; the result is canonical: at convergence each state takes the lowest-numbered
+    iteration (in the sparse layout with SuperLU, warm-started by value iteration: each sweep is
+    one sparse product, so the few factorisations left dominate); the result is canonical: at convergence each state takes the lowest-numbered
     action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break towards
     action 0, whatever the path taken).
     """
@@ -107,7 +108,7 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     reward = mdp.reward_sum
     n_states = mdp.n_states
     states = np.arange(n_states)
-    actions = np.zeros(n_states, dtype=np.intp)
+    actions = _value_iteration_start(mdp, reward) if mdp.is_sparse else np.zeros(n_states, dtype=np.intp)
     identity = sps.identity(n_states, format="csc") if mdp.is_sparse else np.eye(n_states)
     for _ in range(max_iterations):
         if mdp.is_sparse:
@@ -129,6 +130,27 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     pi = np.zeros((n_states, mdp.n_actions))
     pi[states, canonical] = 1.0
     return pi
+
+
+def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
+    """Greedy actions of value iteration stopped by the certified rule
+    ‖V_{n+1} − V_n‖∞ ≤ ε(1−γ)/(2γ), which makes the greedy policy ε-optimal (Puterman 1994,
+    Theorem 6.3.1), with ε = ``tolerance``·(1 + max|r|/(1−γ)). A warm start for policy iteration
+    in the sparse layout: each sweep is one sparse product, and policy iteration from an
+    ε-optimal policy needs few of its SuperLU factorisations (one to confirm it, usually)."""
+    gamma = mdp.gamma
+    scale = 1.0 + float(np.abs(reward).max()) / (1 - gamma)
+    threshold = tolerance * scale * (1 - gamma) / (2 * gamma)
+    v = np.zeros(mdp.n_states)
+    q = reward
+    for _ in range(1_000_000):
+        q = reward + gamma * expected_next(mdp, v)
+        new = q.max(axis=1)
+        done = np.max(np.abs(new - v)) <= threshold
+        v = new
+        if done:
+            break
+    return np.argmax(q, axis=1).astype(np.intp)
 
 
 def optimal_objective(mdp: MultiTaskMDP) -> float:
