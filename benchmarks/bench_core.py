@@ -129,6 +129,24 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
         per_iteration = min(run.wall_time for run in runs) / (iterations + 1)  # K + 1 factorisations
         print(f"  S = {S:>9,}: SuperLU factor + 2-RHS solve {bare * 1e3:9.1f} ms, IPMD iteration "
               f"{per_iteration * 1e3:9.1f} ms, ratio {per_iteration / bare:5.2f}   (target ≤ 1.3)")
+    maze = gridworld.random_mazes(40, 6, density=0.05, seed=1)
+    ours = best_of(lambda: ipmd.optimal_policy(maze), number=1, repeat=5)
+    try:
+        import mdptoolbox.mdp as toolbox
+    except ImportError:
+        print(f"  optimal_policy, 40×40 maze (sparse)   : {ours * 1e3:7.1f} ms; pymdptoolbox not installed "
+              f"(pip install pymdptoolbox) for the comparison")
+    else:
+        S, A = maze.n_states, maze.n_actions
+        blocks = [sps.csr_matrix(maze.P_flat[np.arange(S) * A + a]) for a in range(A)]
+
+        def theirs():
+            solver = toolbox.ValueIteration(blocks, maze.reward_sum, maze.gamma, epsilon=1e-10)
+            solver.run()
+
+        seconds = best_of(theirs, number=1, repeat=3)
+        print(f"  optimal_policy, 40×40 maze (sparse)   : {ours * 1e3:7.1f} ms against pymdptoolbox ValueIteration "
+              f"(ε = 1e-10) {seconds * 1e3:7.1f} ms: {seconds / ours:5.1f}× faster   (target > 1)")
     mdp = gridworld.random_mazes(30, 600, density=0.05, seed=2).dense()
     pi = ipmd.uniform_policy(mdp)
     one = best_of(lambda: ipmd.evaluation.solve_values(mdp, pi, mdp.reward_sum[None]), number=20)
