@@ -24,6 +24,29 @@ from ._validate import integer
 __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
 
 
+SPARSE_SOLVERS = ("superlu", "pardiso")
+
+
+def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
+    """Solve a sparse system for one or more right-hand sides with one factorisation.
+
+    SuperLU (``scipy.sparse.linalg.splu``) by default. ``IPMD_SPARSE_SOLVER=pardiso`` uses Intel
+    MKL PARDISO through the optional ``pypardiso`` (``pip install 'ipmd[pardiso]'``): measured
+    2.5× faster at 10⁶ states on random mazes, slower below about 10⁵ (README)."""
+    import os
+
+    choice = os.environ.get("IPMD_SPARSE_SOLVER", "superlu").lower()
+    if choice not in SPARSE_SOLVERS:
+        raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SPARSE_SOLVERS}, got {choice!r}")
+    if choice == "pardiso":
+        try:
+            import pypardiso
+        except ImportError:
+            raise ValueError("IPMD_SPARSE_SOLVER=pardiso needs pypardiso: pip install 'ipmd[pardiso]'") from None
+        return np.asarray(pypardiso.spsolve(sps.csr_matrix(system), np.asarray(rhs)))
+    return splu(sps.csc_matrix(system)).solve(np.asarray(rhs))
+
+
 def _policy_weights(pi: np.ndarray) -> sps.csr_array:
     """W (S, S·A) with W[s, s·A + a] = π(a|s), so that P_π = W @ P_flat."""
     S, A = pi.shape
@@ -54,7 +77,7 @@ def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray) -> np.n
     r_pi = np.einsum("sa,msa->sm", pi, rewards)  # (S, M)
     if mdp.is_sparse:
         system = sps.identity(mdp.n_states, format="csc") - mdp.gamma * transition_matrix(mdp, pi).tocsc()
-        return np.atleast_2d(splu(sps.csc_matrix(system)).solve(r_pi).T)
+        return np.atleast_2d(sparse_solve(system, r_pi).reshape(r_pi.shape).T)
     system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
     return lu_solve(lu_factor(system, check_finite=False), r_pi, check_finite=False).T
 
@@ -113,7 +136,7 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     for _ in range(max_iterations):
         if mdp.is_sparse:
             P_pi = mdp.P[states * mdp.n_actions + actions]  # rows of the chosen actions, (S, S)
-            v = splu(sps.csc_matrix(identity - mdp.gamma * sps.csc_matrix(P_pi))).solve(reward[states, actions])
+            v = sparse_solve(identity - mdp.gamma * sps.csc_matrix(P_pi), reward[states, actions])
         else:
             P_pi = mdp.P[states, actions]  # (S, S)
             v = np.linalg.solve(identity - mdp.gamma * P_pi, reward[states, actions])
@@ -268,7 +291,7 @@ class _Evaluator:
         rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
         rhs[:, 1] = np.einsum("sa,sa->s", pi, self.gradient_rewards[gradient])
         if self.layout_sparse:
-            values = splu(self.system_matrix(pi)).solve(rhs)
+            values = sparse_solve(self.system_matrix(pi), rhs)
             return float(self.rho @ values[:, 0]), values[:, 1].copy()
         system = self.transition_matrix(pi)
         system *= -self.gamma

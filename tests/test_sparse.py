@@ -122,3 +122,23 @@ def test_garnet_shapes_branching_and_seed():
     assert ((mdp.R >= 0) & (mdp.R <= 1)).all()
     with pytest.raises(ValueError, match="branching must be <= 200"):
         generators.garnet(200, 3, 201, 1)
+
+
+def test_the_sparse_solver_is_chosen_by_the_environment(monkeypatch):
+    mdp = gw.random_mazes(6, 2, seed=3)
+    pi = ipmd.uniform_policy(mdp)
+    reference = ipmd.evaluate(mdp, pi)[0]
+    monkeypatch.setenv("IPMD_SPARSE_SOLVER", "cholesky")
+    with pytest.raises(ValueError, match="IPMD_SPARSE_SOLVER must be one of"):
+        ipmd.evaluate(mdp, pi)
+    monkeypatch.setenv("IPMD_SPARSE_SOLVER", "pardiso")
+    try:
+        import pypardiso  # noqa: F401
+    except ImportError:
+        with pytest.raises(ValueError, match="needs pypardiso"):
+            ipmd.evaluate(mdp, pi)
+    else:
+        np.testing.assert_allclose(ipmd.evaluate(mdp, pi)[0], reference, atol=1e-10)
+        run = ipmd.ipmd(mdp, 5, 0.5)
+        monkeypatch.delenv("IPMD_SPARSE_SOLVER")
+        np.testing.assert_allclose(run.objective, ipmd.ipmd(mdp, 5, 0.5).objective, atol=1e-10)
