@@ -98,8 +98,27 @@ def _tasks(name: str, gamma: float):
     return makers[name]()
 
 
+def _check_flags(command: str, args, **flags) -> None:
+    """Refuse bad values with the flag's name: ``flags`` maps a flag to (value, test, wanted)."""
+    import math
+
+    for flag, (value, test, wanted) in flags.items():
+        if value is None:
+            continue
+        if isinstance(value, float) and not math.isfinite(value) or not test(value):
+            raise UsageError(f"ipmd {command}: --{flag} must be {wanted}, got {value}")
+
+
 def _bound(args) -> int:
     from . import bounds
+
+    _check_flags("bound", args,
+                 N=(args.N, lambda v: 1 <= v <= 2**53, "an integer in [1, 2**53]"),
+                 tau=(args.tau, lambda v: args.N <= v <= 2**53, f"an integer >= --N = {args.N}"),
+                 gamma=(args.gamma, lambda v: 0 < v < 1, "in the open interval (0, 1)"),
+                 gap0=(args.gap0, lambda v: v >= 0, "finite and >= 0"),
+                 D0=(args.D0, lambda v: v >= 0, "finite and >= 0"),
+                 **{"r-min": (args.r_min, lambda v: True, "finite"), "r-max": (args.r_max, lambda v: True, "finite")})
 
     if not args.r_max > args.r_min:
         raise UsageError(f"ipmd bound: --r-max must be > --r-min, got {args.r_max:g} and {args.r_min:g}")
@@ -135,6 +154,9 @@ def _run(args) -> int:
 
     from ._io import atomic_path, check_output_file
 
+    _check_flags("run", args,
+                 gamma=(args.gamma, lambda v: 0 < v < 1, "in the open interval (0, 1)"),
+                 tau=(args.tau, lambda v: v >= 1, "a positive integer"))
     if args.out:
         check_output_file(args.out, "--out")  # before any work is done
     if args.seed is not None and args.seed < 0:

@@ -42,7 +42,7 @@ def test_run_writes_the_tidy_table(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["bound", "--N", "6", "--tau", "5", "--gamma", "0.99", "--k", "600"], "tau must be >= N = 6"),
+        (["bound", "--N", "6", "--tau", "5", "--gamma", "0.99", "--k", "600"], "--tau must be an integer >= --N = 6"),
         (["bound", "--N", "6", "--gamma", "0.99", "--k", "600"], "required: --tau"),
         (["bound", "--N", "x", "--tau", "6", "--gamma", "0.99", "--k", "600"], "invalid int value"),
         (["run", "--step", "bogus"], "--step must be theorem, thesis"),

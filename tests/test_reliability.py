@@ -280,10 +280,13 @@ def test_td_randomness_in_chunks_is_the_same_stream():
 # --- the command line -------------------------------------------------------------------------
 
 CLI_CASES = [
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "inf"], "r_max must be finite"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "inf"], "--r-max must be finite"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--D0", "nan"], "--D0 must be finite and >= 0"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--gap0", "-1"], "--gap0 must be finite and >= 0"),
+    (["run", "--tau", "0"], "--tau must be a positive integer"),
     (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "-2"], "--r-max must be > --r-min"),
-    (["bound", "--N", "1" * 400, "--tau", "6", "--gamma", "0.99", "--k", "600"], "N must be at most 2**53"),
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "1.5", "--k", "600"], "gamma must lie in the open interval"),
+    (["bound", "--N", "1" * 400, "--tau", "6", "--gamma", "0.99", "--k", "600"], "--N must be an integer in [1, 2**53]"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "1.5", "--k", "600"], "--gamma must be in the open interval (0, 1)"),
     (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "0"], "--k must be >= 1"),
     (["run", "--iterations", "10000000000000"], "would need"),
     (["run", "--iterations", "0"], "--iterations must be >= 1"),
@@ -291,7 +294,7 @@ CLI_CASES = [
     (["run", "--order", "bounded"], "--order bounded needs --tau"),
     (["run", "--order", "0,x"], "--order must be a name or comma-separated task indices"),
     (["run", "--tasks", "labyrinth"], "--tasks must be one of"),
-    (["run", "--gamma", "1.0"], "gamma must lie in the open interval"),
+    (["run", "--gamma", "1.0"], "--gamma must be in the open interval (0, 1)"),
     (["run", "--step", "geometric:1"], "--step must be theorem, thesis"),
     (["run", "--out", "/nonexistent-dir/run.csv"], "--out '/nonexistent-dir/run.csv': directory '/nonexistent-dir' does not exist"),
     (["run", "--out", "/"], "is a directory, not a file"),
