@@ -3,6 +3,7 @@
     ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1] [--order cyclic]
     ipmd run --tasks thesis --order cyclic --step theorem --iterations 600 --out run.csv
     ipmd run --tasks maze:side=1000,tasks=6,seed=1 --iterations 5
+    ipmd sweep SPEC.toml --out DIR [--jobs N] [--scheduler ADDRESS]
     ipmd figures [--fast] [--force]
 
 Mistakes in the arguments print one line and exit with status 2.
@@ -189,6 +190,20 @@ def _run(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from . import experiments
+
+    try:
+        results = experiments.sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
+                                    progress=not args.quiet)
+    except RuntimeError as error:  # some runs failed: recorded in runs.parquet
+        print(f"ipmd sweep: {error}", file=sys.stderr)
+        return 1
+    print(f"ipmd sweep: {results['run'].nunique() if len(results) else 0} runs, {len(results)} rows in "
+          f"{args.out}/results.parquet")
+    return 0
+
+
 def _figures(args) -> int:
     from . import figures
     from ._io import check_output_dir
@@ -237,6 +252,15 @@ def _parser() -> _Parser:
     run.add_argument("--no-optimum", action="store_true",
                      help="skip computing f(π*) (policy iteration) and the error column: for very large problems")
     run.set_defaults(handler=_run)
+
+    swp = sub.add_parser("sweep", help="run a sweep spec (TOML) on joblib or Dask, resumable",
+                         description="Run every setting × seed of a sweep spec; finished runs are kept in --out.")
+    swp.add_argument("spec", help="the sweep spec, a TOML file")
+    swp.add_argument("--out", required=True, help="the sweep's directory")
+    swp.add_argument("--jobs", type=int, default=1, help="worker processes (-1: every core; default 1)")
+    swp.add_argument("--scheduler", default=None, help="a Dask scheduler address tcp://host:port, or 'local'")
+    swp.add_argument("--quiet", action="store_true", help="no progress bar")
+    swp.set_defaults(handler=_sweep)
 
     figs = sub.add_parser("figures", help="regenerate the thesis' figures (what `make figures` does)",
                           description="Execute the notebooks into paper_figures/, re-running only what changed.")

@@ -1,0 +1,375 @@
+"""Sweeps: many runs from one spec, in parallel on joblib or a Dask cluster, resumable, tidy.
+
+A spec (a TOML file or the equivalent dict)::
+
+    name = "orders"
+    seeds = 20            # runs per setting
+    master_seed = 0
+    record = "log"        # "log": log-spaced k plus the last k; "all": every k
+    [problem]
+    tasks = "thesis"      # any value that `ipmd run --tasks` accepts
+    gamma = 0.99
+    [solver]
+    method = "ipmd"       # ipmd | pmd | actor_critic
+    order = ["cyclic", "random", "shuffled"]
+    step = "thesis"       # the CLI's step syntax
+    iterations = 3000
+
+Any value given as a list is swept; the settings are the Cartesian product of the lists. The
+seed of replicate j is drawn from ``numpy.random.SeedSequence(master_seed)`` spawned at j (the
+same j in every setting: common random numbers across settings), recorded as the integer
+``seed`` that reproduces the run when passed to the API.
+
+Every finished run is written atomically to ``DIR/runs/<run>.parquet`` and ``<run>.json``; the
+tables ``results.parquet`` (one row per run and recorded k) and ``runs.parquet`` (one row per
+run) are assembled from those files, with ``manifest.json``. Re-running skips finished runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from ._io import atomic_path, atomic_write_text
+
+__all__ = ["sweep", "load_spec", "expand", "SPEC_KEYS"]
+
+#: Every key a spec may hold, with the type of one value (a list of such values is swept).
+SPEC_KEYS = {
+    "": {"name": str, "seeds": int, "master_seed": int, "record": str},
+    "problem": {"tasks": str, "gamma": float},
+    "solver": {"method": str, "order": str, "step": str, "iterations": int, "tau": int, "q_estimator": str,
+               "q_budget": int, "horizon": int, "epsilon": float, "critic_step": float, "mirror": str},
+}
+REQUIRED = {"": ("name", "seeds"), "problem": ("tasks",), "solver": ("iterations",)}
+DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", "order": "cyclic", "step": "theorem"}
+METHODS = ("ipmd", "pmd", "actor_critic")
+
+
+def load_spec(spec) -> dict:
+    """A validated spec from a TOML path or a dict: unknown keys and wrong types are refused
+    with an error that names the key, before anything runs."""
+    if isinstance(spec, (str, Path)):
+        path = Path(spec)
+        if not path.is_file():
+            raise ValueError(f"spec {str(path)!r} is not a file")
+        try:
+            spec = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as error:
+            raise ValueError(f"spec {str(path)!r} is not valid TOML: {error}") from None
+    if not isinstance(spec, dict):
+        raise TypeError(f"spec must be a TOML path or a dict, got {type(spec).__name__}")
+    out = {"problem": {}, "solver": {}}
+    for key, value in spec.items():
+        if key in ("problem", "solver"):
+            if not isinstance(value, dict):
+                raise TypeError(f"spec [{key}] must be a table")
+            for inner, inner_value in value.items():
+                out[key][inner] = _checked(key, inner, inner_value)
+        else:
+            out[key] = _checked("", key, value)
+    for section, keys in REQUIRED.items():
+        where = out if section == "" else out[section]
+        for key in keys:
+            if key not in where:
+                raise ValueError(f"spec needs {(section + '.') if section else ''}{key}")
+    for key, value in DEFAULTS.items():
+        section = "" if key in SPEC_KEYS[""] else ("problem" if key in SPEC_KEYS["problem"] else "solver")
+        (out if section == "" else out[section]).setdefault(key, value)
+    if isinstance(out["seeds"], list) or out["seeds"] < 1:
+        raise ValueError(f"spec seeds must be one integer >= 1, got {out['seeds']!r}")
+    if out["record"] not in ("log", "all"):
+        raise ValueError(f"spec record must be 'log' or 'all', got {out['record']!r}")
+    for method in _as_list(out["solver"]["method"]):
+        if method not in METHODS:
+            raise ValueError(f"spec solver.method must be one of {METHODS}, got {method!r}")
+    for iterations in _as_list(out["solver"]["iterations"]):
+        if iterations < 1:
+            raise ValueError(f"spec solver.iterations must be >= 1, got {iterations}")
+    return out
+
+
+def _as_list(value) -> list:
+    return value if isinstance(value, list) else [value]
+
+
+def _checked(section: str, key: str, value):
+    name = f"{section}.{key}" if section else key
+    if key not in SPEC_KEYS[section]:
+        raise ValueError(f"unknown spec key {name!r}; expected one of {sorted(SPEC_KEYS[section])}")
+    kind = SPEC_KEYS[section][key]
+    values = value if isinstance(value, list) else [value]
+    if isinstance(value, list) and (not value or key in ("name", "seeds", "master_seed", "record")):
+        raise ValueError(f"spec {name} cannot be an {'empty ' if not value else ''}list")
+    for item in values:
+        ok = isinstance(item, kind) and not isinstance(item, bool)
+        if kind is float and isinstance(item, int) and not isinstance(item, bool):
+            ok = True
+        if not ok:
+            raise TypeError(f"spec {name} must be {kind.__name__}{' or a list of them' if section else ''}, got {item!r}")
+    if kind is float:
+        return [float(v) for v in value] if isinstance(value, list) else float(value)
+    return value
+
+
+def expand(spec: dict) -> list[dict]:
+    """The settings: the Cartesian product of every swept (list) value, in spec order."""
+    keys, choices = [], []
+    for section in ("problem", "solver"):
+        for key, value in spec[section].items():
+            keys.append((section, key))
+            choices.append(_as_list(value))
+    return [{key: value for (_, key), value in zip(keys, combination)} for combination in itertools.product(*choices)]
+
+
+def replicate_seed(master_seed: int, replicate: int) -> int:
+    """The integer seed of replicate j: ``SeedSequence(master_seed)`` spawned at j."""
+    sequence = np.random.SeedSequence(master_seed, spawn_key=(replicate,))
+    return int(sequence.generate_state(1, np.uint64)[0])
+
+
+def _run_id(setting: dict, seed: int) -> str:
+    text = json.dumps({"setting": setting, "seed": seed}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _problem(tasks: str, gamma: float):
+    from .cli import UsageError, _tasks
+
+    try:
+        return _tasks(tasks, gamma)
+    except UsageError as error:
+        raise ValueError(str(error).replace("ipmd run: ", "")) from None
+
+
+def _execute(job: dict, out: str) -> dict:
+    """Run one (setting, seed) in this process with BLAS on one thread; write its files."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import ipmd
+
+    from .cli import UsageError, _step
+
+    setting, seed, run, record = job["setting"], job["seed"], job["run"], job["record"]
+    started = time.perf_counter()
+    row = {"run": run, **setting, "seed": seed, "worker": job.get("worker") or f"{socket.gethostname()}:{os.getpid()}"}
+    with threadpool_limits(limits=1):
+        row["blas_threads"] = max((lib.get("num_threads", 1) for lib in threadpool_info()), default=1)
+        try:
+            mdp = _problem(setting["tasks"], setting["gamma"])
+            try:
+                step = _step(setting["step"], mdp.n_tasks, setting.get("tau"))
+            except UsageError as error:
+                raise ValueError(str(error).replace("ipmd run: ", "")) from None
+            method = setting["method"]
+            if method == "pmd":
+                result = ipmd.pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"))
+            else:
+                options = {}
+                if setting["order"] == "bounded":
+                    options["tau"] = setting.get("tau", mdp.n_tasks)
+                if method == "ipmd":
+                    estimator = setting.get("q_estimator")
+                    if estimator is not None:
+                        options.update(q_estimator=estimator, q_budget=setting.get("q_budget"))
+                        if "horizon" in setting:
+                            options["estimator_options"] = {"horizon": setting["horizon"]}
+                    result = ipmd.ipmd(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
+                                       mirror=setting.get("mirror", "exact"), **options)
+                else:
+                    result = ipmd.actor_critic(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
+                                               critic_step=setting.get("critic_step"),
+                                               epsilon=setting.get("epsilon", 0.0), **options)
+            optimum = ipmd.optimal_objective(mdp)
+            from .analysis import log_spaced
+
+            K = result.iterations
+            index = np.arange(K) if record == "all" else log_spaced(K)
+            frame = pd.DataFrame({"run": run, "k": index + 1, "objective": result.objective[index],
+                                  "error": optimum - result.objective[index]})
+            if result.samples is not None:
+                frame["transitions"] = result.samples[index]
+            row.update(status="ok", objective=float(result.objective[-1]), error=float(optimum - result.objective[-1]),
+                       wall_time=time.perf_counter() - started)
+        except Exception as error:  # recorded, and the sweep goes on
+            frame = pd.DataFrame({"run": pd.Series(dtype=str), "k": pd.Series(dtype=np.int64),
+                                  "objective": pd.Series(dtype=float), "error": pd.Series(dtype=float)})
+            row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective=np.nan,
+                       error=np.nan, wall_time=time.perf_counter() - started)
+    row["versions"] = _versions_text()
+    runs = Path(out) / "runs"
+    with atomic_path(runs / f"{run}.parquet") as temporary:
+        frame.to_parquet(temporary, index=False)
+    atomic_write_text(runs / f"{run}.json", json.dumps(row, default=float))  # last: the run is finished
+    return row
+
+
+def _versions_text() -> str:
+    import scipy
+
+    import ipmd
+
+    return f"ipmd {ipmd.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, python {platform.python_version()}"
+
+
+def _manifest(spec: dict, engine: str) -> dict:
+    from threadpoolctl import threadpool_info
+
+    try:
+        revision = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                                  cwd=Path(__file__).parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        revision = None
+    import scipy
+
+    blas = [{key: lib.get(key) for key in ("internal_api", "version", "num_threads")} for lib in threadpool_info()]
+    return {"spec": spec, "engine": engine, "python": sys.version.split()[0], "numpy": np.__version__,
+            "scipy": scipy.__version__, "blas": blas, "git_revision": revision}
+
+
+def _compatible(old: dict, new: dict, path: str = "") -> None:
+    """Refuse a changed spec, unless only seeds or swept lists grew."""
+    for key in sorted(set(old) | set(new)):
+        name = f"{path}{key}"
+        if key not in old or key not in new:
+            raise ValueError(f"the spec of this sweep changed: key {name!r} was {'added' if key in new else 'removed'}; "
+                             f"use a new --out directory")
+        a, b = old[key], new[key]
+        if isinstance(a, dict) and isinstance(b, dict):
+            _compatible(a, b, f"{name}.")
+        elif key == "seeds" and path == "":
+            if b < a:
+                raise ValueError(f"the spec of this sweep changed: seeds went from {a} to {b}; use a new --out directory")
+        elif a != b and not (isinstance(b, list) and all(item in b for item in _as_list(a))):
+            raise ValueError(f"the spec of this sweep changed: {name} was {a!r}, now {b!r} (only seeds and swept lists "
+                             f"may grow); use a new --out directory")
+
+
+def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd.DataFrame:
+    """Run every (setting, seed) of ``spec`` not yet finished in ``out``; returns the tidy
+    results (``results.parquet``).
+
+    Parameters
+    ----------
+    spec : path or dict
+        See the module docstring.
+    out : path
+        The sweep's directory (created). An existing one must hold the same spec, or one whose
+        seeds or swept lists only grew.
+    jobs : int
+        1 runs in this process; N > 1 uses joblib's process backend (loky) with N workers;
+        −1 every core. With ``scheduler="local"``, the number of Dask worker processes.
+    scheduler : str, optional
+        ``"tcp://host:8786"``: an existing Dask cluster; ``"local"``: a ``LocalCluster`` of
+        processes started for this sweep.
+
+    A run that raises is recorded with its error in ``runs.parquet`` (``status``) and the sweep
+    goes on; :func:`sweep` then raises ``RuntimeError`` with a one-line summary after writing
+    the tables.
+    """
+    spec = load_spec(spec)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs == 0 or jobs < -1:
+        raise ValueError(f"jobs must be a positive integer or -1, got {jobs!r}")
+    out = Path(out)
+    from ._io import check_output_dir
+
+    check_output_dir(out, "out")
+    engine = "serial" if jobs == 1 and scheduler is None else (f"dask {scheduler}" if scheduler else f"joblib loky, {jobs} jobs")
+    manifest_path = out / "manifest.json"
+    if manifest_path.exists():
+        _compatible(json.loads(manifest_path.read_text())["spec"], spec)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(manifest_path, json.dumps(_manifest(spec, engine), indent=1, default=str))
+    settings = expand(spec)
+    jobs_to_run, all_runs = [], []
+    for setting in settings:
+        for replicate in range(spec["seeds"]):
+            seed = replicate_seed(spec["master_seed"], replicate)
+            run = _run_id(setting, seed)
+            all_runs.append(run)
+            record_path = out / "runs" / f"{run}.json"
+            if record_path.exists() and json.loads(record_path.read_text()).get("status") == "ok" \
+                    and (out / "runs" / f"{run}.parquet").exists():
+                continue
+            jobs_to_run.append({"setting": setting, "seed": seed, "run": run, "record": spec["record"]})
+    if not jobs_to_run:
+        print(f"sweep {spec['name']}: all {len(all_runs)} runs already finished in {out}", file=sys.stderr)
+    else:
+        bar = tqdm(total=len(jobs_to_run), desc=f"sweep {spec['name']}", disable=not progress, unit="run")
+        for _ in _dispatch(jobs_to_run, str(out), jobs, scheduler):
+            bar.update()
+        bar.close()
+    return _assemble(out, all_runs, spec["name"])
+
+
+def _dispatch(jobs_to_run, out: str, jobs: int, scheduler):
+    if scheduler is not None:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler == "local":
+            workers = os.cpu_count() if jobs == -1 else max(jobs, 1)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler)
+        try:
+            futures = [client.submit(_dask_execute, job, out, pure=False) for job in jobs_to_run]
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        return
+    if jobs == 1:
+        for job in jobs_to_run:
+            yield _execute(job, out)
+        return
+    from joblib import Parallel, delayed
+
+    parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
+    yield from parallel(delayed(_execute)(job, out) for job in jobs_to_run)
+
+
+def _dask_execute(job: dict, out: str) -> dict:
+    from dask.distributed import get_worker
+
+    return _execute({**job, "worker": get_worker().address}, out)
+
+
+def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
+    rows = [json.loads((out / "runs" / f"{run}.json").read_text()) for run in all_runs
+            if (out / "runs" / f"{run}.json").exists()]
+    runs = pd.DataFrame(rows)
+    frames = []
+    for row in rows:
+        if row["status"] != "ok":
+            continue
+        frame = pd.read_parquet(out / "runs" / f"{row['run']}.parquet")
+        settings = {key: value for key, value in row.items()
+                    if key not in ("run", "status", "objective", "error", "wall_time", "worker", "versions", "blas_threads")}
+        frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
+    results = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    with atomic_path(out / "results.parquet") as temporary:
+        results.to_parquet(temporary, index=False)
+    with atomic_path(out / "runs.parquet") as temporary:
+        runs.to_parquet(temporary, index=False)
+    failed = runs[runs.status != "ok"] if len(runs) else runs
+    if len(failed):
+        raise RuntimeError(f"sweep {name}: {len(failed)} of {len(runs)} runs failed, e.g. run {failed.run.iloc[0]}: "
+                           f"{failed.status.iloc[0]} (see runs.parquet)")
+    return results
