@@ -169,3 +169,16 @@ def test_a_sweep_killed_part_way_resumes_to_the_clean_result(tmp_path):
     experiments.sweep(spec, tmp_path / "clean", progress=False)
     pd.testing.assert_frame_equal(results_table(killed), results_table(tmp_path / "clean"))
     assert len(results_table(killed)) == len(results_table(tmp_path / "clean"))
+
+
+def test_pmd_and_actor_critic_sweeps_record_every_k(tmp_path):
+    spec = {"name": "methods", "seeds": 1, "record": "all",
+            "problem": {"tasks": "maze:side=3,tasks=2,seed=0", "gamma": 0.8},
+            "solver": {"method": ["pmd", "actor_critic"], "step": "constant:0.2", "iterations": 30, "epsilon": 0.3}}
+    results = experiments.sweep(spec, tmp_path / "out", progress=False)
+    assert sorted(results.groupby("method").k.max()) == [30, 30]
+    assert (results.groupby("method").size() == 30).all()
+    critic = results[results.method == "actor_critic"]
+    assert critic.transitions.tolist() == list(range(1, 31))  # one transition per iteration
+    mdp = ipmd.gridworld.random_mazes(3, 2, seed=0, gamma=0.8)
+    np.testing.assert_array_equal(results[results.method == "pmd"].objective, ipmd.pmd(mdp, 30, 0.2).objective)
