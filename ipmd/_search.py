@@ -54,7 +54,7 @@ class _Setting:
         S, A, N = self.n_states, self.n_actions, self.n_tasks
         return S * A * S + N * S * A + 1 + (S * A if self.biased else 0)
 
-    def bounds(self) -> list[tuple[float, float]]:
+    def box(self) -> list[tuple[float, float]]:
         S, A, N = self.n_states, self.n_actions, self.n_tasks
         box = [(-_LOGIT, _LOGIT)] * (S * A * S) + [(0.0, 1.0)] * (N * S * A) + [self.gamma_range]
         return box + ([(-_BIAS, 0.0)] * (S * A) if self.biased else [])
@@ -185,9 +185,7 @@ def _ratios(setting: _Setting, x: np.ndarray, K: int, horizon: int, rng: np.rand
         at = {"best": np.zeros(M, dtype=np.int64), "worst": np.zeros(M, dtype=np.int64)}
         err = {"best": np.zeros(M), "worst": np.zeros(M)}
         for m in range(M):
-            kw = {"order": "cyclic" if setting.order == "cyclic" else "block"} if form == "repaired" else {}
-            if form == "repaired" and setting.order == "shuffled":
-                kw = {"order": "shuffled"}
+            kw = {"order": setting.order} if form == "repaired" else {}  # cyclic or shuffled: block orders
             curve = bounds.evaluate_form(form, setting.n_tasks, setting.tau, float(gamma[m]), ks[start - 1:],
                                          float(gap0[m]), float(D0[m]), **kw)
             r_best = best[m, start - 1:] / curve
@@ -257,7 +255,7 @@ def search_violations(*, states=(2, 3, 4, 5), actions=(2, 3), tasks=(1, 2, 3), o
     # Screening: a random batch per setting; remember the best member per (form, iterate).
     leaders: dict[tuple[str, str], tuple[float, _Setting, np.ndarray]] = {}
     for setting in tqdm(settings, desc="screening", disable=not progress, leave=False):
-        box = np.array(setting.bounds())
+        box = np.array(setting.box())
         x = box[:, 0] + (box[:, 1] - box[:, 0]) * rng.random((population, setting.size))
         evaluations += population
         for key, (ratio, *_rest) in _ratios(setting, x, screen_horizon, horizon, rng).items():
@@ -275,7 +273,7 @@ def search_violations(*, states=(2, 3, 4, 5), actions=(2, 3), tasks=(1, 2, 3), o
             return -np.log(np.maximum(ratio, 1e-300))
 
         if generations:
-            result = differential_evolution(objective, setting.bounds(), init=x0, maxiter=generations, seed=sub_seed,
+            result = differential_evolution(objective, setting.box(), init=x0, maxiter=generations, seed=sub_seed,
                                             polish=False, vectorized=True, updating="deferred", tol=0.0)
             evaluations += result.nfev
             winner = np.vstack([result.x, x0])

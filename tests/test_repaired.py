@@ -222,7 +222,7 @@ def test_batched_runner_equals_ipmd():
     from ipmd._search import _Setting, _batched_errors, _problem
 
     setting = _Setting(3, 2, 2, "cyclic", 2, ("repaired",), True, (0.1, 0.99))
-    box = np.array(setting.bounds())
+    box = np.array(setting.box())
     x = box[:, 0] + (box[:, 1] - box[:, 0]) * np.random.default_rng(0).random((3, setting.size))
     P, R, gamma, log_pi0, rho, f_star, _, _ = _problem(setting, x)
     K = 200
