@@ -88,6 +88,12 @@ def _tasks(name: str, gamma: float):
 
     if name.partition(":")[0] in _FAMILIES:
         return _family(name, gamma)
+    base, _, count = name.partition(":n=")
+    if count and base in ("thesis", "thesis-continuing"):  # the first n of the six mazes
+        if not count.isdigit() or not 1 <= int(count) <= len(gridworld.HELL_COORD):
+            raise UsageError(f"ipmd run: --tasks {base}:n=N needs N in 1..{len(gridworld.HELL_COORD)}, got {count!r}")
+        return gridworld.multitask(10, gridworld.HELL_COORD[: int(count)], gamma=gamma,
+                                   continuing=base == "thesis-continuing")
     makers = {
         "thesis": lambda: gridworld.thesis_tasks(gamma),
         "thesis-continuing": lambda: gridworld.thesis_tasks(gamma, continuing=True),
@@ -236,7 +242,7 @@ def _parser() -> _Parser:
     run = sub.add_parser("run", help="run a solver and write the tidy per-iteration table",
                          description="Run IPMD (Algorithm 3.1) or centralised PMD on a problem.")
     run.add_argument("--tasks", default="thesis",
-                     help="thesis, thesis-continuing, union, maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1] "
+                     help="thesis, thesis-continuing (either with :n=K for the first K mazes), union, maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1] "
                           "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K] (default thesis)")
     run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
     run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd")

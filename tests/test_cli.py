@@ -79,3 +79,16 @@ def test_run_on_generated_families(tmp_path, capsys):
                  "--no-optimum"]) == 0
     printed = capsys.readouterr().out
     assert "f(π_10)" in printed and printed.count("f(π*)") == 1  # only the maze run computed the optimum
+
+
+def test_the_first_n_thesis_mazes(tmp_path, capsys):
+    import ipmd
+    from ipmd import gridworld as gw
+
+    out = tmp_path / "three.csv"
+    assert main(["run", "--tasks", "thesis:n=3", "--gamma", "0.9", "--iterations", "12", "--out", str(out)]) == 0
+    three = gw.multitask(10, gw.HELL_COORD[:3], gamma=0.9)
+    expected = ipmd.ipmd(three, 12, ipmd.steps.theorem(3)).objective
+    assert pd.read_csv(out).objective.to_numpy() == pytest.approx(expected, rel=1e-11)
+    assert main(["run", "--tasks", "thesis:n=7"]) == 2
+    assert "needs N in 1..6" in capsys.readouterr().err
