@@ -202,13 +202,14 @@ def _execute(job: dict, out: str) -> dict:
                                   "error": optimum - result.objective[index]})
             if result.samples is not None:
                 frame["transitions"] = result.samples[index]
-            row.update(status="ok", objective=float(result.objective[-1]), error=float(optimum - result.objective[-1]),
+            row.update(status="ok", objective0=float(result.objective0), objective=float(result.objective[-1]),
+                       optimum=float(optimum), error=float(optimum - result.objective[-1]),
                        wall_time=time.perf_counter() - started)
         except Exception as error:  # recorded, and the sweep goes on
             frame = pd.DataFrame({"run": pd.Series(dtype=str), "k": pd.Series(dtype=np.int64),
                                   "objective": pd.Series(dtype=float), "error": pd.Series(dtype=float)})
-            row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective=np.nan,
-                       error=np.nan, wall_time=time.perf_counter() - started)
+            row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective0=np.nan,
+                       objective=np.nan, optimum=np.nan, error=np.nan, wall_time=time.perf_counter() - started)
     row["versions"] = _versions_text()
     runs = Path(out) / "runs"
     with atomic_path(runs / f"{run}.parquet") as temporary:
@@ -361,7 +362,8 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
             continue
         frame = pd.read_parquet(out / "runs" / f"{row['run']}.parquet")
         settings = {key: value for key, value in row.items()
-                    if key not in ("run", "status", "objective", "error", "wall_time", "worker", "versions", "blas_threads")}
+                    if key not in ("run", "status", "objective0", "objective", "optimum", "error", "wall_time", "worker",
+                                   "versions", "blas_threads")}
         frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
     results = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     with atomic_path(out / "results.parquet") as temporary:

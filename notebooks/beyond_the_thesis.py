@@ -49,15 +49,32 @@ save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 
 # %% [markdown]
 # ## 2. Task orders over 20 seeds
+#
+# The experiment is a sweep spec, `sweeps/orders.toml`, run by `ipmd.experiments.sweep` on every
+# core; finished runs are kept in `paper_figures/.sweeps/`, so re-executing this notebook for a
+# change to a plot runs no experiment.
 
 # %%
-SEEDS = range(5 if fast() else 20)
-K = 300 if fast() else 3_000
-order_rows = [analysis.run_errors(ipmd.ipmd(mdp, K, steps.theorem(N), order="cyclic"), f_star, "cyclic", 0)]
-for order in ("random", "shuffled"):
-    for seed in SEEDS:
-        order_rows.append(analysis.run_errors(ipmd.ipmd(mdp, K, steps.theorem(N), order=order, seed=seed), f_star, order, seed))
-orders = pd.concat(order_rows, ignore_index=True)
+from pathlib import Path
+
+from ipmd import experiments
+from ipmd.plotting import figures_dir
+
+
+def run_sweep(name, **fast_solver):
+    """A sweep from sweeps/<name>.toml (smaller in the fast setting): its results and runs."""
+    spec = experiments.load_spec(Path("sweeps") / f"{name}.toml")
+    if fast():
+        spec = {**spec, "seeds": min(spec["seeds"], 5), "solver": {**spec["solver"], **fast_solver}}
+    out = figures_dir() / ".sweeps" / (name + ("-fast" if fast() else ""))
+    results = experiments.sweep(spec, out, jobs=-1, progress=False)
+    return results, pd.read_parquet(out / "runs.parquet"), spec
+
+
+results, _, orders_spec = run_sweep("orders", iterations=300)
+K = orders_spec["solver"]["iterations"]
+orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
+SEEDS = sorted(orders.seed.unique())
 bands = analysis.spread(orders)
 at_end = bands[bands.x == K].set_index("group")
 print(at_end.to_string())
@@ -66,21 +83,21 @@ save_table(analysis.thin(bands, "group", 300), "beyond_orders")
 
 # %% [markdown]
 # ## 3. Iterations to reach 1% of the initial error, over γ and N
+#
+# Also a sweep, `sweeps/gamma_n.toml`: the first N thesis mazes, cyclic order.
 
 # %%
-SWEEP = tuple({"gamma": g, "n_tasks": n} for g in (0.9, 0.95, 0.99) for n in (1, 2, 3, 6))
-CAP = 1_000 if fast() else 10_000
+results, runs, gamma_n_spec = run_sweep("gamma_n", iterations=1_000)
+CAP = gamma_n_spec["solver"]["iterations"]
 sweep_rows = []
-for setting in SWEEP:
-    problem = gw.multitask(10, gw.HELL_COORD[: setting["n_tasks"]], gamma=setting["gamma"])
-    optimum = ipmd.optimal_objective(problem)
-    run = ipmd.ipmd(problem, CAP, steps.theorem(setting["n_tasks"]))
-    errors = optimum - run.objective
-    target = 0.01 * (optimum - run.objective0)
-    sweep_rows.append(setting | {"f_star": optimum, "initial_error": optimum - run.objective0, "target": target,
-                                 "iterations": analysis.iterations_to_error(errors, target),
-                                 "final_error": errors[-1], "cap": CAP})
-sweep = pd.DataFrame(sweep_rows)
+for run in runs.itertuples():
+    errors = results[results.run == run.run].sort_values("k").error.to_numpy()
+    initial = run.optimum - run.objective0
+    target = 0.01 * initial
+    sweep_rows.append({"gamma": run.gamma, "n_tasks": int(run.tasks.split("=")[1]), "f_star": run.optimum,
+                       "initial_error": initial, "target": target,
+                       "iterations": analysis.iterations_to_error(errors, target), "final_error": errors[-1], "cap": CAP})
+sweep = pd.DataFrame(sweep_rows).sort_values(["gamma", "n_tasks"]).reset_index(drop=True)
 print(sweep.to_string(index=False))
 save_table(sweep, "beyond_sweep")
 
