@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 
 from ._io import atomic_path, atomic_write_text
 
-__all__ = ["sweep", "load_spec", "expand", "SPEC_KEYS"]
+__all__ = ["sweep", "load_spec", "expand", "notebook_sweep", "SPEC_KEYS"]
 
 #: Every key a spec may hold, with the type of one value (a list of such values is swept).
 SPEC_KEYS = {
@@ -185,8 +185,9 @@ def _execute(job: dict, out: str) -> dict:
                     estimator = setting.get("q_estimator")
                     if estimator is not None:
                         options.update(q_estimator=estimator, q_budget=setting.get("q_budget"))
-                        if "horizon" in setting:
-                            options["estimator_options"] = {"horizon": setting["horizon"]}
+                        extra = {key: setting[key] for key in ("horizon", "epsilon") if key in setting}
+                        if extra:  # the estimator's options: a rollout horizon, TD's exploration
+                            options["estimator_options"] = extra
                     result = ipmd.ipmd(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
                                        mirror=setting.get("mirror", "exact"), **options)
                 else:
@@ -375,3 +376,18 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
         raise RuntimeError(f"sweep {name}: {len(failed)} of {len(runs)} runs failed, e.g. run {failed.run.iloc[0]}: "
                            f"{failed.status.iloc[0]} (see runs.parquet)")
     return results
+
+
+def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, **fast_solver):
+    """For the notebooks: run ``sweeps/<name>.toml`` (relative to the working directory, the
+    notebooks') on every core, keeping finished runs in ``<figures>/.sweeps/<name>``; in the fast
+    setting with at most ``fast_seeds`` seeds and the ``fast_solver`` overrides, in
+    ``.sweeps/<name>-fast``. Returns (results, runs, spec)."""
+    from .plotting import figures_dir
+
+    spec = load_spec(Path("sweeps") / f"{name}.toml")
+    if fast:
+        spec = {**spec, "seeds": min(spec["seeds"], fast_seeds), "solver": {**spec["solver"], **fast_solver}}
+    out = figures_dir() / ".sweeps" / (name + ("-fast" if fast else ""))
+    results = sweep(spec, out, jobs=-1, progress=False)
+    return results, pd.read_parquet(out / "runs.parquet"), spec

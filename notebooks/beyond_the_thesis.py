@@ -55,23 +55,10 @@ save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 # change to a plot runs no experiment.
 
 # %%
-from pathlib import Path
-
 from ipmd import experiments
-from ipmd.plotting import figures_dir
 
 
-def run_sweep(name, **fast_solver):
-    """A sweep from sweeps/<name>.toml (smaller in the fast setting): its results and runs."""
-    spec = experiments.load_spec(Path("sweeps") / f"{name}.toml")
-    if fast():
-        spec = {**spec, "seeds": min(spec["seeds"], 5), "solver": {**spec["solver"], **fast_solver}}
-    out = figures_dir() / ".sweeps" / (name + ("-fast" if fast() else ""))
-    results = experiments.sweep(spec, out, jobs=-1, progress=False)
-    return results, pd.read_parquet(out / "runs.parquet"), spec
-
-
-results, _, orders_spec = run_sweep("orders", iterations=300)
+results, _, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300)
 K = orders_spec["solver"]["iterations"]
 orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
 SEEDS = sorted(orders.seed.unique())
@@ -87,7 +74,7 @@ save_table(analysis.thin(bands, "group", 300), "beyond_orders")
 # Also a sweep, `sweeps/gamma_n.toml`: the first N thesis mazes, cyclic order.
 
 # %%
-results, runs, gamma_n_spec = run_sweep("gamma_n", iterations=1_000)
+results, runs, gamma_n_spec = experiments.notebook_sweep("gamma_n", fast(), iterations=1_000)
 CAP = gamma_n_spec["solver"]["iterations"]
 sweep_rows = []
 for run in runs.itertuples():

@@ -6,7 +6,7 @@
 # unbiased; or truncated at H steps), or the TD estimator of Algorithm 2.2 on one trajectory.
 # The actor-critic of Algorithm 2.3 takes one transition per update. The x-axis is transitions
 # sampled; the error is f(π*) − f(π_k) with f = Σᵢ Vⁱ(s₀), evaluated exactly. Median and
-# 10–90% band over 10 seeds.
+# 10–90% band over 10 seeds, drawn from one master seed by the sweep engine.
 
 # %%
 import matplotlib.pyplot as plt
@@ -14,47 +14,47 @@ import numpy as np
 import pandas as pd
 
 import ipmd
-from ipmd import analysis, gridworld as gw, steps, theory
+from ipmd import analysis, experiments, gridworld as gw, steps, theory
 from ipmd.plotting import fast, save_figure, save_table
 
-SEEDS = range(2 if fast() else 10)
-# Plain data: (γ, label, estimator, options, transitions per Q estimate, IPMD iterations)
-SETTINGS = (
-    (0.99, "MC geometric, 80k/estimate", "monte_carlo", None, 80_000, 600),
-    (0.99, "MC geometric, 320k/estimate", "monte_carlo", None, 320_000, 600),
-    (0.99, "TD (Alg. 2.2), 20k/estimate", "td", {"epsilon": 0.1}, 20_000, 300),
-    (0.9, "MC geometric, 8k/estimate", "monte_carlo", None, 8_000, 3_000),
-    (0.9, "MC geometric, 40k/estimate", "monte_carlo", None, 40_000, 3_000),
-    (0.9, "MC truncated H=40, 16k/estimate", "monte_carlo", {"horizon": 40}, 16_000, 3_000),
-    (0.9, "TD (Alg. 2.2), 20k/estimate", "td", {"epsilon": 0.1}, 20_000, 1_000),
-)
+# Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
+# ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.
+SPECS = ("sample_mc_099", "sample_td_099", "sample_mc_09", "sample_mc_truncated_09", "sample_td_09")
 TARGET = {0.99: 1.0, 0.9: 0.1}  # the error whose cost in transitions the table reports
-if fast():
-    SETTINGS = tuple((g, label, est, opt, budget, 15) for g, label, est, opt, budget, _ in SETTINGS)
-ACTOR_CRITIC_ITERATIONS = 2_000 if fast() else 100_000
+
+
+def label(row) -> str:
+    budget = f"{int(row.q_budget) // 1000}k/estimate"
+    if row.q_estimator == "td":
+        return f"TD (Alg. 2.2), {budget}"
+    if "horizon" in row.index and pd.notna(row.horizon):
+        return f"MC truncated H={int(row.horizon)}, {budget}"
+    return f"MC geometric, {budget}"
+
 
 # %%
-rows, optima = [], {}
-for gamma, label, estimator, options, budget, iterations in SETTINGS:
-    mdp = gw.thesis_tasks(gamma)
-    optima.setdefault(gamma, ipmd.optimal_objective(mdp))
-    for seed in SEEDS:
-        run = ipmd.ipmd(mdp, iterations, steps.thesis_code(mdp.n_tasks), q_estimator=estimator,
-                        q_budget=budget, estimator_options=options, seed=seed)
-        rows.append(pd.DataFrame({"gamma": gamma, "method": label, "seed": seed, "k": np.arange(1, iterations + 1),
-                                  "samples": run.samples, "error": optima[gamma] - run.objective}))
-for gamma in (0.9,):
-    mdp = gw.thesis_tasks(gamma)
-    for seed in SEEDS:
-        run = ipmd.actor_critic(mdp, ACTOR_CRITIC_ITERATIONS, steps.constant(0.01), seed=seed, epsilon=0.3)
-        keep = np.unique(np.geomspace(1, ACTOR_CRITIC_ITERATIONS, 300).astype(int)) - 1
-        rows.append(pd.DataFrame({"gamma": gamma, "method": "actor-critic (Alg. 2.3, ε = 0.3)", "seed": seed,
-                                  "k": keep + 1, "samples": run.samples[keep], "error": optima[gamma] - run.objective[keep]}))
-runs = pd.concat(rows, ignore_index=True)
+parts, optima, iterations_of = [], {}, {}
+for name in SPECS:
+    results, runs_of, spec = experiments.notebook_sweep(name, fast(), iterations=15)
+    labels = runs_of.set_index("run").apply(label, axis=1)
+    for run_id, group in results.groupby("run", sort=False):
+        run_row = runs_of.set_index("run").loc[run_id]
+        optima.setdefault(run_row.gamma, run_row.optimum)
+        iterations_of[labels[run_id]] = int(run_row.iterations)
+        parts.append(pd.DataFrame({"gamma": run_row.gamma, "method": labels[run_id], "seed": run_row.seed,
+                                   "k": group.k.to_numpy(), "samples": group.transitions.to_numpy(),
+                                   "error": group.error.to_numpy()}))
+results, runs_of, spec = experiments.notebook_sweep("sample_actor_critic_09", fast(), iterations=2_000)
+for run_id, group in results.groupby("run", sort=False):
+    parts.append(pd.DataFrame({"gamma": 0.9, "method": "actor-critic (Alg. 2.3, ε = 0.3)",
+                               "seed": group.seed.iloc[0], "k": group.k.to_numpy(),
+                               "samples": group.transitions.to_numpy(), "error": group.error.to_numpy()}))
+runs = pd.concat(parts, ignore_index=True)
+SEEDS = sorted(runs.seed.unique())
 assert (runs.error > -1e-9).all()  # nothing beats π*
 
 # %%
-LONGEST = max(setting[5] for setting in SETTINGS)
+LONGEST = max(iterations_of.values())
 exact = {g: ipmd.ipmd(gw.thesis_tasks(g), LONGEST, steps.thesis_code(6)) for g in (0.9, 0.99)}
 summary = []
 for (gamma, method), group in runs.groupby(["gamma", "method"], sort=False):
@@ -100,7 +100,7 @@ for ax, gamma in zip(axes, (0.9, 0.99)):
         x = group.groupby("k").samples.mean().to_numpy()
         line, = ax.loglog(x, np.maximum(bands["median"], 1e-6), label=method)
         ax.fill_between(x, np.maximum(bands["low"], 1e-6), np.maximum(bands["high"], 1e-6), color=line.get_color(), alpha=0.2, lw=0)
-    k_max = max(setting[5] for setting in SETTINGS if setting[0] == gamma)
+    k_max = int(runs[(runs.gamma == gamma) & runs.method.str.startswith(("MC", "TD"))].k.max())
     ax.axhline(optima[gamma] - exact[gamma].objective[k_max - 1], color="k", lw=0.7, ls="--",
                label=f"exact-Q IPMD at k = {k_max}")
     ax.set(xlabel="transitions sampled", ylabel="f(π*) − f(π_k)", title=f"thesis mazes, γ = {gamma}")
