@@ -182,3 +182,16 @@ def test_pmd_and_actor_critic_sweeps_record_every_k(tmp_path):
     assert critic.transitions.tolist() == list(range(1, 31))  # one transition per iteration
     mdp = ipmd.gridworld.random_mazes(3, 2, seed=0, gamma=0.8)
     np.testing.assert_array_equal(results[results.method == "pmd"].objective, ipmd.pmd(mdp, 30, 0.2).objective)
+
+
+@pytest.mark.parametrize("section, key", [(section, key) for section, keys in experiments.SPEC_KEYS.items()
+                                          for key in keys])
+def test_a_wrong_type_is_refused_for_every_key(section, key):
+    kind = experiments.SPEC_KEYS[section][key]
+    wrong = [1.5] if kind is str else "text"  # a float where a string belongs; a string elsewhere
+    wrong = wrong[0] if isinstance(wrong, list) else wrong
+    spec = {**TINY, "problem": dict(TINY["problem"]), "solver": dict(TINY["solver"])}
+    (spec if section == "" else spec[section])[key] = wrong
+    name = f"{section}.{key}" if section else key
+    with pytest.raises(TypeError, match=__import__("re").escape(f"spec {name} must be {kind.__name__}")):
+        experiments.load_spec(spec)
