@@ -63,7 +63,7 @@ __all__ = [
     "N", "tau", "gamma", "k", "gap0", "D0",
     "r_range", "THEOREM_3_6", "PROOF_FINAL", "CORRECTED", "REPAIRED", "TRIVIAL", "FORMS", "Form",
     "BLOCK_ORDERS", "chain_from_3_7", "chain_repaired", "theorem_3_6", "proof_final", "corrected",
-    "repaired", "repaired_from_steps", "evaluate_form",
+    "repaired", "repaired_from_steps", "block_step_terms", "evaluate_form",
     "trivial_bound", "informative_from", "Informative",
     "stationary_distribution", "RhoStar", "rho_star", "problem_terms",
 ]  # fmt: skip
@@ -324,6 +324,16 @@ def repaired(N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic"
     return evaluate_form("repaired", N, tau, gamma, k, gap0, D0, r_min=r_min, r_max=r_max, order=order)
 
 
+def block_step_terms(steps, tau: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per complete block b of ``tau`` steps: α_b^min (its last step), Σ_{t∈b}(α_t − α_b^min) and
+    ½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t², the terms of the block inequality R4 (docs/theorem_3_6.md)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    n_blocks = steps.size // tau
+    block = steps[: n_blocks * tau].reshape(n_blocks, tau)
+    smallest = block[:, -1]
+    return smallest, (block - smallest[:, None]).sum(axis=1), 0.5 * block.sum(axis=1) ** 2 + (block**2).sum(axis=1)
+
+
 def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0) -> np.ndarray:
     """The summed block inequality (R6 of ``docs/theorem_3_6.md``) with the exact sums of a
     given step sequence, for any positive non-increasing ``steps`` α₀, …, α_{K−1}.
@@ -344,12 +354,8 @@ def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0) -> np
         raise ValueError("steps must be finite and > 0")
     if np.any(np.diff(alpha) > 1e-15 * alpha[:-1]):
         raise ValueError("steps must be non-increasing (the block inequality uses α_b^min = the block's last step)")
-    n_blocks = alpha.size // tau
-    block = alpha[: n_blocks * tau].reshape(n_blocks, tau)
-    smallest = block[:, -1]
-    s_min = np.cumsum(smallest)
-    s_var = np.cumsum((block - smallest[:, None]).sum(axis=1))
-    s_sq = np.cumsum(0.5 * block.sum(axis=1) ** 2 + (block**2).sum(axis=1))
+    smallest, variation, squares = block_step_terms(alpha, tau)
+    s_min, s_var, s_sq = np.cumsum(smallest), np.cumsum(variation), np.cumsum(squares)
     c = r / (2 * (1 - gamma))
     return (D0 + r * s_var + c**2 * s_sq) / ((tau / N) * (1 - gamma) * s_min)
 

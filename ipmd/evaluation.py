@@ -200,7 +200,7 @@ def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndar
         P_pi += pi[:, a, None] * mdp.P[:, a, :]
         r_pi += pi[:, a] * reward[:, a]
     states = np.arange(S)
-    absorbing = np.all(mdp.P[states, :, states] == 1.0, axis=1)
+    absorbing = mdp.absorbing
     P_pi[absorbing] = 0.0
     P_pi[absorbing, states[absorbing]] = 1.0
     v = np.matmul(np.linalg.inv(np.identity(S) - mdp.gamma * P_pi), r_pi[:, None])[:, 0]
@@ -249,6 +249,7 @@ class _Evaluator:
         S, A = self.n_states, self.n_actions
         P = mdp.P
         self.P_flat = P
+        self.sparse = False  # the dense layout's non-zero assembly; here P_flat @ v does it
         rows = np.repeat(np.arange(S * A), np.diff(P.indptr))  # s·A + a of each non-zero
         self.nz_sa = rows
         self.nz_p = P.data
@@ -304,9 +305,7 @@ class _Evaluator:
     def q(self, gradient: int, v: np.ndarray) -> np.ndarray:
         """Q^g(s, a) = ℛ^g(s, a) + γ Σ_s' P[s, a, s'] V^g(s'), (n_states, n_actions)."""
         S, A = self.n_states, self.n_actions
-        if self.layout_sparse:
-            expected = self.P_flat @ v
-        elif self.sparse:
+        if self.sparse:
             expected = np.bincount(self.nz_sa, weights=self.nz_p * v[self.nz_next], minlength=S * A)
         else:
             expected = self.P_flat @ v

@@ -17,12 +17,12 @@ thesis' own numbers and is slow: one scipy minimisation per state per iteration.
 from __future__ import annotations
 
 import warnings
-from numbers import Real
 
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from .policy import bregman_kl
+from .steps import _positive_real
 
 __all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective", "LOG_FLOOR"]
 
@@ -41,8 +41,7 @@ def _log_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarra
         # α·Q overflowed: shift Q by its row maximum first (the softmax is unchanged), so that
         # α·(Q − max Q) ≤ 0 can only underflow towards −inf, which the floor catches.
         with np.errstate(over="ignore"):
-            z = log_pi + step * (q - q.max(axis=1, keepdims=True))
-        np.maximum(z, LOG_FLOOR, out=z)
+            z = log_pi + step * (q - q.max(axis=1, keepdims=True))  # −inf entries: floored below
     z -= z.max(axis=1, keepdims=True)
     weights = np.exp(z)
     total = weights.sum(axis=1, keepdims=True)  # in [1, n_actions]: never 0 or inf
@@ -78,17 +77,8 @@ def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.
         raise ValueError("log_pi must not contain NaN or +inf")
     if not np.all(np.isfinite(q)):
         raise ValueError("q must contain only finite values (found NaN or inf)")
-    step = _check_step(step)
+    step = _positive_real("step", step)
     return _log_step(np.maximum(log_pi, LOG_FLOOR), q, step)
-
-
-def _check_step(step) -> float:
-    if isinstance(step, bool) or not isinstance(step, (Real, np.floating, np.integer)):
-        raise TypeError(f"step must be a real number, got {step!r}")
-    step = float(step)
-    if not (np.isfinite(step) and step > 0):
-        raise ValueError(f"step must be finite and > 0, got {step}")
-    return step
 
 
 def mirror_step(pi, q, step: float) -> np.ndarray:

@@ -200,21 +200,30 @@ def step_size_sums(k_max: int = 10**6, taus=range(1, 101), step: Callable = _the
 
     ``step(t, tau)`` replaces the schedule (to show the checks can fail).
     """
-    worst = [(np.inf, ""), (np.inf, ""), (np.inf, "")]
     kk = np.arange(1, k_max + 1, dtype=np.float64)
-    for tau_ in taus:
+
+    def slacks(tau_):
         alpha = step(np.arange(0, k_max + 1, dtype=np.float64), tau_)  # α_0..α_{k_max}
         delayed = alpha[np.maximum(np.arange(k_max) - tau_, 0)]  # α_{t−τ}, t = 0..k_max−1
-        sums = (
+        return (
             np.cumsum(alpha[1:]) - (4 * np.sqrt(kk + tau_ + 2) - 4 * np.sqrt(tau_ + 3)),
             (4 + 4 * np.log(kk + tau_)) - np.cumsum(delayed**2),
             2 * np.sqrt(tau_) - np.cumsum(delayed - alpha[:-1]),
         )
-        for j, slack in enumerate(sums):
+
+    names = ("Σ α_{t+1} ≥ 4√(k+τ+2) − 4√(τ+3)", "Σ α²_{t−τ} ≤ 4 + 4 ln(k+τ)", "Σ (α_{t−τ} − α_t) ≤ 2√τ")
+    return _worst_over_taus(names, taus, slacks, "k")
+
+
+def _worst_over_taus(names, taus, slacks, label: str) -> list[Check]:
+    """The worst slack of each inequality in ``names`` over every τ in ``taus``; ``slacks(τ)``
+    returns one slack array per inequality, indexed by ``label`` − 1."""
+    worst = [(np.inf, "")] * len(names)
+    for tau_ in taus:
+        for j, slack in enumerate(slacks(tau_)):
             i = int(np.argmin(slack))
             if slack[i] < worst[j][0]:
-                worst[j] = (float(slack[i]), f"k={i + 1}, τ={tau_}")
-    names = ("Σ α_{t+1} ≥ 4√(k+τ+2) − 4√(τ+3)", "Σ α²_{t−τ} ≤ 4 + 4 ln(k+τ)", "Σ (α_{t−τ} − α_t) ≤ 2√τ")
+                worst[j] = (float(slack[i]), f"{label}={i + 1}, τ={tau_}")
     return [Check(name, slack, 1e-9, where) for name, (slack, where) in zip(names, worst)]
 
 
@@ -267,9 +276,7 @@ def per_task_gaps(traj: Trajectory, rho) -> Check:
     *sum* over tasks, not each task, so an individual gap can be negative and the step does not
     follow. Slack is the most negative gap.
     """
-    mdp = traj.mdp
-    V_star, _ = evaluate(mdp, optimal_policy(mdp))
-    gaps = np.einsum("s,kns->kn", np.asarray(rho), V_star[None] - traj.V)
+    _, gaps, _, _ = _rho_errors(traj, rho)
     return _worst("per-task gap under ρ* ≥ 0 (step after 3.6)", gaps, 1e-10, ("k", "i"))
 
 
@@ -429,15 +436,10 @@ def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10) -> Check
 
 
 def _block_terms(traj: Trajectory, block: int):
-    K = traj.tasks.shape[0]
-    n_blocks = K // block
+    n_blocks = traj.tasks.shape[0] // block
     if n_blocks == 0:
         raise ValueError(f"the run has no complete block of {block} iterations")
-    steps_ = traj.steps[: n_blocks * block].reshape(n_blocks, block)
-    smallest = steps_[:, -1]
-    variation = (steps_ - smallest[:, None]).sum(axis=1)
-    squares = 0.5 * steps_.sum(axis=1) ** 2 + (steps_**2).sum(axis=1)
-    return n_blocks, smallest, variation, squares
+    return (n_blocks, *bounds.block_step_terms(traj.steps, block))
 
 
 def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9) -> Check:
@@ -490,22 +492,19 @@ def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable
 
     ``step(t, tau)`` replaces the schedule (to show the checks can fail).
     """
-    worst = [(np.inf, ""), (np.inf, ""), (np.inf, "")]
     B = np.arange(1, n_blocks + 1, dtype=np.float64)
-    for tau_ in taus:
-        alpha = step(np.arange(n_blocks * tau_, dtype=np.float64), tau_).reshape(n_blocks, tau_)
-        smallest = alpha[:, -1]
-        sums = (
+
+    def slacks(tau_):
+        smallest, variation, squares = bounds.block_step_terms(step(np.arange(n_blocks * tau_, dtype=np.float64), tau_),
+                                                               tau_)
+        return (
             np.cumsum(smallest) - 4 / np.sqrt(tau_) * (np.sqrt(B + 2) - np.sqrt(2)),
-            (tau_ - 1) * 2 / np.sqrt(tau_ + 1) - np.cumsum((alpha - smallest[:, None]).sum(axis=1)),
-            (2 * tau_ + 4) * (1 + np.log(B)) - np.cumsum(0.5 * alpha.sum(axis=1) ** 2 + (alpha**2).sum(axis=1)),
+            (tau_ - 1) * 2 / np.sqrt(tau_ + 1) - np.cumsum(variation),
+            (2 * tau_ + 4) * (1 + np.log(B)) - np.cumsum(squares),
         )
-        for j, slack in enumerate(sums):
-            i = int(np.argmin(slack))
-            if slack[i] < worst[j][0]:
-                worst[j] = (float(slack[i]), f"B={i + 1}, τ={tau_}")
+
     names = ("(R7) S_min ≥ (4/√τ)(√(B+2) − √2)", "(R7) S_var ≤ (τ−1)α₀", "(R7) S_sq ≤ (2τ+4)(1 + ln B)")
-    return [Check(name, slack, 1e-9, where) for name, (slack, where) in zip(names, worst)]
+    return _worst_over_taus(names, taus, slacks, "B")
 
 
 def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tolerance: float = 1e-9) -> Check:
