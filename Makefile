@@ -39,8 +39,10 @@ lock:
 	mv $(LOCK).tmp $(LOCK); \
 	echo "wrote $(LOCK): $$(grep -vc '^#' $(LOCK)) packages"
 
-# One BLAS thread per test worker: two workers on two cores, no oversubscription.
+# The linter (pyproject.toml's [tool.ruff]), then the tests: one BLAS thread per test worker, two
+# workers on two cores, no oversubscription.
 test: $(STAMP)
+	$(VENV)/bin/ruff check --no-cache .
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -p no:cacheprovider
 
 # Execute every notebook whose source, the package or the environment changed; figures, PDFs,

@@ -156,7 +156,7 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
     import scipy.sparse as sps
     from scipy.sparse.linalg import splu
 
-    from ipmd.evaluation import _Evaluator
+    from ipmd.evaluation import Evaluator
 
     if os.environ.get("IPMD_BENCH_LARGE"):
         sides = (*sides, 1000)
@@ -165,14 +165,14 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
         mdp = gridworld.random_mazes(side, 6, density=0.05, seed=1)
         S = mdp.n_states
         pi = ipmd.uniform_policy(mdp)
-        evaluator = _Evaluator(mdp, mdp.R)
+        evaluator = Evaluator(mdp, mdp.R)
         system = evaluator.system_matrix(pi)
         rhs = np.random.default_rng(0).random((S, 2))
         repeat = 5 if S <= 10**5 else 2
-        bare = best_of(lambda: splu(system).solve(rhs), number=1, repeat=repeat)
+        bare = best_of(lambda system=system, rhs=rhs: splu(system).solve(rhs), number=1, repeat=repeat)
         iterations = 3 if S <= 10**5 else 2
         runs = [ipmd.ipmd(mdp, iterations, steps.theorem(6)) for _ in range(repeat)]
-        per_iteration = min(run.wall_time for run in runs) / (iterations + 1)  # K + 1 factorisations
+        per_iteration = min(run.wall_time for run in runs) / iterations  # the loop: K factorisations
         print(f"  S = {S:>9,}: SuperLU factor + 2-RHS solve {bare * 1e3:9.1f} ms, IPMD iteration "
               f"{per_iteration * 1e3:9.1f} ms, ratio {per_iteration / bare:5.2f}   (target ≤ 1.3)")
     maze = gridworld.random_mazes(40, 6, density=0.05, seed=1)

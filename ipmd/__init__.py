@@ -53,7 +53,8 @@ __all__ = [
 __version__ = "0.1.0"
 
 #: Submodules imported on first access (module ``__getattr__``, PEP 562).
-_LAZY_SUBMODULES = ("analysis", "baselines", "bounds", "cli", "experiments", "figures", "generators", "plotting", "theory")
+_LAZY_SUBMODULES = ("analysis", "baselines", "bounds", "cli", "experiments", "figures", "generators", "plotting",
+                    "theory")
 
 
 def __getattr__(name: str):

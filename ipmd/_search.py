@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 from . import bounds
 from .evaluation import optimal_objective
 from .mdp import MultiTaskMDP
-from .orders import realised_tau, task_sequence
+from .orders import task_sequence
 
 __all__ = ["search_violations", "ORDER_KINDS"]
 
@@ -194,7 +194,8 @@ def _ratios(setting: _Setting, x: np.ndarray, K: int, horizon: int, rng: np.rand
             if exact:
                 r_worst = worst[m, start - 1:] / curve
                 i = int(np.argmax(r_worst))
-                ratio["worst"][m], at["worst"][m], err["worst"][m] = r_worst[i], ks[start - 1 + i], worst[m, start - 1 + i]
+                at_worst = start - 1 + i
+                ratio["worst"][m], at["worst"][m], err["worst"][m] = r_worst[i], ks[at_worst], worst[m, at_worst]
             else:
                 at_horizon = bounds.evaluate_form(form, setting.n_tasks, setting.tau, float(gamma[m]), horizon,
                                                   float(gap0[m]), float(D0[m]), **kw)

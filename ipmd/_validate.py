@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["integer", "real", "memory_limit", "check_memory", "format_bytes"]
+__all__ = ["integer", "real", "positive", "boolean", "multitask_mdp", "memory_limit", "check_memory", "format_bytes"]
 
 
 def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
@@ -39,6 +39,32 @@ def real(name: str, value, minimum: float | None = None, maximum: float | None =
         raise ValueError(f"{name} must be {'>' if open_minimum else '>='} {minimum:g}, got {value:g}")
     if maximum is not None and (value >= maximum if open_maximum else value > maximum):
         raise ValueError(f"{name} must be {'<' if open_maximum else '<='} {maximum:g}, got {value:g}")
+    return value
+
+
+def positive(name: str, value) -> float:
+    """``value`` as a finite float > 0 (TypeError for non-numbers, ValueError otherwise)."""
+    if isinstance(value, bool) or not isinstance(value, (Real, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def boolean(name: str, value) -> bool:
+    """``value`` as a bool, refusing anything but ``bool`` and ``numpy.bool_`` (TypeError)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+def multitask_mdp(value, name: str = "mdp"):
+    """``value`` if it is a :class:`~ipmd.mdp.MultiTaskMDP`, else TypeError."""
+    from .mdp import MultiTaskMDP  # here, not at the top: mdp.py uses this module
+
+    if not isinstance(value, MultiTaskMDP):
+        raise TypeError(f"{name} must be a MultiTaskMDP, got {type(value).__name__}")
     return value
 
 

@@ -13,12 +13,12 @@ from tqdm.auto import tqdm
 
 from . import steps as _steps
 from ._validate import integer
-from .evaluation import _Evaluator
+from .descent import solver_arguments
+from .evaluation import Evaluator
 from .mirror import LOG_FLOOR
 from .orders import realised_tau, task_sequence
 from .run import Run
 from .sampling import TransitionModel, check_exploration, td_transition, td_update, transition_draws, visit_schedule
-from .solvers import _check_common
 
 __all__ = ["actor_critic", "MAX_RECORDS"]
 
@@ -100,7 +100,7 @@ def actor_critic(
     Randomness, all from ``seed``: the task order first, then one uniform for s₀ ∼ ρ, then six
     per transition (:func:`ipmd.sampling.transition_draws`).
     """
-    pi0 = _check_common(mdp, iterations, pi0, "exact", keep_policies)
+    pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
     check_exploration(epsilon, restart)
     critic_step = visit_schedule("critic_step", critic_step)
     record_every = _default_record_every(iterations) if record_every is None else \
@@ -111,7 +111,7 @@ def actor_critic(
     S, A, N, gamma = mdp.n_states, mdp.n_actions, mdp.n_tasks, mdp.gamma
     _check_sum_is_finite(alphas, float(np.abs(mdp.R).max()) / (1 - gamma))
 
-    evaluator = _Evaluator(mdp, mdp.R)
+    evaluator = Evaluator(mdp, mdp.R)
     model = TransitionModel(mdp, 0, restart)
     models = [model] + [model.for_task(i) for i in range(1, N)]
     rewards = mdp.R.reshape(N, S * A).tolist()  # [i][s·A + a]

@@ -19,12 +19,12 @@ import numpy as np
 from scipy.special import logsumexp
 from tqdm.auto import tqdm
 
+from ._validate import integer, positive
+from .descent import Descent, mirror_descent, solver_arguments
 from .evaluation import expected_next, solve_values
 from .mdp import MultiTaskMDP
 from .mirror import LOG_FLOOR
 from .run import Run
-from .solvers import _check_common, _mirror_descent
-from ._validate import integer, real
 
 __all__ = ["adaptive_pmd", "federated_npg", "GRAPHS", "mixing_matrix"]
 
@@ -55,22 +55,20 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, 
     at 10⁻³⁰⁰ so that α_k stays positive once π_k is greedy (any step is then allowed). The steps
     taken are in ``Run.steps``; they grow like γ^{−2k}, so late iterations are greedy steps.
     """
-    pi0 = _check_common(mdp, iterations, pi0, "exact", keep_policies)
-    c0 = real("c0", c0, 0.0, open_minimum=True)
+    pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
+    c0 = positive("c0", c0)
     alphas = np.empty(iterations)
     log_gamma = np.log(mdp.gamma)
 
-    def alpha(k, pi, log_pi, q):
+    def choose_step(k, pi, log_pi, q):
         divergence = max(float(_greedy_divergence(log_pi, q).max()), 1e-300)
         return float(min(np.exp(np.log(divergence) - np.log(c0) - 2 * (k + 1) * log_gamma), 1e300))
 
-    gradient = np.zeros(iterations, dtype=np.intp)
-    objective0, objective, pi, log_pi, policies, wall_time, _ = _mirror_descent(
-        mdp, mdp.reward_sum[None], gradient, alphas, pi0, "exact", progress, keep_policies, "adaptive PMD",
-        alpha=alpha)
-    return Run(method="adaptive_pmd", objective=objective, objective0=objective0, tasks=np.full(iterations, -1),
-               steps=alphas, q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1), policy=pi, log_policy=log_pi,
-               tau=1, wall_time=wall_time, policies=policies, settings={"c0": c0})
+    summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
+    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, choose_step=choose_step),
+                                progress=progress, keep_policies=keep_policies, desc="adaptive PMD")
+    return trajectory.to_run("adaptive_pmd", tasks=np.full(iterations, -1), steps=alphas,
+                             q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1), tau=1, settings={"c0": c0})
 
 
 def mixing_matrix(n_agents: int, graph: str = "ring") -> np.ndarray:
@@ -109,8 +107,8 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     f(πₙ), ``Run.policy`` agent 0's policy. Departures from the paper: no entropy regularisation
     (τ = 0), exact Q, a fixed step, and the graph's weights as above.
     """
-    pi0 = _check_common(mdp, iterations, pi0, "exact")
-    alpha = real("step", step, 0.0, open_minimum=True)
+    pi0 = solver_arguments(mdp, iterations, pi0, "exact")
+    alpha = positive("step", step)
     N, (S, A) = mdp.n_tasks, pi0.shape
     W = mixing_matrix(N, graph)
 

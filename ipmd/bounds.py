@@ -56,10 +56,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._validate import integer, real
 from .evaluation import evaluate, optimal_policy, transition_matrix
 from .mdp import MultiTaskMDP
 from .policy import bregman_kl, check_policy, uniform_policy
-from ._validate import integer, real
 
 if TYPE_CHECKING:
     import sympy as sp
@@ -229,8 +229,8 @@ def _forms() -> dict[str, Form]:
         ),
         "corrected": Form(
             "corrected", e["CORRECTED"], "unproven",
-            "unproven: mends (3.5) and the summation, but still replaces α_{τ_k^i} by α_{k+1} in front of per-task gaps "
-            "that can be negative, treats the start-up k < τ by π_t = π₀, and telescopes the D-terms as only "
+            "unproven: mends (3.5) and the summation, but still replaces α_{τ_k^i} by α_{k+1} in front of per-task "
+            "gaps that can be negative, treats the start-up k < τ by π_t = π₀, and telescopes the D-terms as only "
             "once-per-window orders allow",
             2,
         ),
@@ -331,7 +331,7 @@ def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0
     k_array = _check_arguments(N, tau, gamma, k, gap0, D0, _forms()[form].min_k)
     r = _reward_range(r_min, r_max)
     if form == "repaired":
-        _check_block(N, tau, order)
+        check_block_order(N, tau, order)
         value = np.full(k_array.shape, N * r / (1 - gamma))  # k < τ: no complete block yet
         full = k_array >= tau
         if np.any(full):
@@ -342,7 +342,8 @@ def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0
     return float(value) if value.ndim == 0 else value
 
 
-def _check_block(n_tasks, tau_, order) -> None:
+def check_block_order(n_tasks, tau_, order) -> None:
+    """Refuse an order ``repaired`` is not proven for, and a τ that is not a multiple of N."""
     if not isinstance(order, str) or order not in BLOCK_ORDERS:
         raise ValueError(
             f"repaired is proven for block orders only, {BLOCK_ORDERS} (every task τ/N times in each block of τ "
@@ -522,9 +523,8 @@ def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
     Raises ``ValueError`` when it is not unique, i.e. when P_π has more than one closed
     communicating class.
     """
-    from scipy.sparse.csgraph import connected_components
-
     import scipy.sparse as sps
+    from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import spsolve
 
     pi = check_policy(pi, mdp)
@@ -577,9 +577,7 @@ def rho_star(mdp: MultiTaskMDP) -> RhoStar:
     pi_star = optimal_policy(mdp)
     distribution = stationary_distribution(mdp, pi_star)
     support = np.flatnonzero(distribution > 0)
-    absorbing = mdp.absorbing[support]
-    rewardless = np.all(mdp.R[:, support, :] == 0.0, axis=(0, 2))
-    if np.all(absorbing & rewardless):
+    if np.all(mdp.terminal()[support]):
         reason = (
             f"ρ* sits on state(s) {support.tolist()}, absorbing under every action with reward 0 "
             f"in every task: f(π) = Σᵢ E_ρ*[Vⁱ_π] = 0 for every π, so Theorem 3.6 bounds 0 by a "

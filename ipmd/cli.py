@@ -26,7 +26,9 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def _step(text: str, n_tasks: int, tau):
+def parse_step(text: str, n_tasks: int, tau):
+    """The step schedule a command line or sweep spec names (``theorem``, ``thesis[:M]``,
+    ``constant:ALPHA``, ``geometric:ALPHA0,RATIO``); UsageError for anything else."""
     from . import steps
 
     name, _, value = text.partition(":")
@@ -65,7 +67,8 @@ def _family(text: str, gamma: float):
     for item in filter(None, spec.split(",")):
         key, equals, value = item.partition("=")
         if not equals or key not in keys:
-            raise UsageError(f"ipmd run: --tasks {family}: expected KEY=VALUE with KEY in {', '.join(keys)}, got {item!r}")
+            raise UsageError(f"ipmd run: --tasks {family}: expected KEY=VALUE with KEY in {', '.join(keys)}, "
+                             f"got {item!r}")
         name, kind = keys[key]
         try:
             arguments[name] = kind(value)
@@ -74,7 +77,7 @@ def _family(text: str, gamma: float):
     if family == "maze":
         missing = {"side", "n_tasks"} - set(arguments)
         if missing:
-            raise UsageError(f"ipmd run: --tasks maze needs side= and tasks=, e.g. maze:side=1000,tasks=6,seed=1")
+            raise UsageError("ipmd run: --tasks maze needs side= and tasks=, e.g. maze:side=1000,tasks=6,seed=1")
         return gridworld.random_mazes(gamma=gamma, **arguments)
     missing = {"n_states", "n_actions", "branching", "n_tasks"} - set(arguments)
     if missing:
@@ -83,7 +86,9 @@ def _family(text: str, gamma: float):
     return generators.garnet(gamma=gamma, **arguments)
 
 
-def _tasks(name: str, gamma: float):
+def parse_tasks(name: str, gamma: float):
+    """The MultiTaskMDP a command line or sweep spec names: a built-in task set (``thesis``, …)
+    or a generated family (``maze:side=…``, ``garnet:states=…``); UsageError for anything else."""
     from . import gridworld
 
     if name.partition(":")[0] in _FAMILIES:
@@ -142,7 +147,7 @@ def _bound(args) -> int:
             continue
         if name == "repaired":
             try:
-                bounds._check_block(args.N, args.tau, args.order)
+                bounds.check_block_order(args.N, args.tau, args.order)
             except ValueError as error:
                 lines.append(label + f"not covered: {error}")
                 continue
@@ -173,8 +178,8 @@ def _run(args) -> int:
                          + ("the window of Assumption 1" if args.order == "bounded" else "the block length"))
     if args.iterations < 1:
         raise UsageError(f"ipmd run: --iterations must be >= 1, got {args.iterations}")
-    mdp = _tasks(args.tasks, args.gamma)
-    step = _step(args.step, mdp.n_tasks, args.tau)
+    mdp = parse_tasks(args.tasks, args.gamma)
+    step = parse_step(args.step, mdp.n_tasks, args.tau)
     if args.method == "pmd":
         run = ipmd.pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress)
     else:
@@ -183,7 +188,8 @@ def _run(args) -> int:
             try:
                 order = [int(task) for task in order.split(",")]
             except ValueError:
-                raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, got {args.order!r}") from None
+                raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, "
+                                 f"got {args.order!r}") from None
         run = ipmd.ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
                         progress=args.progress, tau=args.tau if args.order in ("bounded", "block") else None)
     optimum = None if args.no_optimum else ipmd.optimal_objective(mdp)
@@ -234,8 +240,8 @@ def _parser() -> _Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
-                           description="Evaluate every form of Theorem 3.6 with its verdict: Eq. (3.2), the proof's last "
-                                       "display, the corrected chain and the repaired (proven) bound.")
+                           description="Evaluate every form of Theorem 3.6 with its verdict: Eq. (3.2), the proof's "
+                                       "last display, the corrected chain and the repaired (proven) bound.")
     bound.add_argument("--N", type=int, required=True, help="number of tasks")
     bound.add_argument("--tau", type=int, required=True, help="τ of Assumption 1 (≥ N)")
     bound.add_argument("--gamma", type=float, required=True, help="discount factor in (0, 1)")
@@ -251,12 +257,15 @@ def _parser() -> _Parser:
     run = sub.add_parser("run", help="run a solver and write the tidy per-iteration table",
                          description="Run IPMD (Algorithm 3.1) or centralised PMD on a problem.")
     run.add_argument("--tasks", default="thesis",
-                     help="thesis, thesis-continuing (either with :n=K for the first K mazes), union, maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1,rho=uniform] "
+                     help="thesis, thesis-continuing (either with :n=K for the first K mazes), union, "
+                          "maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1,rho=uniform] "
                           "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K] (default thesis)")
     run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
     run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd")
     run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded, block or e.g. 0,1,2,…")
-    run.add_argument("--step", default="theorem", help="theorem, thesis[:M] (1/√(⌊k/M⌋+1), M = N by default), constant:ALPHA or geometric:ALPHA0,RATIO")
+    run.add_argument("--step", default="theorem",
+                     help="theorem, thesis[:M] (1/√(⌊k/M⌋+1), M = N by default), constant:ALPHA or "
+                          "geometric:ALPHA0,RATIO")
     run.add_argument("--iterations", type=int, default=600)
     run.add_argument("--tau", type=int, default=None,
                      help="τ: required with --order bounded (the window) or block (the block length, a multiple of N); "
@@ -280,7 +289,8 @@ def _parser() -> _Parser:
 
     figs = sub.add_parser("figures", help="regenerate the thesis' figures (what `make figures` does)",
                           description="Execute the notebooks into paper_figures/, re-running only what changed.")
-    figs.add_argument("--notebooks", default=None, help="the notebooks' directory (default: notebooks/ of the repository)")
+    figs.add_argument("--notebooks", default=None,
+                      help="the notebooks' directory (default: notebooks/ of the repository)")
     figs.add_argument("--output", default=None,
                       help="where figures, tables, stamps and provenance.json go (default: paper_figures/ of the "
                            "repository; with --fast, build/figures-fast/)")

@@ -17,9 +17,9 @@ import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
 from scipy.sparse.linalg import splu
 
+from ._validate import integer, multitask_mdp
 from .mdp import MultiTaskMDP
 from .policy import check_policy
-from ._validate import integer
 
 __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
 
@@ -121,12 +121,11 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarra
     P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
     policy of that single MDP, optimal from every state at once. Found by Howard's policy
     iteration (in the sparse layout with SuperLU, warm-started by value iteration: each sweep is
-    one sparse product, so the few factorisations left dominate); the result is canonical: at convergence each state takes the lowest-numbered
-    action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break towards
-    action 0, whatever the path taken).
+    one sparse product, so the few factorisations left dominate); the result is canonical: at
+    convergence each state takes the lowest-numbered action whose Q* is within
+    ``1e-10·max(1, |Q*|)`` of the best (so ties break towards action 0, whatever the path taken).
     """
-    if not isinstance(mdp, MultiTaskMDP):
-        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
     reward = mdp.reward_sum
     n_states = mdp.n_states
@@ -207,7 +206,7 @@ def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndar
     return reward + mdp.gamma * (mdp.P.reshape(S * A, S) @ v).reshape(S, A)
 
 
-class _Evaluator:
+class Evaluator:
     """The solvers' per-iteration linear algebra, with everything constant hoisted out.
 
     One call to :meth:`solve` builds I − γP_π, factorizes it once and solves for two right-hand
@@ -222,12 +221,12 @@ class _Evaluator:
     and factorises it with SuperLU.
     """
 
-    def __init__(self, mdp: MultiTaskMDP, gradient_rewards: np.ndarray, sparse: bool | None = None):
+    def __init__(self, mdp: MultiTaskMDP, rewards: np.ndarray, sparse: bool | None = None):
         S, A = mdp.n_states, mdp.n_actions
         self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
         self.rho = mdp.rho
         self.reward_sum = np.ascontiguousarray(mdp.reward_sum)
-        self.gradient_rewards = np.ascontiguousarray(gradient_rewards)  # (M, S, A)
+        self.rewards = np.ascontiguousarray(rewards)  # (M, S, A): the rewards whose V and Q are asked for
         self.layout_sparse = mdp.is_sparse
         if self.layout_sparse:
             self._init_sparse(mdp)
@@ -286,11 +285,11 @@ class _Evaluator:
         S = self.n_states
         return sps.csc_matrix((values, self.csc_indices, self.csc_indptr), shape=(S, S))
 
-    def solve(self, pi: np.ndarray, gradient: int) -> tuple[float, np.ndarray]:
-        """f(π) and V^g_π for the gradient reward ``gradient_rewards[g]``, from one factorization."""
+    def solve(self, pi: np.ndarray, reward_index: int) -> tuple[float, np.ndarray]:
+        """f(π) and V_π for the reward ``rewards[reward_index]``, from one factorization."""
         rhs = self.rhs
         rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
-        rhs[:, 1] = np.einsum("sa,sa->s", pi, self.gradient_rewards[gradient])
+        rhs[:, 1] = np.einsum("sa,sa->s", pi, self.rewards[reward_index])
         if self.layout_sparse:
             values = sparse_solve(self.system_matrix(pi), rhs)
             return float(self.rho @ values[:, 0]), values[:, 1].copy()
@@ -302,11 +301,12 @@ class _Evaluator:
             raise np.linalg.LinAlgError(f"dgesv failed with info={info}")
         return float(self.rho @ values[:, 0]), values[:, 1]
 
-    def q(self, gradient: int, v: np.ndarray) -> np.ndarray:
-        """Q^g(s, a) = ℛ^g(s, a) + γ Σ_s' P[s, a, s'] V^g(s'), (n_states, n_actions)."""
+    def q(self, reward_index: int, v: np.ndarray) -> np.ndarray:
+        """Q(s, a) = r(s, a) + γ Σ_s' P[s, a, s'] V(s') for r = ``rewards[reward_index]`` and its
+        V from :meth:`solve`, (n_states, n_actions)."""
         S, A = self.n_states, self.n_actions
         if self.sparse:
             expected = np.bincount(self.nz_sa, weights=self.nz_p * v[self.nz_next], minlength=S * A)
         else:
             expected = self.P_flat @ v
-        return self.gradient_rewards[gradient] + self.gamma * expected.reshape(S, A)
+        return self.rewards[reward_index] + self.gamma * expected.reshape(S, A)

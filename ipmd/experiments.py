@@ -63,6 +63,11 @@ DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", 
 METHODS = ("ipmd", "pmd", "actor_critic", "aggregated_ipmd", "adaptive_pmd", "federated_npg")
 
 
+#: The columns of runs.parquet that say how a run went, not what it was: left out of results.parquet.
+_OUTCOMES = ("run", "status", "objective0", "objective", "optimum", "error", "wall_time", "worker", "versions",
+             "blas_threads", "solver_time")
+
+
 def load_spec(spec) -> dict:
     """A validated spec from a TOML path or a dict: unknown keys and wrong types are refused
     with an error that names the key, before anything runs."""
@@ -130,14 +135,15 @@ def _checked(section: str, key: str, value):
         raise ValueError(f"unknown spec key {name!r}; expected one of {sorted(SPEC_KEYS[section])}")
     kind = SPEC_KEYS[section][key]
     values = value if isinstance(value, list) else [value]
-    if isinstance(value, list) and not value or isinstance(value, list) and key in ("name", "seeds", "master_seed", "record"):
+    if isinstance(value, list) and (not value or key in ("name", "seeds", "master_seed", "record")):
         raise ValueError(f"spec {name} cannot be an {'empty ' if not value else ''}list")
     for item in values:
         ok = isinstance(item, kind) and not isinstance(item, bool)
         if kind is float and isinstance(item, int) and not isinstance(item, bool):
             ok = True
         if not ok:
-            raise TypeError(f"spec {name} must be {kind.__name__}{' or a list of them' if section else ''}, got {item!r}")
+            plural = " or a list of them" if section else ""
+            raise TypeError(f"spec {name} must be {kind.__name__}{plural}, got {item!r}")
     if kind is float:
         return [float(v) for v in value] if isinstance(value, list) else float(value)
     return value
@@ -178,10 +184,10 @@ def _run_id(setting: dict, seed: int) -> str:
 
 
 def _problem(tasks: str, gamma: float):
-    from .cli import UsageError, _tasks
+    from .cli import UsageError, parse_tasks
 
     try:
-        return _tasks(tasks, gamma)
+        return parse_tasks(tasks, gamma)
     except UsageError as error:
         raise ValueError(str(error).replace("ipmd run: ", "")) from None
 
@@ -193,7 +199,7 @@ def _execute(job: dict, out: str) -> dict:
     import ipmd
 
     from . import baselines
-    from .cli import UsageError, _step
+    from .cli import UsageError, parse_step
 
     setting, seed, run, record = job["setting"], job["seed"], job["run"], job["record"]
     started = time.perf_counter()
@@ -204,7 +210,7 @@ def _execute(job: dict, out: str) -> dict:
             mdp = _problem(setting["tasks"].replace("{seed}", str(seed)), setting["gamma"])
             try:
                 step = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
-                    _step(setting["step"], mdp.n_tasks, setting.get("tau"))
+                    parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
             except UsageError as error:
                 raise ValueError(str(error).replace("ipmd run: ", "")) from None
             method = setting["method"]
@@ -281,7 +287,8 @@ def _versions_text() -> str:
 
     import ipmd
 
-    return f"ipmd {ipmd.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, python {platform.python_version()}"
+    return (f"ipmd {ipmd.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, "
+            f"python {platform.python_version()}")
 
 
 def _manifest(spec: dict, engine: str) -> dict:
@@ -304,14 +311,15 @@ def _compatible(old: dict, new: dict, path: str = "") -> None:
     for key in sorted(set(old) | set(new)):
         name = f"{path}{key}"
         if key not in old or key not in new:
-            raise ValueError(f"the spec of this sweep changed: key {name!r} was {'added' if key in new else 'removed'}; "
-                             f"use a new --out directory")
+            change = "added" if key in new else "removed"
+            raise ValueError(f"the spec of this sweep changed: key {name!r} was {change}; use a new --out directory")
         a, b = old[key], new[key]
         if isinstance(a, dict) and isinstance(b, dict):
             _compatible(a, b, f"{name}.")
         elif key == "seeds" and path == "":
             if b < a:
-                raise ValueError(f"the spec of this sweep changed: seeds went from {a} to {b}; use a new --out directory")
+                raise ValueError(f"the spec of this sweep changed: seeds went from {a} to {b}; "
+                                 f"use a new --out directory")
         elif a != b and not (isinstance(b, list) and all(item in b for item in _as_list(a))):
             raise ValueError(f"the spec of this sweep changed: {name} was {a!r}, now {b!r} (only seeds and swept lists "
                              f"may grow); use a new --out directory")
@@ -346,7 +354,10 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
     from ._io import check_output_dir
 
     check_output_dir(out, "out")
-    engine = "serial" if jobs == 1 and scheduler is None else (f"dask {scheduler}" if scheduler else f"joblib loky, {jobs} jobs")
+    if scheduler is not None:
+        engine = f"dask {scheduler}"
+    else:
+        engine = "serial" if jobs == 1 else f"joblib loky, {jobs} jobs"
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         _compatible(json.loads(manifest_path.read_text())["spec"], spec)
@@ -421,8 +432,7 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
             continue
         frame = pd.read_parquet(out / "runs" / f"{row['run']}.parquet")
         settings = {key: value for key, value in row.items()  # the setting and seed, not the run's outcomes
-                    if key not in ("run", "status", "objective0", "objective", "optimum", "error", "wall_time", "worker",
-                                   "versions", "blas_threads", "solver_time") and not key.startswith("k_to_")}
+                    if key not in _OUTCOMES and not key.startswith("k_to_")}
         frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
     results = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     with atomic_path(out / "results.parquet") as temporary:

@@ -37,7 +37,8 @@ def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
             except (TypeError, ValueError) as error:
                 raise TypeError(f"{name} must be an array of real numbers ({error})") from None
         else:
-            kind = {"c": "complex numbers", "b": "booleans", "U": "strings", "S": "bytes"}.get(raw.dtype.kind, raw.dtype)
+            kinds = {"c": "complex numbers", "b": "booleans", "U": "strings", "S": "bytes"}
+            kind = kinds.get(raw.dtype.kind, raw.dtype)
             raise TypeError(f"{name} must be an array of real numbers, got {kind}")
     array = np.array(raw, dtype=np.float64)  # a private copy
     if array.ndim != ndim:
@@ -220,14 +221,20 @@ class MultiTaskMDP:
         flags.setflags(write=False)
         return flags
 
-    def dense(self) -> "MultiTaskMDP":
+    def terminal(self, task: int | None = None) -> np.ndarray:
+        """(S,) bool: where an episode ends, the states :attr:`absorbing` with reward 0 under
+        every action, for task ``task`` or (None) in every task (the GridWorld goal)."""
+        rewards = self.R if task is None else self.R[task][None]
+        return self.absorbing & np.all(rewards == 0.0, axis=(0, 2))
+
+    def dense(self) -> MultiTaskMDP:
         """The same MDP in the dense layout (S, A, S): S²·A·8 bytes."""
         if not self.is_sparse:
             return self
         S, A = self.n_states, self.n_actions
         return MultiTaskMDP(self.P.toarray().reshape(S, A, S), self.R, self.gamma, self.rho)
 
-    def sparse(self) -> "MultiTaskMDP":
+    def sparse(self) -> MultiTaskMDP:
         """The same MDP in the sparse layout, (S·A, S) CSR."""
         if self.is_sparse:
             return self
@@ -240,11 +247,11 @@ class MultiTaskMDP:
         total.setflags(write=False)
         return total
 
-    def with_rewards(self, R) -> "MultiTaskMDP":
+    def with_rewards(self, R) -> MultiTaskMDP:
         """The same dynamics, discount and ρ with other task rewards ``R``."""
         return MultiTaskMDP(self.P, R, self.gamma, self.rho)
 
-    def with_rho(self, rho) -> "MultiTaskMDP":
+    def with_rho(self, rho) -> MultiTaskMDP:
         """The same problem with another initial distribution ``rho``."""
         return MultiTaskMDP(self.P, self.R, self.gamma, rho)
 

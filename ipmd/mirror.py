@@ -21,8 +21,8 @@ import warnings
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
+from ._validate import positive
 from .policy import bregman_kl
-from .steps import _positive_real
 
 __all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective", "LOG_FLOOR"]
 
@@ -33,8 +33,9 @@ __all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_object
 LOG_FLOOR = -1e300
 
 
-def _log_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """The step without argument checks (the solvers' inner loop; q and step are known finite)."""
+def unchecked_log_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log_mirror_step` without its argument checks, for the solvers' inner loop (q and step
+    are known finite there)."""
     with np.errstate(over="ignore", invalid="ignore"):
         z = log_pi + step * q
     if not np.all(np.isfinite(z)):
@@ -72,13 +73,14 @@ def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.
     log_pi = np.asarray(log_pi, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
     if log_pi.ndim != 2 or q.shape != log_pi.shape:
-        raise ValueError(f"log_pi and q must be (n_states, n_actions) arrays of one shape, got {log_pi.shape} and {q.shape}")
+        raise ValueError(f"log_pi and q must be (n_states, n_actions) arrays of one shape, "
+                         f"got {log_pi.shape} and {q.shape}")
     if np.any(np.isnan(log_pi)) or np.any(log_pi == np.inf):
         raise ValueError("log_pi must not contain NaN or +inf")
     if not np.all(np.isfinite(q)):
         raise ValueError("q must contain only finite values (found NaN or inf)")
-    step = _positive_real("step", step)
-    return _log_step(np.maximum(log_pi, LOG_FLOOR), q, step)
+    step = positive("step", step)
+    return unchecked_log_step(np.maximum(log_pi, LOG_FLOOR), q, step)
 
 
 def mirror_step(pi, q, step: float) -> np.ndarray:

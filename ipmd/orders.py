@@ -7,7 +7,6 @@ Tasks are numbered 0, …, N − 1 in the package (the thesis numbers them 1, �
 from __future__ import annotations
 
 from collections.abc import Sequence
-from numbers import Integral
 
 import numpy as np
 
@@ -71,8 +70,7 @@ def task_sequence(order, n_tasks: int, iterations: int, rng: np.random.Generator
 def _bounded(n_tasks: int, iterations: int, rng: np.random.Generator, tau) -> np.ndarray:
     if tau is None:
         raise ValueError("order='bounded' needs tau, the window of Assumption 1")
-    if isinstance(tau, bool) or not isinstance(tau, Integral):
-        raise TypeError(f"tau must be an integer, got {tau!r}")
+    tau = integer("tau", tau)
     if tau < n_tasks:
         raise ValueError(f"tau must be >= n_tasks = {n_tasks} (Assumption 1), got {tau}")
     tau = min(int(tau), iterations + 1)  # a window longer than the run constrains nothing more

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._validate import multitask_mdp
 from .mdp import PROBABILITY_ATOL, MultiTaskMDP
 
 __all__ = ["check_policy", "uniform_policy", "bregman_kl"]
@@ -17,8 +18,7 @@ def check_policy(pi, mdp: MultiTaskMDP, name: str = "pi", strictly_positive: boo
     the KL mirror step requires of its starting point (it can never move mass onto an action
     whose probability is exactly zero).
     """
-    if not isinstance(mdp, MultiTaskMDP):
-        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
+    multitask_mdp(mdp)
     try:
         pi = np.asarray(pi, dtype=np.float64)
     except (TypeError, ValueError) as error:

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ._validate import real
+
 __all__ = ["Run"]
 
 
@@ -105,11 +107,7 @@ class Run:
         if self.samples is not None:
             frame["samples"] = self.samples
         if optimum is not None:
-            if isinstance(optimum, bool) or not isinstance(optimum, (int, float, np.floating, np.integer)):
-                raise TypeError(f"optimum must be a real number, got {optimum!r}")
-            if not np.isfinite(optimum):
-                raise ValueError(f"optimum must be finite, got {optimum}")
-            frame["error"] = float(optimum) - self.objective
+            frame["error"] = real("optimum", optimum) - self.objective
         return frame
 
     def __repr__(self) -> str:

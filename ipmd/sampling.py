@@ -17,9 +17,9 @@ from numbers import Integral, Real
 
 import numpy as np
 
+from ._validate import check_memory, integer, multitask_mdp, real
 from .mdp import MultiTaskMDP
 from .policy import check_policy
-from ._validate import check_memory, integer, real
 
 __all__ = [
     "Simulator", "as_gymnasium", "monte_carlo_q", "td_q", "truncation_bias_bound", "ESTIMATORS",
@@ -83,26 +83,12 @@ def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np
     return (pi_cdf[states] <= u[:, None]).sum(axis=1)
 
 
-def _absorbing_without_reward(mdp: MultiTaskMDP, task: int) -> np.ndarray:
-    return mdp.absorbing & np.all(mdp.R[task] == 0.0, axis=1)
-
-
 def _check_task(mdp: MultiTaskMDP, task) -> int:
-    if not isinstance(mdp, MultiTaskMDP):
-        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
-    if isinstance(task, bool) or not isinstance(task, Integral):
-        raise TypeError(f"task must be an integer index, got {task!r}")
+    multitask_mdp(mdp)
+    task = integer("task", task)
     if not 0 <= task < mdp.n_tasks:
         raise ValueError(f"task must lie in [0, {mdp.n_tasks - 1}], got {task}")
-    return int(task)
-
-
-def _check_budget(budget, minimum: int = 1) -> int:
-    if isinstance(budget, bool) or not isinstance(budget, Integral):
-        raise TypeError(f"budget must be an integer number of transitions, got {budget!r}")
-    if budget < minimum:
-        raise ValueError(f"budget must be >= {minimum} transitions, got {budget}")
-    return int(budget)
+    return task
 
 
 def check_exploration(epsilon, restart) -> None:
@@ -165,7 +151,7 @@ class Simulator:
         self.max_steps = None if max_steps is None else integer("max_steps", max_steps, minimum=1)
         self._sampler = _Sampler(mdp)
         self._rho_cdf = _cdf(mdp.rho)[0]
-        self._terminal = _absorbing_without_reward(mdp, self.task)
+        self._terminal = mdp.terminal(self.task)
         self.state: int | None = None
         self.steps = 0
         self._ended = False
@@ -193,8 +179,7 @@ class Simulator:
             raise RuntimeError("call reset() before step()")
         if self._ended:
             raise RuntimeError("the episode has ended (terminated or truncated): call reset() before step()")
-        if isinstance(action, bool) or not isinstance(action, (Integral, np.integer)):
-            raise TypeError(f"action must be an integer, got {action!r}")
+        action = integer("action", action)
         if not 0 <= action < self.mdp.n_actions:
             raise ValueError(f"action must lie in [0, {self.mdp.n_actions - 1}], got {action}")
         s = self.state
@@ -286,7 +271,7 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
     """
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
-    budget = _check_budget(budget)
+    budget = integer("budget", budget, minimum=1)
     rng = np.random.default_rng(seed)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     pairs = S * A
@@ -364,7 +349,7 @@ class TransitionModel:
         self.next_state_array = self._sampler.next_states
         self.next_cdf_array = self._sampler.cdf
         #: (n_states,) bool: where the task's trajectory is absorbed with value 0.
-        self.terminal_array = _absorbing_without_reward(mdp, task)
+        self.terminal_array = mdp.terminal(task)
         #: (n_states,) the CDF of ρ (+inf from its last positive entry on).
         self.rho_cdf_array = _cdf(mdp.rho)[0]
         #: The next-state CDF's columns but the last (+inf), contiguous, for the vectorised step,
@@ -372,7 +357,7 @@ class TransitionModel:
         self.next_cdf_columns = policy_columns(self.next_cdf_array)
         self.only_next_state = None if self.next_cdf_columns else np.ascontiguousarray(self.next_state_array[:, 0])
 
-    def for_task(self, task: int) -> "TransitionModel":
+    def for_task(self, task: int) -> TransitionModel:
         """The model of another task of the same MDP (shares the next-state tables)."""
         return TransitionModel(self._mdp, task, self.restart, _sampler=self._sampler)
 
@@ -475,9 +460,10 @@ def _check_chains(chains, budget: int) -> int:
         raise TypeError(f"chains must be a positive integer, got {chains!r}")
     if chains < 1:
         raise ValueError(f"chains must be a positive integer, got {chains}")
+    chains = int(chains)
     if chains > budget:
         raise ValueError(f"chains = {chains} exceeds budget = {budget}: every chain needs at least one transition")
-    return int(chains)
+    return chains
 
 
 def transition_draws(rng: np.random.Generator, transitions: int):
@@ -531,7 +517,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     """
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
-    budget = _check_budget(budget)
+    budget = integer("budget", budget, minimum=1)
     chains = _check_chains(chains, budget)
     check_exploration(epsilon, restart)
     step_size = visit_schedule("step_size", step_size)

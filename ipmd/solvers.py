@@ -2,94 +2,17 @@
 
 from __future__ import annotations
 
-import time
-from numbers import Integral
-
 import numpy as np
-from tqdm.auto import tqdm
 
 from . import steps as _steps
-from .evaluation import _Evaluator, appendix_q, evaluate
+from ._validate import boolean, check_memory, integer
+from .descent import MIRRORS, Descent, mirror_descent, solver_arguments
+from .evaluation import evaluate
 from .mdp import MultiTaskMDP
-from .mirror import _log_step, slsqp_mirror_step
 from .orders import realised_tau, task_sequence
-from .policy import check_policy, uniform_policy
 from .run import Run
-from ._validate import check_memory
 
 __all__ = ["ipmd", "aggregated_ipmd", "pmd", "MIRRORS"]
-
-MIRRORS = ("exact", "slsqp")
-
-
-#: Bytes a run records per iteration (objective, task, step, Q-evaluations, samples, the order
-#: and the step schedule as they are generated): the basis of the memory check.
-_BYTES_PER_ITERATION = 8 * 8
-
-
-def _check_common(mdp, iterations, pi0, mirror, keep_policies=False) -> np.ndarray:
-    if not isinstance(mdp, MultiTaskMDP):
-        raise TypeError(f"mdp must be a MultiTaskMDP, got {type(mdp).__name__}")
-    if isinstance(iterations, bool) or not isinstance(iterations, (Integral, np.integer)):
-        raise TypeError(f"iterations must be an integer, got {iterations!r}")
-    if iterations < 1:
-        raise ValueError(f"iterations must be >= 1, got {iterations}")
-    per_iteration = _BYTES_PER_ITERATION + (8 * mdp.n_states * mdp.n_actions if keep_policies else 0)
-    check_memory(f"iterations = {iterations}" + (" with keep_policies=True" if keep_policies else ""),
-                 float(iterations) * per_iteration)
-    if mirror not in MIRRORS:
-        raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
-    if pi0 is None:
-        return uniform_policy(mdp)
-    return check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
-
-
-def _mirror_descent(mdp, gradient_rewards, gradient, alphas, pi0, mirror, progress, keep_policies, desc,
-                    estimate=None, direction=None, alpha=None):
-    """The loop shared by IPMD and PMD: update k uses the Q of ``gradient_rewards[gradient[k]]``.
-
-    Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for reward
-    ``gradient[k]``, both from the factorization of I − γP_{π_k} that also gave f(π_k).
-    With ``estimate(pi, k) -> (q, transitions)`` the Q of step [2] is estimated from samples
-    instead (f is still evaluated exactly, for the record); returns the transitions per update.
-    ``direction(k, q)`` turns the Q of update k into the direction of the mirror step
-    (aggregated IPMD: the sum of the remembered Qs); ``alpha(k, pi, log_pi, g)`` replaces
-    ``alphas[k]`` by a step chosen at run time (adaptive PMD; ``alphas`` is then filled in).
-    """
-    evaluator = _Evaluator(mdp, gradient_rewards)
-    K = alphas.shape[0]
-    exact = mirror == "exact"
-    pi = pi0
-    log_pi = np.log(pi0) if exact else None
-    objective = np.empty(K)
-    transitions = np.zeros(K, dtype=np.int64)
-    policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
-    if keep_policies:
-        policies[0] = pi0
-    objective0, v = evaluator.solve(pi, gradient[0])
-    start = time.perf_counter()  # the loop only: f(π₀) is not an iteration's cost
-    for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
-        # step [2]: Q_{π_k} of the drawn task
-        if estimate is not None:
-            q, transitions[k] = estimate(pi, k)  # from samples
-        elif exact:
-            q = evaluator.q(gradient[k], v)  # exactly, from the last factorization
-        else:
-            q = appendix_q(mdp, pi, gradient_rewards[gradient[k]])  # exactly, as Appendix A does
-        if direction is not None:
-            q = direction(k, q)
-        if alpha is not None:
-            alphas[k] = alpha(k, pi, log_pi, q)
-        # step [3]: the mirror step of Eq. (3.1)
-        if exact:
-            log_pi, pi = _log_step(log_pi, q, alphas[k])  # closed form, log space
-        else:
-            pi = slsqp_mirror_step(pi, q, alphas[k])  # Appendix A's SLSQP per state
-        objective[k], v = evaluator.solve(pi, gradient[min(k + 1, K - 1)])
-        if keep_policies:
-            policies[k + 1] = pi
-    wall_time = time.perf_counter() - start
-    return objective0, objective, pi, log_pi, policies, wall_time, transitions
 
 
 def ipmd(
@@ -171,7 +94,7 @@ def ipmd(
     >>> run.iterations, bool(2.0 - run.objective[-1] < 1e-3)
     (200, True)
     """
-    pi0 = _check_common(mdp, iterations, pi0, mirror, keep_policies)
+    pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
@@ -180,22 +103,15 @@ def ipmd(
         estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
     elif q_budget is not None or estimator_options is not None:
         raise ValueError("q_budget and estimator_options need a q_estimator")
-    objective0, objective, pi, log_pi, policies, wall_time, transitions = _mirror_descent(
-        mdp, mdp.R, tasks, alphas, pi0, mirror, progress, keep_policies, "IPMD", estimate
-    )
-    return Run(
-        method="ipmd",
-        objective=objective,
-        objective0=objective0,
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, mirror, estimate=estimate),
+                                progress=progress, keep_policies=keep_policies, desc="IPMD")
+    return trajectory.to_run(
+        "ipmd",
         tasks=tasks,
         steps=alphas,
         q_evaluations=np.arange(1, iterations + 1),
-        policy=pi,
-        log_policy=log_pi,
         tau=realised_tau(tasks, mdp.n_tasks),
-        wall_time=wall_time,
-        policies=policies,
-        samples=np.cumsum(transitions) if estimate is not None else None,
+        samples=np.cumsum(trajectory.transitions) if estimate is not None else None,
         settings={"order": order if isinstance(order, str) else "explicit", "mirror": mirror, "step": repr(step),
                   "q_estimator": getattr(q_estimator, "__name__", q_estimator), "q_budget": q_budget},
     )
@@ -241,9 +157,8 @@ def aggregated_ipmd(
     Parameters are those of :func:`ipmd`; with a ``q_estimator`` the memory holds estimates
     (a stale sum of estimates). Returns a :class:`Run` with ``method="aggregated_ipmd"``.
     """
-    pi0 = _check_common(mdp, iterations, pi0, "exact", keep_policies)
-    if not isinstance(initial_pass, (bool, np.bool_)):
-        raise TypeError(f"initial_pass must be a bool, got {initial_pass!r}")
+    pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
+    initial_pass = boolean("initial_pass", initial_pass)
     N, shape = mdp.n_tasks, (mdp.n_states, mdp.n_actions)
     check_memory(f"aggregated_ipmd's memory of N = {N} Q-functions", 8.0 * N * shape[0] * shape[1])
     rng = np.random.default_rng(seed)
@@ -275,25 +190,18 @@ def aggregated_ipmd(
             total = memory.sum(axis=0)
         return total
 
-    objective0, objective, pi, log_pi, policies, wall_time, transitions = _mirror_descent(
-        mdp, mdp.R, tasks, alphas, pi0, "exact", progress, keep_policies, "aggregated IPMD", estimate, direction
-    )
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, estimate=estimate, direction=direction),
+                                progress=progress, keep_policies=keep_policies, desc="aggregated IPMD")
     extra = N if initial_pass else 0
     samples = None
     if estimate is not None:
-        samples = initial_transitions + np.cumsum(transitions)
-    return Run(
-        method="aggregated_ipmd",
-        objective=objective,
-        objective0=objective0,
+        samples = initial_transitions + np.cumsum(trajectory.transitions)
+    return trajectory.to_run(
+        "aggregated_ipmd",
         tasks=tasks,
         steps=alphas,
         q_evaluations=extra + np.arange(1, iterations + 1),
-        policy=pi,
-        log_policy=log_pi,
         tau=realised_tau(tasks, N),
-        wall_time=wall_time,
-        policies=policies,
         samples=samples,
         settings={"order": order if isinstance(order, str) else "explicit", "step": repr(step),
                   "initial_pass": bool(initial_pass), "q_estimator": getattr(q_estimator, "__name__", q_estimator),
@@ -302,14 +210,14 @@ def aggregated_ipmd(
 
 
 def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
-    from .sampling import _check_budget, resolve_estimator
+    from .sampling import resolve_estimator
 
     estimator = resolve_estimator(q_estimator)
     if mirror != "exact":
         raise ValueError("a q_estimator is used with mirror='exact' only")
     if q_budget is None:
         raise ValueError("q_estimator needs q_budget, the transitions each Q estimate may sample")
-    budget = _check_budget(q_budget)
+    budget = integer("q_budget", q_budget, minimum=1)
     options = dict(options or {})
     seeds = rng.integers(2**63, size=tasks.shape[0])
 
@@ -327,7 +235,7 @@ def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
             raise ValueError(f"q_estimator {name} returned Q of shape {q.shape} at k = {k}, expected {shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError(f"q_estimator {name} returned a Q with NaN or inf at k = {k}")
-        if isinstance(used, bool) or not isinstance(used, (Integral, np.integer)) or not 0 <= used <= budget:
+        if isinstance(used, bool) or not isinstance(used, (int, np.integer)) or not 0 <= used <= budget:
             raise ValueError(f"q_estimator {name} must report transitions as an integer in [0, {budget}], "
                              f"got {used!r} at k = {k}")
         return q, int(used)
@@ -361,23 +269,16 @@ def pmd(
     >>> int(run.q_evaluations[-1]), bool(2.0 - run.objective[-1] < 1e-9)  # two tasks per iteration
     (100, True)
     """
-    pi0 = _check_common(mdp, iterations, pi0, mirror, keep_policies)
+    pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     alphas = _steps.resolve(step, iterations)
-    gradient = np.zeros(iterations, dtype=np.intp)
-    objective0, objective, pi, log_pi, policies, wall_time, _ = _mirror_descent(
-        mdp, mdp.reward_sum[None], gradient, alphas, pi0, mirror, progress, keep_policies, "PMD"
-    )
-    return Run(
-        method="pmd",
-        objective=objective,
-        objective0=objective0,
+    summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
+    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, mirror),
+                                progress=progress, keep_policies=keep_policies, desc="PMD")
+    return trajectory.to_run(
+        "pmd",
         tasks=np.full(iterations, -1),
         steps=alphas,
         q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1),
-        policy=pi,
-        log_policy=log_pi,
         tau=1,
-        wall_time=wall_time,
-        policies=policies,
         settings={"mirror": mirror, "step": repr(step)},
     )

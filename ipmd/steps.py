@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
+
+from ._validate import integer, positive
 
 __all__ = ["StepSize", "theorem", "thesis_code", "constant", "geometric", "resolve"]
 
@@ -29,7 +31,8 @@ class StepSize:
         except (TypeError, ValueError):
             raise TypeError(f"k must be an iteration count (an integer >= 0) or an array of them, got {k!r}") from None
         if not np.all(np.isfinite(k)) or np.any(k < 0) or np.any(k != np.floor(k)):
-            raise ValueError(f"k must hold iteration counts (integers >= 0), got {k if k.ndim == 0 else 'an array with other values'}")
+            shown = k if k.ndim == 0 else "an array with other values"
+            raise ValueError(f"k must hold iteration counts (integers >= 0), got {shown}")
         values = self.function(k)
         return float(values) if np.ndim(values) == 0 else values
 
@@ -37,26 +40,9 @@ class StepSize:
         return f"StepSize({self.formula})"
 
 
-def _positive_integer(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
-    if value < 1:
-        raise ValueError(f"{name} must be >= 1, got {value}")
-    return int(value)
-
-
-def _positive_real(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value}")
-    return value
-
-
 def theorem(tau: int) -> StepSize:
     """α_k = 2 / √(k + τ + 1), the step size of Theorem 3.6."""
-    tau = _positive_integer("tau", tau)
+    tau = integer("tau", tau, minimum=1)
     return StepSize(f"2/sqrt(k+{tau}+1)", lambda k: 2.0 / np.sqrt(k + tau + 1.0))
 
 
@@ -64,21 +50,21 @@ def thesis_code(n_tasks: int) -> StepSize:
     """α_k = 1 / √(⌊k/N⌋ + 1): what Appendix A runs (``1/np.sqrt(episode+1)``, one episode = one
     pass over the N tasks, so the step is constant within a pass). It is not the step size of
     Theorem 3.6."""
-    n_tasks = _positive_integer("n_tasks", n_tasks)
+    n_tasks = integer("n_tasks", n_tasks, minimum=1)
     return StepSize(f"1/sqrt(floor(k/{n_tasks})+1)", lambda k: 1.0 / np.sqrt(np.floor(k / n_tasks) + 1.0))
 
 
 def constant(alpha: float) -> StepSize:
     """α_k = α."""
-    alpha = _positive_real("alpha", alpha)
+    alpha = positive("alpha", alpha)
     return StepSize(f"{alpha:g}", lambda k: np.full(np.shape(k), alpha))
 
 
 def geometric(alpha0: float, ratio: float) -> StepSize:
     """α_k = α₀·ratioᵏ. With ratio = 1/γ centralised PMD converges linearly (Xiao 2022,
     Theorem 10); the steps overflow to inf for large k, which the solvers refuse."""
-    alpha0 = _positive_real("alpha0", alpha0)
-    ratio = _positive_real("ratio", ratio)
+    alpha0 = positive("alpha0", alpha0)
+    ratio = positive("ratio", ratio)
 
     def function(k):
         with np.errstate(over="ignore"):
@@ -92,7 +78,7 @@ def resolve(step, iterations: int) -> np.ndarray:
     if isinstance(step, StepSize):
         alphas = np.asarray(step(np.arange(iterations)), dtype=np.float64).reshape(iterations)
     elif isinstance(step, Real) and not isinstance(step, bool):
-        alphas = np.full(iterations, _positive_real("step", step))
+        alphas = np.full(iterations, positive("step", step))
     elif callable(step):
         alphas = np.empty(iterations)
         for k in range(iterations):

@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 
 import ipmd
-from ipmd import analysis, gridworld as gw, steps
+from ipmd import analysis, steps
+from ipmd import gridworld as gw
 from ipmd.plotting import fast, save_figure, save_table
 
 mdp = gw.thesis_tasks(0.99)
@@ -57,7 +58,6 @@ save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 # %%
 from ipmd import experiments
 
-
 results, _, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300)
 K = orders_spec["solver"]["iterations"]
 orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
@@ -83,7 +83,8 @@ for run in runs.itertuples():
     target = 0.01 * initial
     sweep_rows.append({"gamma": run.gamma, "n_tasks": int(run.tasks.split("=")[1]), "f_star": run.optimum,
                        "initial_error": initial, "target": target,
-                       "iterations": analysis.iterations_to_error(errors, target), "final_error": errors[-1], "cap": CAP})
+                       "iterations": analysis.iterations_to_error(errors, target), "final_error": errors[-1],
+                       "cap": CAP})
 sweep = pd.DataFrame(sweep_rows).sort_values(["gamma", "n_tasks"]).reset_index(drop=True)
 print(sweep.to_string(index=False))
 save_table(sweep, "beyond_sweep")

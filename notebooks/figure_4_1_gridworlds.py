@@ -11,7 +11,7 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.patches import Rectangle
 
 import ipmd
 from ipmd import gridworld as gw

@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 
 import ipmd
-from ipmd import bounds, gridworld as gw, steps
+from ipmd import bounds, steps
+from ipmd import gridworld as gw
 from ipmd.plotting import THESIS_COLORS, fast, save_figure, save_table
 
 ITERATIONS = 60 if fast() else 600
@@ -81,7 +82,8 @@ right.semilogy(shown.k + 1, f_star - shown.objective, "k.", ms=3, label="Appendi
 left.axhline(f_star, color="0.5", lw=0.8)
 left.set(xlabel="iteration k", ylabel="f(π_k)", title="Objective vs iteration", ylim=(-10, 5))
 right.set(xlabel="iteration k", ylabel="f(π*) − f(π_k)", title="Error vs iteration")
-right.text(0.98, 0.95, f"Theorem 3.6 bound ≥ {table.theorem_3_6.min():.2g}\ntrivial bound {trivial:.0f}\n(both off the chart)",
+right.text(0.98, 0.95,
+           f"Theorem 3.6 bound ≥ {table.theorem_3_6.min():.2g}\ntrivial bound {trivial:.0f}\n(both off the chart)",
            transform=right.transAxes, ha="right", va="top", fontsize=8)
 left.legend(fontsize=8, loc="lower right")
 fig.tight_layout()

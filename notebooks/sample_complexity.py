@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 
 import ipmd
-from ipmd import analysis, experiments, gridworld as gw, steps, theory
+from ipmd import analysis, experiments, steps, theory
+from ipmd import gridworld as gw
 from ipmd.plotting import fast, save_figure, save_table
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
@@ -45,7 +46,7 @@ for name in SPECS:
                                    "k": group.k.to_numpy(), "samples": group.transitions.to_numpy(),
                                    "error": group.error.to_numpy()}))
 results, runs_of, spec = experiments.notebook_sweep("sample_actor_critic_09", fast(), iterations=2_000)
-for run_id, group in results.groupby("run", sort=False):
+for _, group in results.groupby("run", sort=False):
     parts.append(pd.DataFrame({"gamma": 0.9, "method": "actor-critic (Alg. 2.3, ε = 0.3)",
                                "seed": group.seed.iloc[0], "k": group.k.to_numpy(),
                                "samples": group.transitions.to_numpy(), "error": group.error.to_numpy()}))
@@ -63,7 +64,8 @@ for (gamma, method), group in runs.groupby(["gamma", "method"], sort=False):
     mean_samples = group.groupby("k").samples.mean().to_numpy()
     final = bands.iloc[-1]
     usable = bands["median"].to_numpy() > 0
-    slope = theory.fitted_rate(mean_samples[usable][len(mean_samples) // 3:], bands["median"].to_numpy()[usable][len(mean_samples) // 3:]) \
+    slope = theory.fitted_rate(mean_samples[usable][len(mean_samples) // 3:],
+                               bands["median"].to_numpy()[usable][len(mean_samples) // 3:]) \
         if usable.sum() > 6 else float("nan")
     target = TARGET[gamma]
     reached = analysis.iterations_to_error(bands["median"].to_numpy(), target)
@@ -99,7 +101,8 @@ for ax, gamma in zip(axes, (0.9, 0.99)):
         bands = analysis.spread(tidy)
         x = group.groupby("k").samples.mean().to_numpy()
         line, = ax.loglog(x, np.maximum(bands["median"], 1e-6), label=method)
-        ax.fill_between(x, np.maximum(bands["low"], 1e-6), np.maximum(bands["high"], 1e-6), color=line.get_color(), alpha=0.2, lw=0)
+        ax.fill_between(x, np.maximum(bands["low"], 1e-6), np.maximum(bands["high"], 1e-6), color=line.get_color(),
+                        alpha=0.2, lw=0)
     k_max = int(runs[(runs.gamma == gamma) & runs.method.str.startswith(("MC", "TD"))].k.max())
     ax.axhline(optima[gamma] - exact[gamma].objective[k_max - 1], color="k", lw=0.7, ls="--",
                label=f"exact-Q IPMD at k = {k_max}")

@@ -19,8 +19,9 @@
 # initial error and D0 = ln 4, π* deterministic and π₀ uniform), and log-log slopes of both.
 #
 # The runs are sweeps (`sweeps/scaling_*.toml`): together they take hours (the 10⁴-state runs
-# minutes each, the 10⁶ one over an hour), so they run outside `make figures` and their tables are committed in `sweeps/scaling_*/`; this notebook
-# plots them. `make test` runs a small variant of every sweep instead.
+# minutes each, the 10⁶ one over an hour), so they run outside `make figures` and their tables are
+# committed in `sweeps/scaling_*/`; this notebook plots them. `make test` runs a small variant of
+# every sweep instead.
 
 # %%
 import matplotlib.pyplot as plt
@@ -87,7 +88,8 @@ for target in TARGETS:
     for form in FORMS:
         promised = []
         for r in runs.itertuples():
-            tau, order = (r.block, "block" if r.order == "block" else "cyclic") if form == "repaired" else (r.window, "cyclic")
+            tau, order = ((r.block, "block" if r.order == "block" else "cyclic") if form == "repaired"
+                          else (r.window, "cyclic"))
             k = bounds.first_k_below(form, target * r.initial_error, r.n_tasks, tau, r.gamma, r.initial_error, D0,
                                      r_min=-1.0, r_max=1.0, order=order)
             promised.append(np.nan if k is None else float(k))

@@ -98,7 +98,8 @@ def below_display(n, t, g, G, D, lo, hi):
     """The first k in (lo, hi] with (3.2) < the last display, given (3.2) ≥ display at lo, < at hi."""
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if bounds.theorem_3_6(n, t, g, mid, G, D) < bounds.proof_final(n, t, g, mid, G, D) else (mid, hi)
+        lo, hi = ((lo, mid) if bounds.theorem_3_6(n, t, g, mid, G, D) < bounds.proof_final(n, t, g, mid, G, D)
+                  else (mid, hi))
     return hi
 
 
@@ -112,11 +113,14 @@ small = [kk for kk in range(2, 600) if bounds.theorem_3_6(*setting[:3], kk, *set
 assert small == list(range(2, small[-1] + 1))  # a prefix of k ≥ 2
 large = below_display(*setting, 600, 10**18)
 grid = np.unique(np.geomspace(large, 10**18, 200).astype(np.int64))
-assert np.all(bounds.theorem_3_6(*setting[:3], grid, *setting[3:]) < bounds.proof_final(*setting[:3], grid, *setting[3:]))
+assert np.all(bounds.theorem_3_6(*setting[:3], grid, *setting[3:])
+              < bounds.proof_final(*setting[:3], grid, *setting[3:]))
 claim("simplification_small_k_max", small[-1], "(3.2) < last display for 2 ≤ k ≤ this, thesis setting")
 claim("simplification_large_k", large, "(3.2) < last display from this k on, thesis setting")
-claim("printed_at_1e13", bounds.theorem_3_6(*setting[:3], 10**13, *setting[3:]), "Eq. (3.2) at k = 1e13, thesis setting")
-claim("display_at_1e13", bounds.proof_final(*setting[:3], 10**13, *setting[3:]), "last display at k = 1e13, thesis setting")
+claim("printed_at_1e13", bounds.theorem_3_6(*setting[:3], 10**13, *setting[3:]),
+      "Eq. (3.2) at k = 1e13, thesis setting")
+claim("display_at_1e13", bounds.proof_final(*setting[:3], 10**13, *setting[3:]),
+      "last display at k = 1e13, thesis setting")
 two_state = below_display(N, TAU, 0.5, gap0, D0, 600, 10**18)
 claim("two_state_simplification_k", two_state, "(3.2) < last display from this k on, two-state example")
 
@@ -173,7 +177,8 @@ random_rho = bounds.rho_star(random_mdp).distribution
 for name, mdp_, rho_, order in (("random MDP, cyclic (repaired chain)", random_mdp, random_rho, "cyclic"),
                                 ("random MDP, shuffled (repaired chain)", random_mdp, random_rho, "shuffled"),
                                 ("continuing mazes, cyclic (repaired chain)", continuing, continuing_rho, "cyclic")):
-    run_ = ipmd.ipmd(mdp_, 300 if fast() else 1200, steps.theorem(mdp_.n_tasks), order=order, seed=2, keep_policies=True)
+    run_ = ipmd.ipmd(mdp_, 300 if fast() else 1200, steps.theorem(mdp_.n_tasks), order=order, seed=2,
+                     keep_policies=True)
     frame = theory.repaired_checks(mdp_, run_, rho_)
     frame.insert(0, "problem", name)
     tables.append(frame)
@@ -220,7 +225,8 @@ assert not gap_check.passed
 claim("negative_gap", gap_check.slack, "most negative per-task gap under ρ*, continuing mazes")
 claim("negative_gap_task", int(where["i"]), "the task (0-based) with that gap")
 claim("negative_gap_k", int(where["k"]), "the iterate k with that gap")
-claim("continuing_rho_star_states", int(np.count_nonzero(continuing_rho)), "states in the support of ρ*, continuing mazes")
+claim("continuing_rho_star_states", int(np.count_nonzero(continuing_rho)),
+      "states in the support of ρ*, continuing mazes")
 
 # %% [markdown]
 # **Assumption 1 is not enough** (`docs/theorem_3_6.md`, §5). One state, two actions, two tasks,

@@ -21,7 +21,8 @@ def random_mdp(seed: int, n_tasks=3, n_states=6, n_actions=3, gamma=0.9, sparsit
     P = rng.random((n_states, n_actions, n_states)) ** 3
     if sparsity:
         P[rng.random(P.shape) < sparsity] = 0.0
-        P[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], rng.integers(n_states, size=(n_states, n_actions))] += 1.0
+        P[np.arange(n_states)[:, None], np.arange(n_actions)[None, :],
+          rng.integers(n_states, size=(n_states, n_actions))] += 1.0
     P /= P.sum(axis=2, keepdims=True)
     R = rng.random((n_tasks, n_states, n_actions))
     rho = rng.dirichlet(np.ones(n_states))

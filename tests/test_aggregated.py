@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ipmd
-from ipmd import baselines, generators, gridworld as gw, sampling, steps, theory
+from ipmd import baselines, generators, sampling, steps, theory
+from ipmd import gridworld as gw
 
 
 def _garnet(seed, n_tasks=3, gamma=0.9, states=12):

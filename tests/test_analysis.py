@@ -21,7 +21,8 @@ def test_spread():
     frame = pd.DataFrame({"group": "g", "seed": np.repeat(range(5), 2), "x": np.tile([1, 2], 5),
                           "error": [1, 10, 2, 20, 3, 30, 4, 40, 5, 50]})
     bands = analysis.spread(frame, 0.0, 1.0)
-    assert bands["median"].tolist() == [3, 30] and bands["low"].tolist() == [1, 10] and bands["high"].tolist() == [5, 50]
+    assert (bands["median"].tolist() == [3, 30] and bands["low"].tolist() == [1, 10]
+            and bands["high"].tolist() == [5, 50])
     with pytest.raises(ValueError, match="missing the columns"):
         analysis.spread(frame.drop(columns="seed"))
 

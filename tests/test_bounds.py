@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import random_mdp
 
 import ipmd
-from ipmd import bounds, gridworld as gw
-from conftest import random_mdp
+from ipmd import bounds
+from ipmd import gridworld as gw
 
 
 def independent_forms(N, t, g, k, G, D):
@@ -55,7 +56,8 @@ PINNED = [
     (10, 100, 0.9, 100000, 3.0, 3.0, 1295853.7594333833, 77640.462627770085, 776428.83248083375),
     (20, 25, 0.25, 7, 0.0, 10.0, 47124.539788900334, 12391.06218824547, 16558.216470877283),
     (50, 60, 0.75, 10000000, 40.0, 5.0, 15307.041197920545, 1823.5189230644294, 7295.2057806983973),
-    (100, 100, 0.99, 1000000000000, 1000.0, 2.302585092994046, 4178438.1012263879, 569763.21232686517, 56976320.175167949),
+    (100, 100, 0.99, 1000000000000, 1000.0, 2.302585092994046,
+     4178438.1012263879, 569763.21232686517, 56976320.175167949),
 ]
 
 

@@ -64,7 +64,8 @@ def test_bad_arguments_are_one_line_and_status_2(argv, message, capsys):
 
 
 def test_console_entry_point_and_module():
-    done = subprocess.run([sys.executable, "-m", "ipmd", "bound", "--N", "2", "--tau", "1", "--gamma", "0.9", "--k", "5"],
+    done = subprocess.run([sys.executable, "-m", "ipmd", "bound", "--N", "2", "--tau", "1", "--gamma", "0.9",
+                           "--k", "5"],
                           capture_output=True, text=True)
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     for command in (["bound", "--help"], ["run", "--help"], ["figures", "--help"]):
@@ -74,7 +75,8 @@ def test_console_entry_point_and_module():
 
 def test_run_on_generated_families(tmp_path, capsys):
     out = tmp_path / "maze.csv"
-    assert main(["run", "--tasks", "maze:side=12,tasks=3,seed=4,density=0.1", "--iterations", "20", "--out", str(out)]) == 0
+    assert main(["run", "--tasks", "maze:side=12,tasks=3,seed=4,density=0.1", "--iterations", "20",
+                 "--out", str(out)]) == 0
     frame = pd.read_csv(out)
     assert len(frame) == 20 and "error" in frame
     assert main(["run", "--tasks", "garnet:states=50,actions=3,branching=4,tasks=2,seed=1", "--iterations", "10",
@@ -114,13 +116,15 @@ def test_a_fast_build_writes_outside_paper_figures_by_default(tmp_path):
     notebooks.mkdir()
     name = f"cli_fast_probe_{os.getpid()}"
     (notebooks / f"{name}.py").write_text(
-        f"# %%\nimport pandas as pd\nfrom ipmd.plotting import save_table\nsave_table(pd.DataFrame({{'a': [1]}}), {name!r})\n")
+        f"# %%\nimport pandas as pd\nfrom ipmd.plotting import save_table\n"
+        f"save_table(pd.DataFrame({{'a': [1]}}), {name!r})\n")
     fast_dir = ROOT / "build" / "figures-fast"
     provenance = fast_dir / "provenance.json"
     kept = provenance.read_bytes() if provenance.is_file() else None
     committed = sorted(p.name for p in (ROOT / "paper_figures").iterdir())
     try:
-        done = subprocess.run([sys.executable, "-m", "ipmd", "figures", "--fast", "--quiet", "--notebooks", str(notebooks)],
+        done = subprocess.run([sys.executable, "-m", "ipmd", "figures", "--fast", "--quiet",
+                               "--notebooks", str(notebooks)],
                               cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         assert str(fast_dir) in done.stdout

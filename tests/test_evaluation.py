@@ -3,12 +3,12 @@ from collections import deque
 
 import numpy as np
 import pytest
+from conftest import mdps, random_mdp, random_policy
 from hypothesis import given
 from hypothesis import strategies as st
 
 import ipmd
 from ipmd import gridworld as gw
-from conftest import mdps, random_mdp, random_policy
 
 
 @given(mdps(), st.integers(0, 2**32 - 1))
@@ -168,12 +168,12 @@ def test_mdp_argument_type():
 def test_solver_fast_path_matches_evaluate(mdp, seed):
     """The solvers' one-factorization evaluator (dense and sparse assembly of P_π) agrees with
     evaluate() on f(π), Vⁱ and Qⁱ."""
-    from ipmd.evaluation import _Evaluator
+    from ipmd.evaluation import Evaluator
 
     pi = random_policy(mdp, seed)
     V, Q = ipmd.evaluate(mdp, pi)
     for sparse in (False, True):
-        evaluator = _Evaluator(mdp, mdp.R, sparse=sparse)
+        evaluator = Evaluator(mdp, mdp.R, sparse=sparse)
         for task in range(mdp.n_tasks):
             f, v = evaluator.solve(pi, task)
             assert f == pytest.approx(mdp.rho @ V.sum(axis=0), rel=1e-10, abs=1e-10)

@@ -24,7 +24,8 @@ MOVING = ("worker", "wall_time", "solver_time")  # where and how fast a run went
 
 
 def runs_table(out):
-    return pd.read_parquet(Path(out) / "runs.parquet").drop(columns=list(MOVING)).sort_values("run").reset_index(drop=True)
+    return (pd.read_parquet(Path(out) / "runs.parquet").drop(columns=list(MOVING))
+            .sort_values("run").reset_index(drop=True))
 
 
 def results_table(out):
@@ -57,7 +58,8 @@ def test_every_spec_key_is_validated(change, error, message):
 
 def test_spec_from_toml_and_bad_files(tmp_path):
     path = tmp_path / "spec.toml"
-    path.write_text('name = "t"\nseeds = 1\n[problem]\ntasks = "thesis"\n[solver]\niterations = 5\norder = ["cyclic", "shuffled"]\n')
+    path.write_text('name = "t"\nseeds = 1\n[problem]\ntasks = "thesis"\n'
+                    '[solver]\niterations = 5\norder = ["cyclic", "shuffled"]\n')
     spec = experiments.load_spec(path)
     assert spec["problem"]["gamma"] == 0.99 and len(experiments.expand(spec)) == 2
     (tmp_path / "bad.toml").write_text("name = ")

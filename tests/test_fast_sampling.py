@@ -3,15 +3,17 @@ the TD transition shared by Algorithms 2.2 and 2.3, and the actor-critic's ``rec
 
 from bisect import bisect_right
 
+import legacy_td
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings, strategies as st
+from conftest import mdps, random_mdp, random_policy
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ipmd
-import legacy_td
-from conftest import mdps, random_mdp, random_policy
-from ipmd import experiments, gridworld as gw, sampling, steps
+from ipmd import experiments, sampling
+from ipmd import gridworld as gw
 from ipmd.mirror import log_mirror_step
 from ipmd.orders import task_sequence
 

@@ -54,6 +54,6 @@ def test_an_unknown_attribute_is_still_an_attribute_error():
     from ipmd import bounds
 
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        ipmd.nope
+        _ = ipmd.nope
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        bounds.nope
+        _ = bounds.nope

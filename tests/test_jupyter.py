@@ -158,7 +158,8 @@ def test_lab_opens_sources_as_notebooks_and_runs_one_through_a_kernel(server, tm
     copy = f"build/test-jupyter-{os.getpid()}/figure_4_1_gridworlds.py"
     (ROOT / copy).parent.mkdir(parents=True, exist_ok=True)
     try:
-        server.request("PUT", f"api/contents/{copy}", {"type": "notebook", "format": "json", "content": model["content"]})
+        server.request("PUT", f"api/contents/{copy}",
+                       {"type": "notebook", "format": "json", "content": model["content"]})
         assert (ROOT / copy).read_text() == (ROOT / "notebooks" / "figure_4_1_gridworlds.py").read_text()
     finally:
         (ROOT / copy).unlink(missing_ok=True)
@@ -188,9 +189,8 @@ def test_lab_opens_sources_as_notebooks_and_runs_one_through_a_kernel(server, tm
 def test_jupytext_execute_finds_the_kernel_every_source_expects(tmp_path):
     """`jupytext --to notebook --execute notebooks/X.py` picks the kernel of this environment for
     every source; one runs end to end (fast) and its .ipynb is one git ignores."""
-    from jupytext.kernels import kernelspec_from_language
-
     import jupytext
+    from jupytext.kernels import kernelspec_from_language
 
     for name in NOTEBOOKS:
         notebook = jupytext.read(ROOT / "notebooks" / name)

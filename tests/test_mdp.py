@@ -2,9 +2,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import random_mdp
 
 import ipmd
-from conftest import random_mdp
 
 
 def parts(seed=0, n_tasks=2, n_states=4, n_actions=3):

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
+from conftest import random_mdp
 from hypothesis import given
 from hypothesis import strategies as st
 
 import ipmd
 from ipmd.mirror import mirror_objective
-from conftest import random_mdp
 
 
 @st.composite

@@ -42,7 +42,8 @@ def test_figures_are_deterministic(tmp_path):
 def test_build_reruns_only_what_changed(tmp_path):
     notebooks = tmp_path / "notebooks"
     notebooks.mkdir()
-    source = "# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\nsave_table(pd.DataFrame({'a': [1]}), 'tiny')\n"
+    source = ("# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\n"
+              "save_table(pd.DataFrame({'a': [1]}), 'tiny')\n")
     (notebooks / "tiny.py").write_text(source)
     out = tmp_path / "out"
     assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]

@@ -4,7 +4,6 @@ One table of API cases (exception type and a fragment of the message), one of co
 cases (exit status 2 and a single stderr line), then the atomic writes, the stamps and Ctrl-C.
 """
 
-import math
 import os
 import signal
 import subprocess
@@ -15,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import random_mdp
 
 import ipmd
 from ipmd import bounds, orders, sampling, steps, theory
 from ipmd.cli import main
-from conftest import random_mdp
 
 ROOT = Path(__file__).parents[1]
 P2 = np.full((2, 2, 2), 0.5)
@@ -75,9 +74,11 @@ def terminated_then_step():
 API_CASES = [
     # the MDP
     (lambda: ipmd.MultiTaskMDP(P2, R1 + 1j, 0.9, RHO), TypeError, "R must be an array of real numbers, got complex"),
-    (lambda: ipmd.MultiTaskMDP(P2.astype(str), R1, 0.9, RHO), TypeError, "P must be an array of real numbers, got strings"),
+    (lambda: ipmd.MultiTaskMDP(P2.astype(str), R1, 0.9, RHO), TypeError,
+     "P must be an array of real numbers, got strings"),
     (lambda: ipmd.MultiTaskMDP(P2 > 0, R1, 0.9, RHO), TypeError, "P must be an array of real numbers, got booleans"),
-    (lambda: ipmd.MultiTaskMDP(P2, [[["a", "b"], ["c", "d"]]], 0.9, RHO), TypeError, "R must be an array of real numbers"),
+    (lambda: ipmd.MultiTaskMDP(P2, [[["a", "b"], ["c", "d"]]], 0.9, RHO), TypeError,
+     "R must be an array of real numbers"),
     (lambda: ipmd.MultiTaskMDP(P2, R1 + 1e307, 0.99, RHO), ValueError, "R is too large for gamma = 0.99"),
     (lambda: ipmd.MultiTaskMDP(P2, R1 + 1e299, 0.9, RHO), ValueError, "overflows float64"),
     (lambda: ipmd.MultiTaskMDP(P2, R1, 1.0, RHO), ValueError, "gamma must lie in the open interval"),
@@ -128,14 +129,19 @@ API_CASES = [
     (lambda: ipmd.actor_critic(small(), 5, 0.5, epsilon=1.5), ValueError, "epsilon must lie in [0, 1]"),
     (lambda: ipmd.actor_critic(small(), 5, 0.5, restart="nowhere"), ValueError, "restart must be 'uniform' or 'rho'"),
     # the mirror step
-    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.full((3, 2), np.nan), 0.5), ValueError, "q must contain only finite"),
-    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((3, 2)), float("nan")), ValueError, "step must be finite and > 0"),
-    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((3, 2)), float("inf")), ValueError, "step must be finite and > 0"),
-    (lambda: ipmd.log_mirror_step(np.full((3, 2), np.nan), np.zeros((3, 2)), 0.5), ValueError, "log_pi must not contain NaN"),
+    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.full((3, 2), np.nan), 0.5), ValueError,
+     "q must contain only finite"),
+    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((3, 2)), float("nan")), ValueError,
+     "step must be finite and > 0"),
+    (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((3, 2)), float("inf")), ValueError,
+     "step must be finite and > 0"),
+    (lambda: ipmd.log_mirror_step(np.full((3, 2), np.nan), np.zeros((3, 2)), 0.5), ValueError,
+     "log_pi must not contain NaN"),
     (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((2, 2)), 0.5), ValueError, "arrays of one shape"),
     (lambda: ipmd.log_mirror_step(np.zeros((3, 2)), np.zeros((3, 2)), "0.5"), TypeError, "step must be a real number"),
     (lambda: ipmd.mirror_step(pi_small(), np.zeros((3, 2)), -1), ValueError, "step must be finite and > 0"),
-    (lambda: ipmd.mirror_step(-pi_small(), np.zeros((3, 2)), 1.0), ValueError, "pi must be a (n_states, n_actions) array"),
+    (lambda: ipmd.mirror_step(-pi_small(), np.zeros((3, 2)), 1.0), ValueError,
+     "pi must be a (n_states, n_actions) array"),
     # steps
     (lambda: steps.theorem(6)(-10), ValueError, "k must hold iteration counts"),
     (lambda: steps.theorem(6)(2.5), ValueError, "k must hold iteration counts"),
@@ -145,7 +151,8 @@ API_CASES = [
     (lambda: steps.constant(float("inf")), ValueError, "alpha must be finite and > 0"),
     (lambda: steps.geometric(1.0, -2.0), ValueError, "ratio must be finite and > 0"),
     # orders
-    (lambda: orders.task_sequence("bounded", 2, 5, np.random.default_rng(0), tau=2.5), TypeError, "tau must be an integer"),
+    (lambda: orders.task_sequence("bounded", 2, 5, np.random.default_rng(0), tau=2.5), TypeError,
+     "tau must be an integer"),
     # evaluation and the run record
     (lambda: ipmd.optimal_policy(small(), max_iterations=0), ValueError, "max_iterations must be >= 1"),
     (lambda: ipmd.optimal_policy("mdp"), TypeError, "mdp must be a MultiTaskMDP"),
@@ -187,7 +194,8 @@ API_CASES = [
     (lambda: sampling.monte_carlo_q(small(), pi_small(), 0, 10.5), TypeError, "budget must be an integer"),
     (lambda: sampling.monte_carlo_q(small(), pi_small(), 0, 100, horizon=0), ValueError, "horizon must be a positive"),
     (lambda: sampling.monte_carlo_q(small(), pi_small(), 0, 5, horizon=10), ValueError, "smaller than one rollout"),
-    (lambda: sampling.td_q(small(), pi_small(), 0, 100, step_size=float("nan")), ValueError, "step_size must lie in (0, 1]"),
+    (lambda: sampling.td_q(small(), pi_small(), 0, 100, step_size=float("nan")), ValueError,
+     "step_size must lie in (0, 1]"),
     (lambda: sampling.td_q(small(), pi_small(), 0, 100, step_size=1e300), ValueError, "step_size must lie in (0, 1]"),
     (lambda: sampling.td_q(small(), pi_small(), 0, 100, step_size=lambda n: 1e300), ValueError,
      "step_size(1) must be a number in (0, 1]"),
@@ -237,7 +245,7 @@ def test_the_overflow_path_agrees_with_the_plain_step_where_both_are_finite():
     log_pi = np.log(rng.dirichlet(np.ones(3), size=4))
     q = rng.normal(size=(4, 3))
     plain = ipmd.log_mirror_step(log_pi, q, 7.0)
-    shifted = ipmd.mirror._log_step(log_pi, q - q.max(axis=1, keepdims=True), 7.0)
+    shifted = ipmd.mirror.unchecked_log_step(log_pi, q - q.max(axis=1, keepdims=True), 7.0)
     np.testing.assert_allclose(plain[0], shifted[0], atol=1e-12)
 
 
@@ -280,13 +288,19 @@ def test_td_randomness_in_chunks_is_the_same_stream():
 # --- the command line -------------------------------------------------------------------------
 
 CLI_CASES = [
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "inf"], "--r-max must be finite"),
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--D0", "nan"], "--D0 must be finite and >= 0"),
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--gap0", "-1"], "--gap0 must be finite and >= 0"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "inf"],
+     "--r-max must be finite"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--D0", "nan"],
+     "--D0 must be finite and >= 0"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--gap0", "-1"],
+     "--gap0 must be finite and >= 0"),
     (["run", "--tau", "0"], "--tau must be a positive integer"),
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "-2"], "--r-max must be > --r-min"),
-    (["bound", "--N", "1" * 400, "--tau", "6", "--gamma", "0.99", "--k", "600"], "--N must be an integer in [1, 2**53]"),
-    (["bound", "--N", "6", "--tau", "6", "--gamma", "1.5", "--k", "600"], "--gamma must be in the open interval (0, 1)"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600", "--r-max", "-2"],
+     "--r-max must be > --r-min"),
+    (["bound", "--N", "1" * 400, "--tau", "6", "--gamma", "0.99", "--k", "600"],
+     "--N must be an integer in [1, 2**53]"),
+    (["bound", "--N", "6", "--tau", "6", "--gamma", "1.5", "--k", "600"],
+     "--gamma must be in the open interval (0, 1)"),
     (["bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "0"], "--k must be >= 1"),
     (["run", "--iterations", "10000000000000"], "would need"),
     (["run", "--iterations", "0"], "--iterations must be >= 1"),
@@ -296,10 +310,12 @@ CLI_CASES = [
     (["run", "--tasks", "labyrinth"], "--tasks must be one of"),
     (["run", "--gamma", "1.0"], "--gamma must be in the open interval (0, 1)"),
     (["run", "--step", "geometric:1"], "--step must be theorem, thesis"),
-    (["run", "--out", "/nonexistent-dir/run.csv"], "--out '/nonexistent-dir/run.csv': directory '/nonexistent-dir' does not exist"),
+    (["run", "--out", "/nonexistent-dir/run.csv"],
+     "--out '/nonexistent-dir/run.csv': directory '/nonexistent-dir' does not exist"),
     (["run", "--out", "/"], "is a directory, not a file"),
     (["figures", "--output", "README.md"], "--output 'README.md' is a file, not a directory"),
-    (["figures", "--notebooks", "no-such-dir", "--output", "/tmp/ipmd-nowhere"], "notebooks directory 'no-such-dir' does not exist"),
+    (["figures", "--notebooks", "no-such-dir", "--output", "/tmp/ipmd-nowhere"],
+     "notebooks directory 'no-such-dir' does not exist"),
     (["nonsense"], "invalid choice"),
     (["run", "--tasks", "maze:side=30"], "--tasks maze needs side= and tasks="),
     (["run", "--tasks", "maze:side=30,tasks=2,colour=3"], "expected KEY=VALUE with KEY in side, tasks"),
@@ -397,7 +413,8 @@ def test_stamps_vouch_for_their_outputs(tmp_path):
     notebooks = tmp_path / "notebooks"
     notebooks.mkdir()
     (notebooks / "one.py").write_text(
-        "# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\nsave_table(pd.DataFrame({'a': [1]}), 'one')\n")
+        "# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\n"
+        "save_table(pd.DataFrame({'a': [1]}), 'one')\n")
     out = tmp_path / "out"
     figures.build(notebooks, out, log=lambda _: None)
     stamp = __import__("json").loads((out / ".stamps" / "one.json").read_text())

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import random_mdp
 
 import ipmd
 from ipmd import bounds, steps, theory
 from ipmd.theory import Trajectory
-from conftest import random_mdp
 
 
 def by_hand(N, t, g, k, D0, dR=1.0):
@@ -219,7 +219,7 @@ def test_an_assumption_1_order_keeps_the_best_iterate_away_from_zero():
 # --- the violation search ------------------------------------------------------------------
 
 def test_batched_runner_equals_ipmd():
-    from ipmd._search import _Setting, _batched_errors, _problem
+    from ipmd._search import _batched_errors, _problem, _Setting
 
     setting = _Setting(3, 2, 2, "cyclic", 2, ("repaired",), True, (0.1, 0.99))
     box = np.array(setting.box())

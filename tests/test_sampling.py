@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
+from conftest import random_mdp
 
 import ipmd
-from ipmd import gridworld as gw, sampling, steps
-from conftest import random_mdp
+from ipmd import gridworld as gw
+from ipmd import sampling, steps
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,8 @@ def test_monte_carlo_error_shrinks_like_one_over_sqrt_m(small):
     rmse = []
     for m in rounds:
         budget = m * small.n_states * small.n_actions * horizon
-        errors = [sampling.monte_carlo_q(small, pi, 1, int(budget), seed=s, horizon=horizon)[0] - Q[1] for s in range(30)]
+        errors = [sampling.monte_carlo_q(small, pi, 1, int(budget), seed=s, horizon=horizon)[0] - Q[1]
+                  for s in range(30)]
         rmse.append(np.sqrt(np.mean(np.square(errors))))
     slope = np.polyfit(np.log(rounds), np.log(rmse), 1)[0]
     assert -0.62 < slope < -0.38
@@ -167,7 +169,8 @@ def test_sampling_is_reproducible(small):
         (lambda m, p: sampling.td_q(m, p, 0, 100, step_size=2.0), ValueError, r"step_size must lie in \(0, 1\]"),
         (lambda m, p: sampling.td_q(m, p, 0, 100, restart="never"), ValueError, "restart must be"),
         (lambda m, p: sampling.td_q(m, p, 7, 100), ValueError, "task must lie in"),
-        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="oracle", q_budget=100), ValueError, "q_estimator must be one of"),
+        (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="oracle", q_budget=100), ValueError,
+         "q_estimator must be one of"),
         (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator=42, q_budget=100), TypeError, "q_estimator must be a name"),
         (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_estimator="td"), ValueError, "q_estimator needs q_budget"),
         (lambda m, p: ipmd.ipmd(m, 5, 0.5, q_budget=100), ValueError, "need a q_estimator"),

@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ipmd
-from ipmd import bounds, experiments, figures, gridworld as gw, steps
+from ipmd import bounds, experiments, figures, steps
+from ipmd import gridworld as gw
 from ipmd.orders import realised_tau, task_sequence
 
 ROOT = Path(__file__).parents[1]

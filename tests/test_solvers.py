@@ -3,13 +3,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import random_mdp
 from hypothesis import given
 from hypothesis import strategies as st
 
 import ipmd
 from ipmd import steps
 from ipmd.orders import realised_tau, task_sequence
-from conftest import random_mdp
 
 APPENDIX_RUN = Path(__file__).parents[1] / "reference" / "appendix_a" / "appendix_run.csv"
 

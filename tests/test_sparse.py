@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 import scipy.sparse as sps
+from conftest import mdps, random_mdp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ipmd
-from ipmd import bounds, generators, gridworld as gw, sampling, steps, theory
-from conftest import mdps, random_mdp
+from ipmd import bounds, generators, sampling, steps, theory
+from ipmd import gridworld as gw
 
 
 @given(mdps(max_states=6), st.integers(0, 2**31 - 1))
@@ -41,7 +42,8 @@ def test_sampling_theory_and_bounds_agree_across_layouts():
     np.testing.assert_allclose(bounds.problem_terms(sparse), bounds.problem_terms(mdp), atol=1e-10)
     dense_run = ipmd.ipmd(mdp, 50, steps.theorem(2), keep_policies=True)
     sparse_run = ipmd.ipmd(sparse, 50, steps.theorem(2), keep_policies=True)
-    slack = [theory.lemma_checks(m, r, 2)["worst slack"].to_numpy() for m, r in ((mdp, dense_run), (sparse, sparse_run))]
+    slack = [theory.lemma_checks(m, r, 2)["worst slack"].to_numpy()
+             for m, r in ((mdp, dense_run), (sparse, sparse_run))]
     np.testing.assert_allclose(slack[0], slack[1], atol=1e-9)
     simulator = sampling.Simulator(sparse, 0, seed=3)
     other = sampling.Simulator(mdp, 0, seed=3)

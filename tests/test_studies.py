@@ -7,7 +7,6 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
-
 from test_claims import FIGURES, NUMBER, fixed, sci, section, whole
 
 SCALING = "Scaling: S, N, τ and 1/(1 − γ), measured"
@@ -62,7 +61,8 @@ def largest() -> dict:
     return {"states": whole(largest.n_states.iloc[0]), "iterations": whole(largest.k.iloc[-1]),
             "error": sci(largest.relative_error.iloc[-1], 2),
             "seconds": f"{sizes.seconds_per_iteration.iloc[-1]:.1f}",
-            "time_slope": fixed(2)(exponents().set_index(["dimension", "column"]).slope[("S", "seconds_per_iteration")])}
+            "time_slope": fixed(2)(exponents().set_index(["dimension", "column"])
+                                   .slope[("S", "seconds_per_iteration")])}
 
 
 def relative(value: float) -> str:
@@ -152,7 +152,7 @@ STRUCTURAL = {"0", "1", "2", "3", "4", "5", "6", "10", "16", "100", "200", "0.1"
               "0.1%", "10²", "10⁴", "10⁵", "10⁶", "3.1", "3.2", "3.6", "2.1", "2.2", "600", "1,000", "6,000",
               "8,000", "1,500", "20,000", "100,000", "2023", "2024", "2022", "2007", "2012", "10⁻¹⁰", "10⁻²", "25",
               "0.8", "0.95", "0.98", "0.995", "12", "24", "48", "96", "32", "64", "8", "316", "1,024", "99,856",
-              "10,000", "1,000,000", "2τ", "2.3", "5", "10⁻¹⁵", "10⁻¹²", "10³", "1000"}
+              "10,000", "1,000,000", "2τ", "2.3", "10⁻¹⁵", "10⁻¹²", "10³", "1000"}
 
 
 @pytest.mark.parametrize("title", [SCALING, AGGREGATED])

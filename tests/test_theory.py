@@ -4,10 +4,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import random_mdp
 
 import ipmd
 from ipmd import bounds, steps, theory
-from conftest import random_mdp
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,7 @@
 dropped; the call cut at the page margin completed as ``bounds=bounds)``)."""
 
 import numpy as np
-from scipy.optimize import minimize
-from scipy.optimize import Bounds
+from scipy.optimize import Bounds, minimize
 
 
 def rosen_with_args(x, a, b, c):
