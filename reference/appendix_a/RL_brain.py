@@ -2,7 +2,8 @@
 dropped; the call cut at the page margin completed as ``bounds=bounds)``)."""
 
 import numpy as np
-from scipy.optimize import Bounds, minimize
+from scipy.optimize import minimize
+from scipy.optimize import Bounds
 
 
 def rosen_with_args(x, a, b, c):

@@ -6,9 +6,8 @@ lines cut at the page margin are completed (``env.goal_coord``); and ``compute_Q
 The maze visualization part is, per the thesis, from https://morvanzhou.github.io/tutorials/.
 """
 
-import tkinter as tk
-
 import numpy as np
+import tkinter as tk
 
 GOAL_COLOR = "#D8B25C"
 AGENT_COLOR = "#A5AB81"
@@ -17,14 +16,14 @@ GRID_COLOR = "#595959"
 PATH_COLOR = "#4169E1"
 
 
-class Maze(tk.Tk):
+class Maze(tk.Tk, object):
     def __init__(self, name, MAZE_H, MAZE_W, UNIT, hell_coord, goal_coord):
-        super().__init__()
+        super(Maze, self).__init__()
         self.action_space = ["u", "d", "l", "r"]
         self.n_actions = len(self.action_space)
         self.n_states = MAZE_W * MAZE_H
         self.title(name)
-        self.geometry(f"{MAZE_H * UNIT}x{MAZE_W * UNIT}")
+        self.geometry("{}x{}".format(MAZE_H * UNIT, MAZE_W * UNIT))
         self.MAZE_H = MAZE_H
         self.MAZE_W = MAZE_W
         self.UNIT = UNIT

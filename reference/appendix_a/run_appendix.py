@@ -11,6 +11,7 @@ import time
 import warnings
 
 import numpy as np
+
 from maze_env import Maze
 from RL_brain import ThetaLearningTable
 
