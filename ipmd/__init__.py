@@ -6,7 +6,7 @@ Solving Multi-Task Reinforcement Learning": multi-task MDPs, exact and sample-ba
 bound of Theorem 3.6 as code.
 
 ``import ipmd`` loads numpy, scipy and pandas but not sympy, matplotlib or nbclient: the
-submodules that need them (``bounds``, ``theory``, ``plotting``, ``figures``, …) are imported on
+submodules that need them (``bounds``, ``theory``, ``outputs``, ``notebooks``, …) are imported on
 first access, ``ipmd.bounds`` or ``from ipmd import bounds``, and ``bounds`` builds its sympy
 expressions only when one is used.
 """
@@ -15,9 +15,10 @@ import importlib
 
 from . import gridworld, orders, sampling, steps
 from .actor_critic import actor_critic
+from .appendix_a import slsqp_mirror_step
 from .evaluation import evaluate, objective, optimal_objective, optimal_policy
 from .mdp import PROBABILITY_ATOL, MultiTaskMDP
-from .mirror import log_mirror_step, mirror_step, slsqp_mirror_step
+from .mirror import log_mirror_step, mirror_step
 from .policy import bregman_kl, check_policy, uniform_policy
 from .run import Run
 from .solvers import aggregated_ipmd, ipmd, pmd
@@ -53,8 +54,8 @@ __all__ = [
 __version__ = "0.1.0"
 
 #: Submodules imported on first access (module ``__getattr__``, PEP 562).
-_LAZY_SUBMODULES = ("analysis", "baselines", "bounds", "cli", "experiments", "figures", "generators", "plotting",
-                    "theory")
+_LAZY_SUBMODULES = ("analysis", "baselines", "bounds", "cli", "experiments", "generators", "notebooks", "outputs",
+                    "theory", "figures", "plotting")  # the last two: deprecated names of notebooks and outputs
 
 
 def __getattr__(name: str):

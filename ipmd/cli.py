@@ -220,18 +220,18 @@ def _sweep(args) -> int:
 def _figures(args) -> int:
     from pathlib import Path
 
-    from . import figures
+    from . import notebooks as runner
     from ._io import check_output_dir
     from ._paths import require_repository_root
 
     # Defaults come from the repository root, whatever the working directory; a fast build never
     # writes into the committed paper_figures/ unless --output names it.
-    notebooks = Path(args.notebooks) if args.notebooks else require_repository_root("--notebooks") / "notebooks"
-    output = Path(args.output) if args.output else figures.default_output(args.fast)
-    figures.notebook_paths(notebooks)  # refuses a missing or empty notebooks directory, before any output
+    sources = Path(args.notebooks) if args.notebooks else require_repository_root("--notebooks") / "notebooks"
+    output = Path(args.output) if args.output else runner.default_output(args.fast)
+    runner.notebook_paths(sources)  # refuses a missing or empty notebooks directory, before any output
     check_output_dir(output, "--output")
-    print(f"ipmd figures: {notebooks} -> {output}{' (fast setting)' if args.fast else ''}", flush=True)
-    figures.build(notebooks, output, fast=args.fast, force=args.force, progress=not args.quiet)
+    print(f"ipmd figures: {sources} -> {output}{' (fast setting)' if args.fast else ''}", flush=True)
+    runner.build(sources, output, fast=args.fast, force=args.force, progress=not args.quiet)
     return 0
 
 

@@ -18,8 +18,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ._validate import check_memory, integer, multitask_mdp
-from .evaluation import Evaluator, appendix_q
-from .mirror import slsqp_mirror_step, unchecked_log_step
+from .appendix_a import appendix_q, slsqp_mirror_step
+from .evaluation import Evaluator
+from .mirror import unchecked_log_step
 from .policy import check_policy, uniform_policy
 from .run import Run
 

@@ -17,11 +17,14 @@ import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
 from scipy.sparse.linalg import splu
 
+from ._deprecated import moved
 from ._validate import integer, multitask_mdp
 from .mdp import MultiTaskMDP
 from .policy import check_policy
 
 __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix"]
+
+__getattr__ = moved(__name__, {"appendix_q": "ipmd.appendix_a.appendix_q"})
 
 
 SPARSE_SOLVERS = ("superlu", "pardiso")
@@ -178,32 +181,6 @@ def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: flo
 def optimal_objective(mdp: MultiTaskMDP) -> float:
     """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``."""
     return objective(mdp, optimal_policy(mdp))
-
-
-def appendix_q(mdp: MultiTaskMDP, pi: np.ndarray, reward: np.ndarray) -> np.ndarray:
-    """Q_π for one reward (n_states, n_actions), in the floating-point order of Appendix A.
-
-    ``maze_env.py``'s ``compute_Vi``/``compute_Qi`` accumulate P_π and r_π action by action,
-    invert I − γP_π explicitly and multiply by r_π; states absorbing under every action get
-    P_π[s, s] = 1 whatever π says. Mathematically this is :func:`evaluate`; in floating point it
-    agrees to ~1e-15, and SLSQP (which stops at ``ftol=1e-6``) turns such differences into
-    ~1e-4 differences in its iterates. ``mirror="slsqp"`` uses this to follow the appendix's
-    trajectory to the last bits rather than to ~1e-2.
-    """
-    if mdp.is_sparse:
-        raise ValueError("appendix_q reproduces Appendix A's dense explicit inverse: it needs the dense layout")
-    S, A = mdp.n_states, mdp.n_actions
-    P_pi = np.zeros((S, S))
-    r_pi = np.zeros(S)
-    for a in range(A):
-        P_pi += pi[:, a, None] * mdp.P[:, a, :]
-        r_pi += pi[:, a] * reward[:, a]
-    states = np.arange(S)
-    absorbing = mdp.absorbing
-    P_pi[absorbing] = 0.0
-    P_pi[absorbing, states[absorbing]] = 1.0
-    v = np.matmul(np.linalg.inv(np.identity(S) - mdp.gamma * P_pi), r_pi[:, None])[:, 0]
-    return reward + mdp.gamma * (mdp.P.reshape(S * A, S) @ v).reshape(S, A)
 
 
 class Evaluator:

@@ -461,11 +461,12 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
     ``notebooks/sweeps``) on every core, keeping finished runs in ``<figures>/.sweeps/<name>``; in
     the fast setting with at most ``fast_seeds`` seeds, the ``fast_problem`` and ``fast_solver``
     overrides, in ``.sweeps/<name>-fast``. Returns (results, runs, spec)."""
-    from .plotting import figures_dir
+    from .outputs import figures_dir, record_sweep
 
     spec = load_spec(_specs_dir(directory) / f"{name}.toml")
     if fast:
         spec = _fast_spec(spec, fast_seeds, fast_problem, fast_solver)
+    record_sweep(name, spec)
     out = figures_dir() / ".sweeps" / (name + ("-fast" if fast else ""))
     results = sweep(spec, out, jobs=-1, progress=False)
     return results, pd.read_parquet(out / "runs.parquet"), spec
@@ -492,6 +493,9 @@ def committed_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_pro
     runs = pd.read_parquet(out / "runs.parquet")
     if (runs.status != "ok").any() or len(runs) != len(expand(spec)) * spec["seeds"]:
         raise ValueError(f"{out} is incomplete or has failed runs; finish it with: {command}")
+    from .outputs import record_sweep
+
+    record_sweep(name, spec)
     return pd.read_parquet(out / "results.parquet"), runs, spec
 
 

@@ -8,7 +8,7 @@ With the KL divergence the argmax has the closed form π_{k+1}(a|s) ∝ π_k(a|s
 no probability is ever rounded to 0, inf or NaN however many steps are taken: the log-policy stays
 finite, only ``exp`` of a very negative log-probability underflows when a policy is read out.
 
-:func:`slsqp_mirror_step` instead solves each state's argmax numerically, exactly as Appendix A
+:func:`ipmd.appendix_a.slsqp_mirror_step` instead solves each state's argmax numerically, exactly as Appendix A
 (``RL_brain.py``, ``ThetaLearningTable.learn``) does: SLSQP from x₀ = π_k(·|s), bounds [0, 1],
 the equality constraint Σ x = 1, objective −α⟨Q, x⟩ + ⟨x, log(x/π_k)⟩. It reproduces the
 thesis' own numbers and is slow: one scipy minimisation per state per iteration.
@@ -16,15 +16,15 @@ thesis' own numbers and is slow: one scipy minimisation per state per iteration.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
-from scipy.optimize import Bounds, minimize
 
+from ._deprecated import moved
 from ._validate import positive
 from .policy import bregman_kl
 
-__all__ = ["mirror_step", "log_mirror_step", "slsqp_mirror_step", "mirror_objective", "LOG_FLOOR"]
+__all__ = ["mirror_step", "log_mirror_step", "mirror_objective", "LOG_FLOOR"]
+
+__getattr__ = moved(__name__, {"slsqp_mirror_step": "ipmd.appendix_a.slsqp_mirror_step"})
 
 
 #: The smallest log-probability kept: entries the step would push lower (an action with
@@ -99,41 +99,3 @@ def mirror_objective(mu: np.ndarray, pi: np.ndarray, q: np.ndarray, step: float)
     Shapes: ``mu``, ``pi``, ``q`` (n_states, n_actions) → (n_states,).
     """
     return step * np.einsum("sa,sa->s", q, mu) - bregman_kl(pi, mu)
-
-
-def _appendix_objective(x, a, b, c):
-    # Appendix A, RL_brain.py, ``rosen_with_args``: −a⟨b, x⟩ + ⟨x, log(x / c)⟩.
-    return -a * np.inner(b, x) + np.inner(x, np.log(np.divide(x, c)))
-
-
-def slsqp_mirror_step(pi: np.ndarray, q: np.ndarray, step: float) -> np.ndarray:
-    """Eq. (3.1) solved per state by SLSQP, exactly as Appendix A's ``RL_brain.py``.
-
-    Same objective (``rosen_with_args``), same bounds ``Bounds(0, 1)``, same equality constraint
-    Σₐ x(a) = 1, same starting point x₀ = π_k(·|s), scipy's default SLSQP tolerances. The result
-    is returned as SLSQP leaves it (rows sum to 1 only to the solver's accuracy), as the
-    appendix feeds it to the next iteration unchanged.
-
-    Slow: 100 minimisations per iteration on the thesis mazes, ≈ 155 ms against ≈ 90 µs for the
-    closed form. And inexact: SLSQP stops at ``ftol = 1e-6``, so over the thesis run
-    (600 updates, α_k = 1/√(⌊k/6⌋+1)) it ends at f(π_600) = 3.7337 where the exact step reaches
-    3.9508 (f* = 4.2207); the trajectories drift apart by up to 0.217.
-    """
-    pi = np.asarray(pi, dtype=np.float64)
-    n_actions = pi.shape[1]
-    constraints = ({"type": "eq", "fun": lambda x: np.sum(x) - 1},)
-    bounds = Bounds(np.zeros(n_actions), np.ones(n_actions))
-    result = np.empty_like(pi)
-    with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for s in range(pi.shape[0]):
-            solution = minimize(
-                _appendix_objective,
-                pi[s],
-                method="SLSQP",
-                args=(step, q[s], pi[s]),
-                constraints=constraints,
-                bounds=bounds,
-            )
-            result[s] = solution.x
-    return result

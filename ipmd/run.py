@@ -2,14 +2,32 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from ._deprecated import warn
+from ._io import atomic_path, check_output_file
 from ._validate import real
 
 __all__ = ["Run"]
+
+#: The array fields :meth:`Run.save` writes (those that are None are left out).
+_ARRAYS = ("objective", "tasks", "steps", "q_evaluations", "policy", "log_policy", "policies", "samples", "recorded")
+#: The file format :meth:`Run.save` writes and :meth:`Run.load` accepts.
+_FORMAT = "ipmd.Run/1"
+
+
+def _json_default(value):
+    """numpy scalars and arrays as their Python values; anything else as its repr."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return repr(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,10 +101,47 @@ class Run:
         return np.arange(1, self.iterations + 1) if self.recorded is None else self.recorded
 
     @property
-    def objectives(self) -> np.ndarray:
+    def objective_with_start(self) -> np.ndarray:
         """f(π₀) followed by ``objective``: f(π₀), f(π₁), …, f(π_K), (K + 1,), or f(π₀) and the
-        recorded values, (J + 1,)."""
+        recorded values, (J + 1,). ``objective`` itself always means the values after updates."""
         return np.concatenate(([self.objective0], self.objective))
+
+    @property
+    def objectives(self) -> np.ndarray:
+        """Deprecated name of :attr:`objective_with_start` (goes in the next release)."""
+        warn("Run.objectives", "Run.objective_with_start")
+        return self.objective_with_start
+
+    def save(self, path) -> Path:
+        """Write the run to ``path`` (``.npz`` is appended if missing), atomically: its arrays,
+        and its scalars and :attr:`settings` as JSON inside the same file. :meth:`load` reads it
+        back. Settings that JSON cannot hold (a callable step, say) are stored as their ``repr``."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        arrays = {name: getattr(self, name) for name in _ARRAYS if getattr(self, name) is not None}
+        meta = {"format": _FORMAT, "method": self.method, "objective0": float(self.objective0),
+                "tau": int(self.tau), "wall_time": float(self.wall_time), "settings": self.settings}
+        arrays["meta"] = np.array(json.dumps(meta, default=_json_default, sort_keys=True))
+        check_output_file(path, "path")
+        with atomic_path(path) as temporary, open(temporary, "wb") as stream:
+            np.savez_compressed(stream, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> Run:
+        """A run written by :meth:`save` (no pickles are read)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in _ARRAYS if name in data.files}
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+            raise ValueError(f"path {str(path)!r} is not a run written by Run.save ({error})") from None
+        if meta.get("format") != _FORMAT:
+            raise ValueError(f"path {str(path)!r} is not a run written by Run.save (format {meta.get('format')!r})")
+        return cls(method=meta["method"], objective0=meta["objective0"], tau=meta["tau"], wall_time=meta["wall_time"],
+                   settings=meta["settings"], log_policy=arrays.pop("log_policy", None), **arrays)
 
     def to_frame(self, optimum: float | None = None) -> pd.DataFrame:
         """One row per recorded update (every update unless ``recorded`` says otherwise), with

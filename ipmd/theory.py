@@ -612,7 +612,7 @@ def pass_contraction(errors, n_tasks: int, rate: float, low: float, high: float,
     """For aggregated IPMD, for which no rate is proven (``docs/aggregated.md``): do the passes
     bear out the measured rate?
 
-    ``errors`` are e_0, …, e_K (``optimum − Run.objectives``), ``rate`` the per-iteration linear
+    ``errors`` are e_0, …, e_K (``optimum − Run.objective_with_start``), ``rate`` the per-iteration linear
     rate measured on them (:func:`ipmd.analysis.linear_rate` over [``low``, ``high``]). Over the
     passes p of N iterations whose ends lie in that window, the factors e_{(p+1)N}/e_{pN}:
 

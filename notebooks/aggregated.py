@@ -22,7 +22,7 @@ import pandas as pd
 
 import ipmd
 from ipmd import analysis, experiments, theory
-from ipmd.plotting import fast, save_figure, save_table
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 LABELS = {
     ("ipmd", "theorem"): "IPMD, α = 2/√(k+τ+1) (Theorem 3.6)",
@@ -129,7 +129,8 @@ for (N, gamma), _ in rates.groupby(["n_tasks", "gamma"]):
     mdp = ipmd.gridworld.multitask(10, ipmd.gridworld.HELL_COORD[:N], gamma=gamma)
     f_star = ipmd.optimal_objective(mdp)
     run = ipmd.pmd(mdp, 1500 // N if not fast() else 400 // N, 1.0)
-    errors = (f_star - run.objectives) / (f_star - run.objective0)
+    record_settings(**{f"pmd_N{N}_gamma{gamma}": {"iterations": run.iterations, **run.settings}})
+    errors = (f_star - run.objective_with_start) / (f_star - run.objective0)
     pmd_rows.append({"n_tasks": N, "gamma": gamma, "pmd_rate_per_evaluation":
                      analysis.linear_rate(N * np.arange(errors.size), errors, LOW, HIGH)})
 summary = (rates.groupby(["n_tasks", "gamma", "order"]).rate.median().unstack("order")

@@ -17,12 +17,13 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
-from ipmd.plotting import fast, save_figure, save_table
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 mdp = gw.thesis_tasks(0.99)
 N = mdp.n_tasks
 f_star = ipmd.optimal_objective(mdp)
 EVALUATIONS = 600 if fast() else 12_000
+record_settings(tasks="thesis", gamma=0.99, q_evaluations=EVALUATIONS)
 
 # %% [markdown]
 # ## 1. IPMD vs centralised PMD per Q-evaluation

@@ -15,11 +15,13 @@ from matplotlib.patches import Rectangle
 
 import ipmd
 from ipmd import gridworld as gw
-from ipmd.plotting import THESIS_COLORS, save_figure, save_table
+from ipmd.appendix_a import THESIS_COLORS
+from ipmd.outputs import record_settings, save_figure, save_table
 
 GAMMA = 0.99
 EXAMPLE_TASKS = (0, 1, 2)  # "the first three figures in Figure 4.1 present some examples"
 mdp = gw.thesis_tasks(GAMMA)
+record_settings(tasks="thesis", gamma=GAMMA, example_tasks=list(EXAMPLE_TASKS))
 
 # %%
 def task_path(task):

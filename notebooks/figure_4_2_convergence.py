@@ -18,13 +18,16 @@ import pandas as pd
 import ipmd
 from ipmd import bounds, steps
 from ipmd import gridworld as gw
-from ipmd.plotting import THESIS_COLORS, fast, save_figure, save_table
+from ipmd.appendix_a import THESIS_COLORS
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 ITERATIONS = 60 if fast() else 600
 SLSQP_ITERATIONS = 12 if fast() else 600
 mdp = gw.thesis_tasks(0.99)
 N = TAU = mdp.n_tasks
 f_star = ipmd.optimal_objective(mdp)
+record_settings(tasks="thesis", gamma=0.99, iterations=ITERATIONS, slsqp_iterations=SLSQP_ITERATIONS,
+                steps={"Appendix A": repr(steps.thesis_code(N)), "Theorem 3.6": repr(steps.theorem(TAU))})
 
 # %%
 runs = {

@@ -16,7 +16,7 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, experiments, steps, theory
 from ipmd import gridworld as gw
-from ipmd.plotting import fast, save_figure, save_table
+from ipmd.outputs import fast, save_figure, save_table
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
 # ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from ipmd import bounds, experiments
-from ipmd.plotting import fast, save_figure, save_table
+from ipmd.outputs import fast, save_figure, save_table
 
 TARGETS = (0.01, 0.001)
 FORMS = ("theorem_3_6", "corrected", "repaired")  # as printed, the proof mended, the proven repair

@@ -18,7 +18,7 @@ import pandas as pd
 
 import ipmd
 from ipmd import bounds, steps, theory
-from ipmd.plotting import fast, save_figure, save_table
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 claims = []  # (claim, value, what it is): written to theory_claims.csv at the end
 
@@ -48,6 +48,7 @@ gap0, D0 = bounds.problem_terms(example, pi0)
 N = TAU = 2
 K = 2_000 if fast() else 20_000
 run = ipmd.ipmd(example, K, steps.theorem(TAU), pi0=pi0)
+record_settings(example_run={"iterations": K, "gamma": 0.5, **run.settings})
 errors = theory.iterate_errors(run, ipmd.optimal_objective(example))
 k_grid = np.unique(np.geomspace(2, 10**6, 400).astype(int))
 curves = pd.DataFrame({"k": k_grid} | {form: bounds.evaluate_form(form, N, TAU, 0.5, k_grid, gap0, D0)
@@ -132,6 +133,7 @@ claim("two_state_simplification_k", two_state, "(3.2) < last display from this k
 
 # %%
 K_RATE = 2_000 if fast() else 20_000
+record_settings(rate_runs={"tasks": "thesis", "gamma": 0.99, "iterations": K_RATE})
 rates = []
 for name, schedule in (("Theorem 3.6 step", steps.theorem(6)), ("Appendix A step", steps.thesis_code(6))):
     run = ipmd.ipmd(thesis, K_RATE, schedule)
@@ -161,6 +163,8 @@ R = np.random.default_rng(rng_mdp_seed + 1).random((3, 6, 3))
 random_mdp = ipmd.MultiTaskMDP(P, R, 0.5, np.full(6, 1 / 6))
 random_run = ipmd.ipmd(random_mdp, 500 if fast() else 2000, steps.theorem(5), order="bounded", tau=5,
                        seed=1, keep_policies=True)
+record_settings(check_runs={name: {"iterations": r.iterations, **r.settings}
+                            for name, r in (("thesis tasks", thesis_run), ("random MDP", random_run))})
 tables = []
 for name, mdp_, run_, tau_ in (("thesis tasks", thesis, thesis_run, 6), ("random MDP", random_mdp, random_run, 5)):
     frame = theory.lemma_checks(mdp_, run_, tau_)
@@ -284,6 +288,9 @@ for row in common.itertuples():
     claim(f"path_hits_{tag}", row._3, f"obstacle hits of π*'s path at γ = {row.gamma}, summed over tasks")
 claim("f_star_09", common["f*"][0], "f* at γ = 0.9")
 claim("common_path_09", common["common path"][0], "value of the 36-move common path at γ = 0.9")
+record_settings(claim_runs={"thesis_iterations": K_THESIS,
+                            "gap_run": {"iterations": gap_run.iterations, **gap_run.settings},
+                            "skew_run": {"iterations": skew_run.iterations, **skew_run.settings}})
 save_table(pd.DataFrame(claims), "theory_claims")
 
 # %% [markdown]

@@ -53,7 +53,7 @@ def test_with_a_constant_step_it_converges_and_contracts_each_pass(seed, n_tasks
     mdp = _garnet(seed, n_tasks=n_tasks)
     f_star = ipmd.optimal_objective(mdp)
     run = ipmd.aggregated_ipmd(mdp, 60 * n_tasks, 0.5)
-    passes = (f_star - run.objectives)[::n_tasks]  # the error at the end of each pass
+    passes = (f_star - run.objective_with_start)[::n_tasks]  # the error at the end of each pass
     assert passes[-1] < 0.05 * passes[0]
     factors = passes[1:] / passes[:-1]
     # after the first pass (the sum is then over every task), each pass contracts the error
@@ -155,7 +155,7 @@ def test_pass_contraction_passes_on_a_run_and_fails_on_a_corrupted_one():
     mdp = _garnet(5, n_tasks=3)
     f_star = ipmd.optimal_objective(mdp)
     run = ipmd.aggregated_ipmd(mdp, 600, 1.0)
-    errors = (f_star - run.objectives) / (f_star - run.objective0)
+    errors = (f_star - run.objective_with_start) / (f_star - run.objective0)
     from ipmd import analysis
 
     rate = analysis.linear_rate(np.arange(errors.size), errors, 1e-10, 1e-2)

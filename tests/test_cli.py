@@ -116,7 +116,7 @@ def test_a_fast_build_writes_outside_paper_figures_by_default(tmp_path):
     notebooks.mkdir()
     name = f"cli_fast_probe_{os.getpid()}"
     (notebooks / f"{name}.py").write_text(
-        f"# %%\nimport pandas as pd\nfrom ipmd.plotting import save_table\n"
+        f"# %%\nimport pandas as pd\nfrom ipmd.outputs import save_table\n"
         f"save_table(pd.DataFrame({{'a': [1]}}), {name!r})\n")
     fast_dir = ROOT / "build" / "figures-fast"
     provenance = fast_dir / "provenance.json"

@@ -297,7 +297,7 @@ def test_recorded_objectives_are_f_of_the_recorded_policies(small):
     run = ipmd.actor_critic(small, 500, 0.5, seed=3, epsilon=0.1, record_every=37, keep_policies=True)
     exact = [ipmd.objective(small, run.policies[k]) for k in run.recorded]
     np.testing.assert_allclose(run.objective, exact, rtol=0, atol=1e-12)
-    assert run.objectives.shape == (1 + len(run.recorded),)
+    assert run.objective_with_start.shape == (1 + len(run.recorded),)
 
 
 def test_by_default_at_most_ten_thousand_evaluations(small):

@@ -42,7 +42,7 @@ assert isinstance(bounds.THEOREM_3_6, sympy.Expr) and bounds.N in bounds.THEOREM
 assert set(bounds.FORMS) == {"theorem_3_6", "proof_final", "corrected", "repaired"}
 from ipmd.bounds import REPAIRED, tau, chain_from_3_7
 assert tau in REPAIRED.free_symbols and chain_from_3_7().equals(bounds.PROOF_FINAL)
-assert {"bounds", "theory", "plotting"} <= set(dir(ipmd))
+assert {"bounds", "theory", "outputs", "notebooks"} <= set(dir(ipmd))
 """
     assert "sympy" in _modules_after(code)
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ipmd import figures
+from ipmd import notebooks as runner
 
 NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 EXPECTED = {
@@ -22,19 +22,19 @@ EXPECTED = {
 
 
 def test_every_notebook_is_listed():
-    assert {p.stem for p in figures.notebook_paths(NOTEBOOKS)} == set(EXPECTED)
+    assert {p.stem for p in runner.notebook_paths(NOTEBOOKS)} == set(EXPECTED)
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_notebook_executes(name, tmp_path):
-    figures.execute_notebook(NOTEBOOKS / f"{name}.py", tmp_path, fast=True)
+    runner.execute_notebook(NOTEBOOKS / f"{name}.py", tmp_path, fast=True)
     for output in EXPECTED[name]:
         assert (tmp_path / output).stat().st_size > 0, output
 
 
 def test_figures_are_deterministic(tmp_path):
     for run in ("a", "b"):
-        figures.execute_notebook(NOTEBOOKS / "figure_4_1_gridworlds.py", tmp_path / run, fast=True)
+        runner.execute_notebook(NOTEBOOKS / "figure_4_1_gridworlds.py", tmp_path / run, fast=True)
     for output in EXPECTED["figure_4_1_gridworlds"]:
         assert (tmp_path / "a" / output).read_bytes() == (tmp_path / "b" / output).read_bytes(), output
 
@@ -42,20 +42,20 @@ def test_figures_are_deterministic(tmp_path):
 def test_build_reruns_only_what_changed(tmp_path):
     notebooks = tmp_path / "notebooks"
     notebooks.mkdir()
-    source = ("# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\n"
+    source = ("# %%\nfrom ipmd.outputs import save_table\nimport pandas as pd\n"
               "save_table(pd.DataFrame({'a': [1]}), 'tiny')\n")
     (notebooks / "tiny.py").write_text(source)
     out = tmp_path / "out"
-    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
-    assert figures.build(notebooks, out, log=lambda _: None) == []
+    assert [p.name for p in runner.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert runner.build(notebooks, out, log=lambda _: None) == []
     (notebooks / "tiny.py").write_text(source + "\n# changed\n")
-    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert [p.name for p in runner.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
     assert pd.read_csv(out / "tiny.csv").a.tolist() == [1]
-    assert figures.build(notebooks, out, log=lambda _: None) == []
+    assert runner.build(notebooks, out, log=lambda _: None) == []
     (out / "tiny.csv").unlink()  # a missing output makes the notebook stale
-    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert [p.name for p in runner.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
     (out / "tiny.csv").write_text("a\n")  # so does a truncated or altered one
-    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
+    assert [p.name for p in runner.build(notebooks, out, log=lambda _: None)] == ["tiny.py"]
     assert pd.read_csv(out / "tiny.csv").a.tolist() == [1]
 
 
@@ -66,7 +66,7 @@ def test_a_failing_assertion_fails_the_build(tmp_path):
     notebooks.mkdir()
     (notebooks / "bad.py").write_text("# %%\nassert 1 == 2, 'the figure is wrong'\n")
     with pytest.raises(CellExecutionError, match="the figure is wrong"):
-        figures.build(notebooks, tmp_path / "out", log=lambda _: None)
+        runner.build(notebooks, tmp_path / "out", log=lambda _: None)
     assert not (tmp_path / "out" / ".stamps" / "bad.json").exists()
 
 
@@ -108,7 +108,7 @@ TINY = """# %%
 from ipykernel.kernelapp import IPKernelApp
 assert IPKernelApp.instance().transport == "ipc", IPKernelApp.instance().transport
 # %%
-from ipmd.plotting import save_table
+from ipmd.outputs import save_table
 import pandas as pd
 save_table(pd.DataFrame({'a': [1]}), 'tiny')
 """
@@ -124,13 +124,13 @@ def _tiny(tmp_path, source=TINY):
 def test_the_kernel_runs_over_ipc_without_the_tcp_warning(tmp_path):
     notebooks = _tiny(tmp_path)
     log = tmp_path / "kernel.log"
-    figures.execute_notebook(notebooks / "tiny.py", tmp_path / "out", kernel_log=log)  # the cell asserts ipc
+    runner.execute_notebook(notebooks / "tiny.py", tmp_path / "out", kernel_log=log)  # the cell asserts ipc
     assert "without encryption" not in log.read_text()
     assert (tmp_path / "out" / "tiny.csv").is_file()
 
 
 def test_a_build_shows_a_bar_over_the_cells(tmp_path, capsys):
-    figures.build(_tiny(tmp_path), tmp_path / "out", log=lambda _: None, progress=True)
+    runner.build(_tiny(tmp_path), tmp_path / "out", log=lambda _: None, progress=True)
     err = capsys.readouterr().err
     assert "tiny.py" in err and "2/2" in err and "cell" in err
 
@@ -150,12 +150,12 @@ def test_provenance_is_written_by_a_build(tmp_path):
     from nbclient.exceptions import CellExecutionError
 
     with pytest.raises(CellExecutionError):
-        figures.build(notebooks, out, log=lambda _: None)
-    record = json.loads((out / figures.PROVENANCE).read_text())  # written after a failed build too
+        runner.build(notebooks, out, log=lambda _: None)
+    record = json.loads((out / runner.PROVENANCE).read_text())  # written after a failed build too
     assert set(record["notebooks"]) == set()  # bad.py failed before tiny.py ran (sorted order)
     (notebooks / "bad.py").unlink()
-    figures.build(notebooks, out, log=lambda _: None)
-    first = (out / figures.PROVENANCE).read_bytes()
+    runner.build(notebooks, out, log=lambda _: None)
+    first = (out / runner.PROVENANCE).read_bytes()
     record = json.loads(first)
     assert record["setting"] == "full"
     assert record["python"]["version"] == platform.python_version()
@@ -164,46 +164,46 @@ def test_provenance_is_written_by_a_build(tmp_path):
         assert record["packages"][name], name
     assert record["blas"] and all(library["internal_api"] for library in record["blas"])
     tiny = record["notebooks"]["tiny.py"]
-    assert tiny["outputs"] == {"tiny.csv": sha256(out / "tiny.csv")}
+    assert tiny["outputs"] == {name: sha256(out / name) for name in ("tiny.csv", "tiny.settings.json")}
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     if head.returncode == 0:  # a clone: the revision the notebook ran at
         assert tiny["git"]["revision"] == head.stdout.strip()
     lock = ROOT / "requirements.lock"
     assert record["lock"]["sha256"] == (sha256(lock) if lock.is_file() else None)
-    assert figures.build(notebooks, out, log=lambda _: None) == []
-    assert (out / figures.PROVENANCE).read_bytes() == first  # nothing ran: the same record
+    assert runner.build(notebooks, out, log=lambda _: None) == []
+    assert (out / runner.PROVENANCE).read_bytes() == first  # nothing ran: the same record
 
 
 def test_a_changed_environment_makes_every_notebook_stale(tmp_path, monkeypatch):
     notebooks = _tiny(tmp_path)
     out = tmp_path / "out"
-    assert len(figures.build(notebooks, out, log=lambda _: None)) == 1
-    real = figures.environment()
+    assert len(runner.build(notebooks, out, log=lambda _: None)) == 1
+    real = runner.environment()
     changed = {**real, "packages": {**real["packages"], "numpy": "0.0"}}
-    monkeypatch.setattr(figures, "environment", lambda: changed)
-    assert len(figures.build(notebooks, out, log=lambda _: None)) == 1
-    assert figures.build(notebooks, out, log=lambda _: None) == []
+    monkeypatch.setattr(runner, "environment", lambda: changed)
+    assert len(runner.build(notebooks, out, log=lambda _: None)) == 1
+    assert runner.build(notebooks, out, log=lambda _: None) == []
 
 
 def test_an_empty_or_missing_notebooks_directory_creates_nothing(tmp_path):
     (tmp_path / "empty").mkdir()
     for notebooks in (tmp_path / "empty", tmp_path / "missing"):
         with pytest.raises(ValueError, match="notebooks directory"):
-            figures.build(notebooks, tmp_path / "out", log=lambda _: None)
+            runner.build(notebooks, tmp_path / "out", log=lambda _: None)
     assert not (tmp_path / "out").exists()
 
 
 def test_default_paths_come_from_the_repository_root(tmp_path, monkeypatch):
-    from ipmd import plotting
+    from ipmd import outputs
 
     monkeypatch.chdir(tmp_path)
-    assert figures.default_output(False) == ROOT / "paper_figures"
-    assert figures.default_output(True) == ROOT / "build" / "figures-fast"
+    assert runner.default_output(False) == ROOT / "paper_figures"
+    assert runner.default_output(True) == ROOT / "build" / "figures-fast"
     monkeypatch.delenv("IPMD_FIGURES_DIR", raising=False)
     monkeypatch.delenv("IPMD_FAST", raising=False)
-    assert plotting.figures_dir() == ROOT / "build" / "figures"  # a notebook run by hand
+    assert outputs.figures_dir() == ROOT / "build" / "figures"  # a notebook run by hand
     monkeypatch.setenv("IPMD_FAST", "1")
-    assert plotting.figures_dir() == ROOT / "build" / "figures-fast"
+    assert outputs.figures_dir() == ROOT / "build" / "figures-fast"
     monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path / "here"))
-    assert plotting.figures_dir() == tmp_path / "here"
+    assert outputs.figures_dir() == tmp_path / "here"
     assert not (tmp_path / "paper_figures").exists() and not (tmp_path.parent / "paper_figures").exists()

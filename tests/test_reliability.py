@@ -382,10 +382,10 @@ def test_save_table_and_figure_are_atomic(tmp_path, monkeypatch):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ipmd import plotting
+    from ipmd import outputs
 
     monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path))
-    plotting.save_table(pd.DataFrame({"a": [1, 2]}), "numbers")
+    outputs.save_table(pd.DataFrame({"a": [1, 2]}), "numbers")
     good = (tmp_path / "numbers.csv").read_bytes()
 
     def fail(self, path, *args, **kwargs):
@@ -394,33 +394,34 @@ def test_save_table_and_figure_are_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pd.DataFrame, "to_csv", fail)
     with pytest.raises(KeyboardInterrupt):
-        plotting.save_table(pd.DataFrame({"a": [3]}), "numbers")
+        outputs.save_table(pd.DataFrame({"a": [3]}), "numbers")
     assert (tmp_path / "numbers.csv").read_bytes() == good
     fig, ax = plt.subplots()
     ax.plot([0, 1])
-    plotting.save_figure(fig, "picture")
+    outputs.save_figure(fig, "picture")
     png = (tmp_path / "picture.png").read_bytes()
     monkeypatch.setattr(fig, "savefig", lambda path, **kw: (Path(path).write_bytes(b"\x89PNG half"), 1 / 0))
     with pytest.raises(ZeroDivisionError):
-        plotting.save_figure(fig, "picture")
+        outputs.save_figure(fig, "picture")
     assert (tmp_path / "picture.png").read_bytes() == png
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["numbers.csv", "picture.pdf", "picture.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["numbers.csv", "numbers.settings.json", "picture.pdf",
+                                                          "picture.png"]
 
 
 def test_stamps_vouch_for_their_outputs(tmp_path):
-    from ipmd import figures
+    from ipmd import notebooks as runner
 
     notebooks = tmp_path / "notebooks"
     notebooks.mkdir()
     (notebooks / "one.py").write_text(
-        "# %%\nfrom ipmd.plotting import save_table\nimport pandas as pd\n"
+        "# %%\nfrom ipmd.outputs import save_table\nimport pandas as pd\n"
         "save_table(pd.DataFrame({'a': [1]}), 'one')\n")
     out = tmp_path / "out"
-    figures.build(notebooks, out, log=lambda _: None)
+    runner.build(notebooks, out, log=lambda _: None)
     stamp = __import__("json").loads((out / ".stamps" / "one.json").read_text())
-    assert set(stamp["outputs"]) == {"one.csv"}
+    assert set(stamp["outputs"]) == {"one.csv", "one.settings.json"}  # the table and its settings
     (out / ".stamps" / "one.json").write_text("{half")  # a corrupt stamp means stale
-    assert [p.name for p in figures.build(notebooks, out, log=lambda _: None)] == ["one.py"]
+    assert [p.name for p in runner.build(notebooks, out, log=lambda _: None)] == ["one.py"]
 
 
 # --- Ctrl-C -----------------------------------------------------------------------------------

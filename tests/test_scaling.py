@@ -14,8 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ipmd
-from ipmd import bounds, experiments, figures, steps
+from ipmd import bounds, experiments, steps
 from ipmd import gridworld as gw
+from ipmd import notebooks as runner
 from ipmd.orders import realised_tau, task_sequence
 
 ROOT = Path(__file__).parents[1]
@@ -112,12 +113,12 @@ def test_a_notebook_is_stale_when_a_sweep_it_names_changes(tmp_path):
     (tmp_path / "sweeps" / "scale" / "runs.parquet").write_bytes(b"1")
     notebook = tmp_path / "nb.py"
     notebook.write_text('experiments.committed_sweep("scale")\n')
-    assert [p.name for p in figures._sweep_inputs(notebook)] == ["scale.toml", "runs.parquet"]
-    before = figures._digest(notebook, False)
+    assert [p.name for p in runner._sweep_inputs(notebook)] == ["scale.toml", "runs.parquet"]
+    before = runner._digest(notebook, False)
     (tmp_path / "sweeps" / "other.toml").write_text("changed")  # not named: no effect
-    assert figures._digest(notebook, False) == before
+    assert runner._digest(notebook, False) == before
     (tmp_path / "sweeps" / "scale" / "runs.parquet").write_bytes(b"2")
-    assert figures._digest(notebook, False) != before
+    assert runner._digest(notebook, False) != before
 
 
 @pytest.mark.parametrize("form", list(bounds.FORMS))

@@ -86,7 +86,7 @@ def test_dense_only_checks_refuse_above_their_limit(monkeypatch):
     with pytest.raises(ValueError, match="refused above 10 states"):
         theory.lemma_3_3(theory.trajectory(mdp, run))
     with pytest.raises(ValueError, match="needs the dense layout"):
-        ipmd.evaluation.appendix_q(mdp, ipmd.uniform_policy(mdp), mdp.R[0])
+        ipmd.appendix_a.appendix_q(mdp, ipmd.uniform_policy(mdp), mdp.R[0])
 
 
 def test_random_mazes_have_the_thesis_semantics():
