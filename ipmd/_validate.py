@@ -7,13 +7,24 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["integer", "real", "positive", "boolean", "multitask_mdp", "memory_limit", "check_memory", "format_bytes"]
+__all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "multitask_mdp", "memory_limit",
+           "check_memory", "format_bytes"]
+
+
+def is_integer(value) -> bool:
+    """True for Python and numpy integers, False for bools (which Python counts as integers)."""
+    return isinstance(value, (Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_real(value) -> bool:
+    """True for Python and numpy reals (integers included), False for bools."""
+    return isinstance(value, (Real, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
     """``value`` as an int, refusing bools, floats and strings (TypeError) and values out of
     [minimum, maximum] (ValueError)."""
-    if isinstance(value, bool) or not isinstance(value, (Integral, np.integer)):
+    if not is_integer(value):
         raise TypeError(f"{name} must be an integer, got {value!r}")
     value = int(value)
     if minimum is not None and value < minimum:
@@ -27,7 +38,7 @@ def real(name: str, value, minimum: float | None = None, maximum: float | None =
          open_minimum: bool = False, open_maximum: bool = False) -> float:
     """``value`` as a finite float (TypeError for non-numbers, ValueError for NaN, inf or out of
     range)."""
-    if isinstance(value, bool) or not isinstance(value, (Real, np.floating, np.integer)):
+    if not is_real(value):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     try:
         value = float(value)
@@ -44,7 +55,7 @@ def real(name: str, value, minimum: float | None = None, maximum: float | None =
 
 def positive(name: str, value) -> float:
     """``value`` as a finite float > 0 (TypeError for non-numbers, ValueError otherwise)."""
-    if isinstance(value, bool) or not isinstance(value, (Real, np.floating, np.integer)):
+    if not is_real(value):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     if not (np.isfinite(value) and value > 0):

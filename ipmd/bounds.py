@@ -50,13 +50,12 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from numbers import Integral, Real
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._validate import integer, real
+from ._validate import integer, is_integer, is_real, real
 from .evaluation import evaluate, optimal_policy, transition_matrix
 from .mdp import MultiTaskMDP
 from .policy import bregman_kl, check_policy, uniform_policy
@@ -276,7 +275,7 @@ BLOCK_ORDERS = ("cyclic", "shuffled", "block")
 
 def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     for name, value in (("N", n_tasks), ("tau", tau_)):
-        if isinstance(value, bool) or not isinstance(value, Integral):
+        if not is_integer(value):
             raise TypeError(f"{name} must be an integer, got {value!r}")
         if value > 2**53:
             raise ValueError(f"{name} must be at most 2**53 (exact in float64), got a {len(str(value))}-digit number")
@@ -285,7 +284,7 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     if tau_ < n_tasks:
         raise ValueError(f"tau must be >= N = {n_tasks} (Assumption 1), got {tau_}")
     for name, value in (("gamma", gamma_), ("gap0", gap0_), ("D0", D0_)):
-        if isinstance(value, bool) or not isinstance(value, Real):
+        if not is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
     if not 0 < gamma_ < 1:
         raise ValueError(f"gamma must lie in the open interval (0, 1), got {gamma_}")
@@ -296,7 +295,7 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     k_array = np.asarray(k_)
     if k_array.dtype.kind == "O":  # Python ints beyond int64, say 10**30
         try:
-            if all(isinstance(v, Integral) and not isinstance(v, bool) for v in np.ravel(k_array)):
+            if all(is_integer(v) for v in np.ravel(k_array)):
                 k_array = k_array.astype(np.float64)
         except OverflowError:
             raise ValueError(f"k is too large for float64, got {k_!r}") from None
@@ -313,7 +312,7 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
 
 def _reward_range(r_min, r_max) -> float:
     for name, value in (("r_min", r_min), ("r_max", r_max)):
-        if isinstance(value, bool) or not isinstance(value, Real):
+        if not is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
         if not np.isfinite(value):
             raise ValueError(f"{name} must be finite, got {value}")

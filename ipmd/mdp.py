@@ -19,6 +19,8 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sps
 
+from ._validate import is_real
+
 __all__ = ["MultiTaskMDP", "PROBABILITY_ATOL"]
 
 #: Absolute tolerance on ``|Σ_s' P[s, a, s'] − 1|`` and ``|Σ_s ρ(s) − 1|`` (and on policy rows).
@@ -160,7 +162,7 @@ class MultiTaskMDP:
                 f"rho must be a probability distribution (non-negative, summing to 1 within "
                 f"{PROBABILITY_ATOL:g}); got min {rho.min():.3g}, sum {rho.sum():.12g}"
             )
-        if isinstance(self.gamma, bool) or not isinstance(self.gamma, (int, float, np.floating, np.integer)):
+        if not is_real(self.gamma):
             raise TypeError(f"gamma must be a real number, got {type(self.gamma).__name__}")
         gamma = float(self.gamma)
         if not 0.0 < gamma < 1.0:

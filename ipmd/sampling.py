@@ -13,11 +13,10 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from functools import cached_property
-from numbers import Integral, Real
 
 import numpy as np
 
-from ._validate import check_memory, integer, multitask_mdp, real
+from ._validate import check_memory, integer, is_integer, is_real, multitask_mdp, real
 from .mdp import MultiTaskMDP
 from .policy import check_policy
 
@@ -94,7 +93,7 @@ def _check_task(mdp: MultiTaskMDP, task) -> int:
 def check_exploration(epsilon, restart) -> None:
     """Refuse an exploration constant ε outside [0, 1] and a restart rule other than
     ``"uniform"`` or ``"rho"`` (ValueError naming the argument)."""
-    if isinstance(epsilon, bool) or not isinstance(epsilon, Real) or not 0.0 <= epsilon <= 1.0:
+    if not is_real(epsilon) or not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must lie in [0, 1], got {epsilon!r}")
     if restart not in ("uniform", "rho"):
         raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
@@ -111,7 +110,7 @@ def visit_schedule(name: str, value):
 
         default.constant = None
         return default
-    if isinstance(value, (Real, np.floating)) and not isinstance(value, bool):
+    if is_real(value):
         if not 0 < value <= 1:
             raise ValueError(f"{name} must lie in (0, 1], got {value}")
         constant = float(value)
@@ -126,7 +125,7 @@ def visit_schedule(name: str, value):
 
     def checked(n):
         step = value(n)
-        if isinstance(step, bool) or not isinstance(step, (Real, np.floating, np.integer)) or not 0 < step <= 1:
+        if not is_real(step) or not 0 < step <= 1:
             raise ValueError(f"{name}({n}) must be a number in (0, 1], got {step!r}")
         return float(step)
 
@@ -276,7 +275,7 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     pairs = S * A
     if horizon is not None:
-        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
+        if not is_integer(horizon) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer or None, got {horizon!r}")
         rounds = budget // (pairs * horizon)
         if rounds < 1:
@@ -456,7 +455,7 @@ def td_update(q, step, reward, gamma, future):
 
 
 def _check_chains(chains, budget: int) -> int:
-    if isinstance(chains, bool) or not isinstance(chains, (Integral, np.integer)):
+    if not is_integer(chains):
         raise TypeError(f"chains must be a positive integer, got {chains!r}")
     if chains < 1:
         raise ValueError(f"chains must be a positive integer, got {chains}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import steps as _steps
-from ._validate import boolean, check_memory, integer
+from ._validate import boolean, check_memory, integer, is_integer
 from .descent import MIRRORS, Descent, mirror_descent, solver_arguments
 from .evaluation import evaluate
 from .mdp import MultiTaskMDP
@@ -235,7 +235,7 @@ def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
             raise ValueError(f"q_estimator {name} returned Q of shape {q.shape} at k = {k}, expected {shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError(f"q_estimator {name} returned a Q with NaN or inf at k = {k}")
-        if isinstance(used, bool) or not isinstance(used, (int, np.integer)) or not 0 <= used <= budget:
+        if not is_integer(used) or not 0 <= used <= budget:
             raise ValueError(f"q_estimator {name} must report transitions as an integer in [0, {budget}], "
                              f"got {used!r} at k = {k}")
         return q, int(used)

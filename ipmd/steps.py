@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 
-from ._validate import integer, positive
+from ._validate import integer, is_real, positive
 
 __all__ = ["StepSize", "theorem", "thesis_code", "constant", "geometric", "resolve"]
 
@@ -77,13 +76,13 @@ def resolve(step, iterations: int) -> np.ndarray:
     """The steps α_0, …, α_{K−1} of a schedule as a float array, checked finite and > 0."""
     if isinstance(step, StepSize):
         alphas = np.asarray(step(np.arange(iterations)), dtype=np.float64).reshape(iterations)
-    elif isinstance(step, Real) and not isinstance(step, bool):
+    elif is_real(step):
         alphas = np.full(iterations, positive("step", step))
     elif callable(step):
         alphas = np.empty(iterations)
         for k in range(iterations):
             value = step(k)
-            if isinstance(value, bool) or not isinstance(value, (Real, np.floating, np.integer)):
+            if not is_real(value):
                 raise TypeError(f"step(k) must return a real number, got step({k}) = {value!r}")
             alphas[k] = float(value)
     else:
