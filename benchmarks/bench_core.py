@@ -201,7 +201,34 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
           f"ratio {full / one:5.2f}   (target ≤ 1.5)")
 
 
+def garnet_benchmarks(sizes=(1_000, 2_000)) -> None:
+    """GARNET MDPs (4 actions, branching 5, 6 tasks): an exact IPMD iteration with GMRES
+    (IPMD_SPARSE_SOLVER=gmres) against the same with SuperLU, whose LU factors fill in almost
+    completely on random transitions (target: GMRES faster)."""
+    import os
+
+    from ipmd import generators
+
+    print("GARNET (|A| = 4, branching 5, 6 tasks, γ = 0.99): exact IPMD iteration, SuperLU vs GMRES")
+    before = os.environ.get("IPMD_SPARSE_SOLVER")
+    try:
+        for n in sizes:
+            mdp = generators.garnet(n, 4, 5, 6, seed=0)
+            seconds = {}
+            for solver in ("superlu", "gmres"):
+                os.environ["IPMD_SPARSE_SOLVER"] = solver
+                seconds[solver] = min(ipmd.ipmd(mdp, 3, steps.theorem(6)).wall_time for _ in range(3)) / 3
+            print(f"  S = {n:>7,}: SuperLU {seconds['superlu'] * 1e3:9.1f} ms, GMRES {seconds['gmres'] * 1e3:8.1f} ms "
+                  f"per iteration: {seconds['superlu'] / seconds['gmres']:6.1f}× faster   (target > 1)")
+    finally:
+        if before is None:
+            os.environ.pop("IPMD_SPARSE_SOLVER", None)
+        else:
+            os.environ["IPMD_SPARSE_SOLVER"] = before
+
+
 if __name__ == "__main__":
     main()
     sampling_benchmarks()
     sparse_benchmarks()
+    garnet_benchmarks()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
-from scipy.sparse.linalg import splu
+from scipy.sparse.linalg import gmres, splu
 
 from ._deprecated import moved
 from ._validate import integer, multitask_mdp
@@ -27,27 +27,47 @@ __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "tran
 __getattr__ = moved(__name__, {"appendix_q": "ipmd.appendix_a.appendix_q"})
 
 
-SPARSE_SOLVERS = ("superlu", "pardiso")
+SPARSE_SOLVERS = ("superlu", "pardiso", "gmres")
+
+#: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
+#: times ‖(I − γP_π)⁻¹‖ ≤ 1/(1 − γ) (in ∞-norm, up to √S between the norms).
+GMRES_RTOL = 1e-14
 
 
 def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
-    """Solve a sparse system for one or more right-hand sides with one factorisation.
+    """Solve a sparse system I − γP_π for one or more right-hand sides.
 
-    SuperLU (``scipy.sparse.linalg.splu``) by default. ``IPMD_SPARSE_SOLVER=pardiso`` uses Intel
-    MKL PARDISO through the optional ``pypardiso`` (``pip install 'ipmd[pardiso]'``): measured
-    2.5× faster at 10⁶ states on random mazes, slower below about 10⁵ (README)."""
+    SuperLU (``scipy.sparse.linalg.splu``, one factorisation for all right-hand sides) by
+    default. ``IPMD_SPARSE_SOLVER=pardiso`` uses Intel MKL PARDISO through the optional
+    ``pypardiso`` (``pip install 'ipmd[pardiso]'``): measured 2.5× faster at 10⁶ states on random
+    mazes, slower below about 10⁵ (README). ``IPMD_SPARSE_SOLVER=gmres`` uses restarted GMRES per
+    right-hand side (relative residual :data:`GMRES_RTOL`): for MDPs with random transitions
+    (GARNET), whose LU factors fill in almost completely, it is hundreds of times faster; for
+    mazes, whose P_π is nearly a permutation, it converges slowly and SuperLU is the right
+    choice. A column on which GMRES does not converge is solved by SuperLU instead."""
     import os
 
     choice = os.environ.get("IPMD_SPARSE_SOLVER", "superlu").lower()
     if choice not in SPARSE_SOLVERS:
         raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SPARSE_SOLVERS}, got {choice!r}")
+    rhs = np.asarray(rhs)
     if choice == "pardiso":
         try:
             import pypardiso
         except ImportError:
             raise ValueError("IPMD_SPARSE_SOLVER=pardiso needs pypardiso: pip install 'ipmd[pardiso]'") from None
-        return np.asarray(pypardiso.spsolve(sps.csr_matrix(system), np.asarray(rhs)))
-    return splu(sps.csc_matrix(system)).solve(np.asarray(rhs))
+        return np.asarray(pypardiso.spsolve(sps.csr_matrix(system), rhs))
+    if choice == "gmres":
+        system = sps.csr_matrix(system)
+        columns = rhs.reshape(rhs.shape[0], -1)
+        solution = np.empty(columns.shape)
+        for j in range(columns.shape[1]):
+            x, info = gmres(system, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=50, maxiter=200)
+            if info != 0:  # not converged: the direct solve, slow but exact
+                x = splu(sps.csc_matrix(system)).solve(columns[:, j])
+            solution[:, j] = x
+        return solution.reshape(rhs.shape)
+    return splu(sps.csc_matrix(system)).solve(rhs)
 
 
 def _policy_weights(pi: np.ndarray) -> sps.csr_array:

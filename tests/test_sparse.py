@@ -144,3 +144,32 @@ def test_the_sparse_solver_is_chosen_by_the_environment(monkeypatch):
         run = ipmd.ipmd(mdp, 5, 0.5)
         monkeypatch.delenv("IPMD_SPARSE_SOLVER")
         np.testing.assert_allclose(run.objective, ipmd.ipmd(mdp, 5, 0.5).objective, atol=1e-10)
+
+
+@pytest.mark.parametrize("make", [lambda: generators.garnet(400, 3, 4, 3, seed=2),
+                                  lambda: gw.random_mazes(7, 2, seed=1)], ids=["garnet", "maze"])
+def test_gmres_agrees_with_superlu(monkeypatch, make):
+    """GMRES (IPMD_SPARSE_SOLVER=gmres) gives SuperLU's values, π* and runs to 1e-10; on a maze,
+    where it may not converge, the columns it misses are solved directly."""
+    mdp = make()
+    pi = ipmd.uniform_policy(mdp)
+    monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
+    reference = ipmd.evaluate(mdp, pi), ipmd.optimal_policy(mdp), ipmd.ipmd(mdp, 12, steps.theorem(mdp.n_tasks))
+    monkeypatch.setenv("IPMD_SPARSE_SOLVER", "gmres")
+    V, Q = ipmd.evaluate(mdp, pi)
+    np.testing.assert_allclose(V, reference[0][0], atol=1e-10)
+    np.testing.assert_allclose(Q, reference[0][1], atol=1e-10)
+    np.testing.assert_array_equal(ipmd.optimal_policy(mdp), reference[1])
+    np.testing.assert_allclose(ipmd.ipmd(mdp, 12, steps.theorem(mdp.n_tasks)).objective, reference[2].objective,
+                               atol=1e-10)
+
+
+def test_gmres_falls_back_to_superlu_where_it_does_not_converge(monkeypatch):
+    from ipmd import evaluation
+
+    monkeypatch.setattr(evaluation, "gmres", lambda *args, **kwargs: (np.zeros(args[1].shape), 7))  # never converges
+    mdp = generators.garnet(50, 2, 3, 2, seed=0)
+    monkeypatch.setenv("IPMD_SPARSE_SOLVER", "gmres")
+    V = ipmd.evaluate(mdp, ipmd.uniform_policy(mdp))[0]
+    monkeypatch.setenv("IPMD_SPARSE_SOLVER", "superlu")
+    np.testing.assert_allclose(V, ipmd.evaluate(mdp, ipmd.uniform_policy(mdp))[0], atol=1e-12)
