@@ -71,8 +71,12 @@ results, runs, _ = experiments.notebook_sweep(
 large_results, large_runs, _ = experiments.committed_sweep(
     "aggregated_large", fast(), fast_problem={"tasks": ["maze:side=8,tasks=6,seed=1,rho=uniform"]},
     iterations=[60, 60, 10, 10])
-runs = pd.concat([runs, large_runs], ignore_index=True)
-curves = pd.concat([curves_of(results, runs), curves_of(large_results, runs)], ignore_index=True)
+garnet_results, garnet_runs, _ = experiments.committed_sweep(
+    "aggregated_garnet", fast(), fast_problem={"tasks": ["garnet:states=60,actions=4,branching=5,tasks=6,seed=0"]},
+    iterations=[60, 60, 10, 10])
+runs = pd.concat([runs, large_runs, garnet_runs], ignore_index=True)
+curves = pd.concat([curves_of(results, runs), curves_of(large_results, runs), curves_of(garnet_results, runs)],
+                   ignore_index=True)
 assert (curves.error > -1e-9).all(), "nothing beats π*"
 
 # %% [markdown]

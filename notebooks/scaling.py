@@ -5,7 +5,7 @@
 # N, the window τ of Assumption 1 and the horizon 1/(1 − γ), and says nothing of the number of
 # states S. At 100 states none of this can be measured. Here exact IPMD (Algorithm 3.1, the
 # theorem's step α_k = 2/√(k+τ+1)) runs on random mazes with the thesis' semantics
-# (`gridworld.random_mazes`, density 0.15, ±1 rewards) from S = 10² to 10⁴ states (a 10⁶-state
+# (`gridworld.random_mazes`, density 0.15, ±1 rewards) from S = 10² to 10⁵ states (a 10⁶-state
 # run is specified in `sweeps/scaling_million.toml`, not yet part of this notebook), N = 1 to
 # 100 tasks, block orders with τ = N to 16N, and 1/(1 − γ) = 5 to 200.
 #
@@ -152,7 +152,7 @@ print(exponents.pivot(index="quantity", columns="dimension", values="slope").to_
 save_table(exponents, "scaling_exponents")
 
 # %% [markdown]
-# ## 3. The error against k, up to 10⁴ states
+# ## 3. The error against k, up to 10⁵ states
 
 # %%
 curves = []

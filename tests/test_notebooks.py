@@ -1,5 +1,6 @@
 """The notebooks are tests: each is executed in its fast setting (every cell, every assertion)."""
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -90,6 +91,15 @@ def test_committed_figure_4_2_numbers_match_a_fresh_run():
     assert (table.error <= table.theorem_3_6).all() and (table.error <= table.trivial).all()
 
 
+def test_every_committed_table_has_its_settings_beside_it():
+    tables = sorted(FIGURES.glob("*.csv"))
+    assert tables
+    for table in tables:
+        record = json.loads(table.with_suffix(".settings.json").read_text())
+        assert record["table"] == table.name and record["setting"] == "full", table.name
+        assert set(record) - {"table", "setting"}, f"{table.name}: no settings recorded"
+
+
 def test_committed_figure_4_1_paths_match():
     import ipmd
     from ipmd import gridworld as gw
@@ -136,7 +146,6 @@ def test_a_build_shows_a_bar_over_the_cells(tmp_path, capsys):
 
 
 def test_provenance_is_written_by_a_build(tmp_path):
-    import json
     import platform
     import subprocess
 
