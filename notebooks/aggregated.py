@@ -8,12 +8,13 @@
 # answer, measured (no rate is proven for it: `docs/aggregated.md`).
 #
 # 1. Error against task Q-evaluations, every method at equal cost, on the thesis mazes, their
-#    continuing variant, a random maze, a GARNET MDP, and a random maze of 10⁴ states.
+#    continuing variant, a random maze, a GARNET MDP, and a random maze and a GARNET MDP of 10⁴
+#    states.
 # 2. The linear rate of aggregated IPMD (α = 1) against N, the order and γ.
 # 3. With sampled Q (Monte Carlo): error against transitions, IPMD and aggregated IPMD.
 #
-# Every experiment is a sweep (`sweeps/aggregated_*.toml`); the 10⁴-state one is committed in
-# `sweeps/aggregated_large/` and only plotted here.
+# Every experiment is a sweep (`sweeps/aggregated_*.toml`); the 10⁴-state ones are committed in
+# `sweeps/aggregated_large/` and `sweeps/aggregated_garnet/` (run with GMRES) and only plotted here.
 
 # %%
 import matplotlib.pyplot as plt
@@ -48,7 +49,7 @@ def problem(tasks: str) -> str:
         side = int(dict(item.split("=") for item in tasks[5:].split(","))["side"])
         return f"random maze, S = {side * side:,}" + (", ρ uniform" if "rho=uniform" in tasks else "")
     if tasks.startswith("garnet:"):
-        return "GARNET, S = " + dict(item.split("=") for item in tasks[7:].split(","))["states"]
+        return f"GARNET, S = {int(dict(item.split('=') for item in tasks[7:].split(','))['states']):,}"
     return {"thesis": "thesis mazes", "thesis-continuing": "thesis mazes, continuing"}.get(tasks, tasks)
 
 
