@@ -8,12 +8,12 @@
 # answer, measured (no rate is proven for it: `docs/aggregated.md`).
 #
 # 1. Error against task Q-evaluations, every method at equal cost, on the thesis mazes, their
-#    continuing variant, a random maze, a GARNET MDP, and a random maze and a GARNET MDP of 10⁴
-#    states.
+#    continuing variant, a random maze, a GARNET MDP, random mazes of 10⁴ and 10⁵ states and a
+#    GARNET MDP of 10⁴ states.
 # 2. The linear rate of aggregated IPMD (α = 1) against N, the order and γ.
 # 3. With sampled Q (Monte Carlo): error against transitions, IPMD and aggregated IPMD.
 #
-# Every experiment is a sweep (`sweeps/aggregated_*.toml`); the 10⁴-state ones are committed in
+# Every experiment is a sweep (`sweeps/aggregated_*.toml`); the large ones are committed in
 # `sweeps/aggregated_large/` and `sweeps/aggregated_garnet/` (run with GMRES) and only plotted here.
 
 # %%
