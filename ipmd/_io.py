@@ -10,7 +10,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_text", "check_output_file", "check_output_dir", "sha256"]
+__all__ = ["atomic_path", "atomic_write_text", "check_output_file", "check_output_dir", "sha256", "json_plain"]
 
 
 @contextmanager
@@ -30,6 +30,18 @@ def atomic_path(path, suffix: str | None = None):
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+def json_plain(value):
+    """A ``json.dumps`` ``default``: numpy scalars and arrays as their Python values, TypeError
+    for anything else."""
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{value!r} ({type(value).__name__}) is not JSON-serialisable")
 
 
 def atomic_write_text(path, text: str) -> None:

@@ -12,6 +12,8 @@ with SuperLU (``scipy.sparse.linalg.splu``); the dense layout uses LAPACK.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
@@ -44,9 +46,7 @@ def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
     right-hand side (relative residual :data:`GMRES_RTOL`): for MDPs with random transitions
     (GARNET), whose LU factors fill in almost completely, it is hundreds of times faster; for
     mazes, whose P_π is nearly a permutation, it converges slowly and SuperLU is the right
-    choice. A column on which GMRES does not converge is solved by SuperLU instead."""
-    import os
-
+    choice. The columns on which GMRES does not converge are solved by SuperLU instead."""
     choice = os.environ.get("IPMD_SPARSE_SOLVER", "superlu").lower()
     if choice not in SPARSE_SOLVERS:
         raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SPARSE_SOLVERS}, got {choice!r}")
@@ -58,14 +58,16 @@ def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
             raise ValueError("IPMD_SPARSE_SOLVER=pardiso needs pypardiso: pip install 'ipmd[pardiso]'") from None
         return np.asarray(pypardiso.spsolve(sps.csr_matrix(system), rhs))
     if choice == "gmres":
-        system = sps.csr_matrix(system)
+        matrix = sps.csr_matrix(system)
         columns = rhs.reshape(rhs.shape[0], -1)
         solution = np.empty(columns.shape)
+        missed = []
         for j in range(columns.shape[1]):
-            x, info = gmres(system, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=50, maxiter=200)
-            if info != 0:  # not converged: the direct solve, slow but exact
-                x = splu(sps.csc_matrix(system)).solve(columns[:, j])
-            solution[:, j] = x
+            solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=50, maxiter=200)
+            if info != 0:
+                missed.append(j)
+        if missed:  # not converged: the direct solve, slow but exact, one factorisation for all
+            solution[:, missed] = splu(sps.csc_matrix(system)).solve(columns[:, missed])
         return solution.reshape(rhs.shape)
     return splu(sps.csc_matrix(system)).solve(rhs)
 

@@ -20,7 +20,7 @@ import matplotlib
 import pandas as pd
 
 from ._deprecated import moved
-from ._io import atomic_path, atomic_write_text
+from ._io import atomic_path, atomic_write_text, json_plain
 from ._paths import repository_root, scratch
 
 __all__ = ["figures_dir", "fast", "save_figure", "save_table", "record_settings", "record_sweep"]
@@ -85,20 +85,15 @@ def record_settings(**settings) -> None:
     sweep specs, which the sweep helpers register by name."""
     if "sweeps" in settings:
         raise ValueError("record_settings: 'sweeps' is reserved for the sweep specs the notebook runs")
-    _SETTINGS.update(json.loads(json.dumps(settings, default=_plain)))
+    try:
+        _SETTINGS.update(json.loads(json.dumps(settings, default=json_plain)))
+    except TypeError as error:
+        raise TypeError(f"record_settings: {error}") from None
 
 
 def record_sweep(name: str, spec: dict) -> None:
     """Register the spec of sweep ``name`` that the notebook ran or read (beside its tables)."""
-    _SETTINGS.setdefault("sweeps", {})[name] = json.loads(json.dumps(spec, default=_plain))
-
-
-def _plain(value):
-    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:  # a numpy scalar
-        return value.item()
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"record_settings: {value!r} ({type(value).__name__}) is not JSON-serialisable")
+    _SETTINGS.setdefault("sweeps", {})[name] = json.loads(json.dumps(spec, default=json_plain))
 
 
 def save_table(frame: pd.DataFrame, name: str) -> Path:

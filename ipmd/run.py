@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ._deprecated import warn
-from ._io import atomic_path, check_output_file
+from ._io import atomic_path, check_output_file, json_plain
 from ._validate import real
 
 __all__ = ["Run"]
@@ -22,12 +22,12 @@ _FORMAT = "ipmd.Run/1"
 
 
 def _json_default(value):
-    """numpy scalars and arrays as their Python values; anything else as its repr."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return repr(value)
+    """numpy scalars and arrays as their Python values (:func:`~ipmd._io.json_plain`); anything
+    else as its repr."""
+    try:
+        return json_plain(value)
+    except TypeError:
+        return repr(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,11 +119,11 @@ class Run:
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz")
+        check_output_file(path, "path")
         arrays = {name: getattr(self, name) for name in _ARRAYS if getattr(self, name) is not None}
         meta = {"format": _FORMAT, "method": self.method, "objective0": float(self.objective0),
                 "tau": int(self.tau), "wall_time": float(self.wall_time), "settings": self.settings}
         arrays["meta"] = np.array(json.dumps(meta, default=_json_default, sort_keys=True))
-        check_output_file(path, "path")
         with atomic_path(path) as temporary, open(temporary, "wb") as stream:
             np.savez_compressed(stream, **arrays)
         return path

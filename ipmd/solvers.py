@@ -98,11 +98,7 @@ def ipmd(
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
-    estimate = None
-    if q_estimator is not None:
-        estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
-    elif q_budget is not None or estimator_options is not None:
-        raise ValueError("q_budget and estimator_options need a q_estimator")
+    estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
     trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, mirror, estimate=estimate),
                                 progress=progress, keep_policies=keep_policies, desc="IPMD")
     return trajectory.to_run(
@@ -164,11 +160,7 @@ def aggregated_ipmd(
     rng = np.random.default_rng(seed)
     tasks = task_sequence(order, N, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
-    estimate = None
-    if q_estimator is not None:
-        estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, "exact")
-    elif q_budget is not None or estimator_options is not None:
-        raise ValueError("q_budget and estimator_options need a q_estimator")
+    estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, "exact")
     memory = np.zeros((N,) + shape)  # a task not yet evaluated adds 0: the sum is over the tasks seen
     initial_transitions = 0
     if initial_pass:
@@ -210,6 +202,12 @@ def aggregated_ipmd(
 
 
 def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
+    """``estimate(pi, k) -> (Q, transitions)`` for update k's task from ``q_estimator``, each call
+    with its own seed drawn from ``rng``, its result checked; None without a ``q_estimator``."""
+    if q_estimator is None:
+        if q_budget is not None or options is not None:
+            raise ValueError("q_budget and estimator_options need a q_estimator")
+        return None
     from .sampling import resolve_estimator
 
     estimator = resolve_estimator(q_estimator)

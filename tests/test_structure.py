@@ -49,7 +49,8 @@ def test_settings_that_json_cannot_hold_are_saved_as_their_repr(tmp_path):
     from dataclasses import replace
 
     run = replace(ipmd.ipmd(two_tasks(), 5, 0.5), settings={"step": steps.theorem(2), "seeds": np.arange(2)})
-    assert Run.load(run.save(tmp_path / "run.npz")).settings == {"step": "StepSize(2/sqrt(k+2+1))", "seeds": [0, 1]}
+    # a StepSize is not JSON: its repr; a numpy array is: its values
+    assert Run.load(run.save(tmp_path / "run.npz")).settings == {"step": repr(steps.theorem(2)), "seeds": [0, 1]}
 
 
 def test_load_refuses_what_save_did_not_write(tmp_path):
