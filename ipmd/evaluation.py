@@ -20,6 +20,7 @@ from scipy.linalg import lapack, lu_factor, lu_solve
 from scipy.sparse.linalg import gmres, splu
 
 from ._deprecated import moved
+from ._floating import flush_subnormals
 from ._validate import integer, multitask_mdp
 from .mdp import MultiTaskMDP
 from .policy import check_policy
@@ -46,7 +47,8 @@ def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
     right-hand side (relative residual :data:`GMRES_RTOL`): for MDPs with random transitions
     (GARNET), whose LU factors fill in almost completely, it is hundreds of times faster; for
     mazes, whose P_π is nearly a permutation, it converges slowly and SuperLU is the right
-    choice. The columns on which GMRES does not converge are solved by SuperLU instead."""
+    choice. The columns on which GMRES does not converge are solved by SuperLU instead. SuperLU
+    runs with subnormal numbers flushed to zero (:mod:`ipmd._floating`)."""
     choice = os.environ.get("IPMD_SPARSE_SOLVER", "superlu").lower()
     if choice not in SPARSE_SOLVERS:
         raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SPARSE_SOLVERS}, got {choice!r}")
@@ -67,9 +69,17 @@ def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
             if info != 0:
                 missed.append(j)
         if missed:  # not converged: the direct solve, slow but exact, one factorisation for all
-            solution[:, missed] = splu(sps.csc_matrix(system)).solve(columns[:, missed])
+            solution[:, missed] = _superlu_solve(system, columns[:, missed])
         return solution.reshape(rhs.shape)
-    return splu(sps.csc_matrix(system)).solve(rhs)
+    return _superlu_solve(system, rhs)
+
+
+def _superlu_solve(system, rhs: np.ndarray) -> np.ndarray:
+    """One SuperLU factorisation and solve, with subnormal numbers flushed to zero: late in a
+    run they would otherwise slow the factorisation down 2.3× at 10⁵ states (see
+    :mod:`ipmd._floating`)."""
+    with flush_subnormals():
+        return splu(sps.csc_matrix(system)).solve(rhs)
 
 
 def _policy_weights(pi: np.ndarray) -> sps.csr_array:
