@@ -201,6 +201,39 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
           f"ratio {full / one:5.2f}   (target ≤ 1.5)")
 
 
+def late_run_benchmark(side: int = 316) -> None:
+    """SuperLU late in a run, where π puts probabilities down to 10⁻⁴⁰ on bad actions and the LU
+    factors of I − γP_π fill with subnormal numbers: a bare factorisation against one with them
+    flushed to zero (ipmd._floating, target: flushed faster), and an exact IPMD iteration from
+    that policy against the flushed factorisation (target ≤ 1.3)."""
+    from scipy.sparse.linalg import splu
+
+    from ipmd import _floating
+    from ipmd.evaluation import Evaluator
+
+    mdp = gridworld.random_mazes(side, 6, seed=1, gamma=0.9, rho="uniform")
+    late = ipmd.ipmd(mdp, 10, steps.constant(5.0)).policy
+    rhs = np.random.default_rng(0).random((mdp.n_states, 2))
+    print(f"late in a run (random maze, S = {mdp.n_states:,}, 6 tasks, γ = 0.9; π after 10 steps of α = 5, "
+          f"smallest probability {late[late > 0].min():.0e})")
+
+    def flushed(system):
+        with _floating.flush_subnormals():
+            return splu(system).solve(rhs)
+
+    for name, pi in (("π₀ (uniform)", ipmd.uniform_policy(mdp)), ("late π", late)):
+        system = Evaluator(mdp, mdp.R).system_matrix(pi)
+        bare = best_of(lambda system=system: splu(system).solve(rhs), number=1, repeat=3)
+        flush = best_of(lambda system=system: flushed(system), number=1, repeat=3)
+        print(f"  {name:<13}: SuperLU {bare * 1e3:7.1f} ms, subnormals flushed {flush * 1e3:7.1f} ms: "
+              f"{bare / flush:4.2f}× faster   (target > 1 late in a run)")
+    if not _floating.supported():
+        print("  (flush-to-zero is not available on this machine: both columns are the bare SuperLU)")
+    per_iteration = min(ipmd.ipmd(mdp, 3, steps.theorem(6), pi0=late).wall_time for _ in range(3)) / 3
+    print(f"  IPMD iteration from the late π: {per_iteration * 1e3:7.1f} ms, ratio to the flushed factorisation "
+          f"{per_iteration / flush:5.2f}   (target ≤ 1.3)")
+
+
 def garnet_benchmarks(sizes=(1_000, 2_000)) -> None:
     """GARNET MDPs (4 actions, branching 5, 6 tasks): an exact IPMD iteration with GMRES
     (IPMD_SPARSE_SOLVER=gmres) against the same with SuperLU, whose LU factors fill in almost
@@ -231,4 +264,5 @@ if __name__ == "__main__":
     main()
     sampling_benchmarks()
     sparse_benchmarks()
+    late_run_benchmark()
     garnet_benchmarks()
