@@ -167,27 +167,28 @@ print(final.to_string())
 save_table(analysis.thin(bands, "group", 200), "aggregated_sampled")
 
 # %%
-fig, axes = plt.subplots(3, 3, figsize=(16, 12.5))
 panels = list(curves.problem.unique())
-for ax, name in zip(axes.ravel()[:6], panels):
+problem_rows = -(-len(panels) // 3)  # one panel per problem, three to a row, then the rates' row
+fig, axes = plt.subplots(problem_rows + 1, 3, figsize=(16, 4.2 * (problem_rows + 1)))
+for ax, name in zip(axes[:problem_rows].ravel(), panels, strict=False):
     for method, group in curves[curves.problem == name].groupby("label", sort=False):
         ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, 1e-16), label=method, lw=1)
     ax.set(xlabel="task Q-evaluations", ylabel="relative error", title=name)
-for ax in axes.ravel()[len(panels):6]:
+for ax in axes[:problem_rows].ravel()[len(panels):]:
     ax.axis("off")
 axes[0, 0].legend(fontsize=6)
 medians = rates.groupby(["order", "gamma", "n_tasks"]).factor_per_pass.median().reset_index()
-ax = axes[2, 0]
+ax = axes[-1, 0]
 for (order, gamma), group in medians.groupby(["order", "gamma"]):
     ax.plot(group.n_tasks, group.factor_per_pass, "o-", label=f"{order}, γ = {gamma}")
 ax.set(xlabel="tasks N", ylabel="error factor per pass of N iterations", title="aggregated IPMD, α = 1: against N")
 ax.legend(fontsize=6)
-ax = axes[2, 1]
+ax = axes[-1, 1]
 for (order, N), group in medians.groupby(["order", "n_tasks"]):
     ax.semilogx(1 / (1 - group.gamma), group.factor_per_pass, "o-", label=f"{order}, N = {N}")
 ax.set( xlabel="1/(1 − γ)", ylabel="error factor per pass", title="against the horizon")
 ax.legend(fontsize=6, ncol=2)
-ax = axes[2, 2]
+ax = axes[-1, 2]
 for group, band in bands.groupby("group", sort=False):
     ax.loglog(band.transitions, band["median"], label=group)
     ax.fill_between(band.transitions, band["low"], band["high"], alpha=0.2)
