@@ -4,9 +4,10 @@ Late in a long run, π_k puts tiny probabilities on bad actions, and the LU fact
 I − γP_π pick up subnormal numbers (below 2.2·10⁻³⁰⁸) from products of small entries along
 elimination chains. x86 processors handle subnormal operands in microcode, hundreds of times
 slower than normal ones. Measured on a 316×316 random maze (γ = 0.9, ρ uniform, the theorem's
-step): SuperLU took 0.50 s at π₀ and 1.29 s at π₂₀₀, with 38,181 subnormal entries in L and U;
-with flush-to-zero (FTZ) and denormals-are-zero (DAZ) set, 0.56 s and none. A subnormal entry
-contributes below 10⁻³⁰⁰ to V, so flushing it leaves V unchanged to the last bit in that probe.
+step): SuperLU took 0.50 s at π₀ and 1.29 s at π₂₀₀, whose factors hold 38,181 subnormal
+entries; with flush-to-zero (FTZ) and denormals-are-zero (DAZ) set, it took 0.56 s at π₂₀₀ and
+the factors hold none. A subnormal entry contributes below 10⁻³⁰⁰ to V: on the same maze after
+10 steps of α = 5, the six tasks' V came out bit for bit the same with and without the flags.
 
 The two flags are bits 15 and 6 of the SSE control register MXCSR, which is per thread. There
 is no maintained Python package that sets them (``daz`` 0.0.1 dates from 2018), so this module
