@@ -8,8 +8,8 @@
 # answer, measured (no rate is proven for it: `docs/aggregated.md`).
 #
 # 1. Error against task Q-evaluations, every method at equal cost, on the thesis mazes, their
-#    continuing variant, a random maze, a GARNET MDP, random mazes of 10⁴ and 10⁵ states and a
-#    GARNET MDP of 10⁴ states.
+#    continuing variant, a random maze, a GARNET MDP, random mazes of 10⁴ and 10⁵ states and
+#    GARNET MDPs of 10⁴ and 10⁵ states.
 # 2. The linear rate of aggregated IPMD (α = 1) against N, the order and γ.
 # 3. With sampled Q (Monte Carlo): error against transitions, IPMD and aggregated IPMD.
 #
@@ -170,9 +170,12 @@ save_table(analysis.thin(bands, "group", 200), "aggregated_sampled")
 panels = list(curves.problem.unique())
 problem_rows = -(-len(panels) // 3)  # one panel per problem, three to a row, then the rates' row
 fig, axes = plt.subplots(problem_rows + 1, 3, figsize=(16, 4.2 * (problem_rows + 1)))
+colors = {method: f"C{i}" for i, method in enumerate(curves.label.unique())}  # one colour per method in every panel
+assert len(colors) <= 10, "more methods than colours in matplotlib's cycle"
 for ax, name in zip(axes[:problem_rows].ravel(), panels, strict=False):
     for method, group in curves[curves.problem == name].groupby("label", sort=False):
-        ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, 1e-16), label=method, lw=1)
+        ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, 1e-16), label=method, lw=1,
+                    color=colors[method])
     ax.set(xlabel="task Q-evaluations", ylabel="relative error", title=name)
 for ax in axes[:problem_rows].ravel()[len(panels):]:
     ax.axis("off")

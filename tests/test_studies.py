@@ -15,7 +15,7 @@ DIMENSIONS = {"S": "S", "N": "N", "τ": "τ", "1/(1−γ)": "1/(1 − γ)"}
 SLOPES = ["k_to_0.01", "k_to_0.001", "theorem_3_6_k_to_0.01", "corrected_k_to_0.01", "repaired_k_to_0.01"]
 AGGREGATED_PROBLEMS = ["thesis mazes", "thesis mazes, continuing", "random maze, S = 1,024",
                        "GARNET, S = 200", "random maze, S = 10,000, ρ uniform", "GARNET, S = 10,000",
-                       "random maze, S = 99,856, ρ uniform"]
+                       "random maze, S = 99,856, ρ uniform", "GARNET, S = 100,000"]
 AGGREGATED_METHODS = ["IPMD, α = 2/√(k+τ+1) (Theorem 3.6)", "IPMD, α = 1/√(⌊k/N⌋+1) (Appendix A)",
                       "aggregated IPMD, α = 1", "aggregated IPMD, α = γ^(−k/N)", "PMD, α = 1/√(k+1)",
                       "PMD, α = γ^(−k) (Xiao 2022)", "PMD, adaptive (Johnson et al. 2023)",
