@@ -5,9 +5,10 @@
 # N, the window τ of Assumption 1 and the horizon 1/(1 − γ), and says nothing of the number of
 # states S. At 100 states none of this can be measured. Here exact IPMD (Algorithm 3.1, the
 # theorem's step α_k = 2/√(k+τ+1)) runs on random mazes with the thesis' semantics
-# (`gridworld.random_mazes`, density 0.15, ±1 rewards) from S = 10² to 10⁵ states (a 10⁶-state
-# run is specified in `sweeps/scaling_million.toml`, not yet part of this notebook), N = 1 to
-# 100 tasks, block orders with τ = N to 16N, and 1/(1 − γ) = 5 to 200.
+# (`gridworld.random_mazes`, density 0.15, ±1 rewards) from S = 10² to 10⁶ states, N = 1 to
+# 100 tasks, block orders with τ = N to 16N, and 1/(1 − γ) = 5 to 200. The 10⁶-state maze
+# (`sweeps/scaling_million.toml`, one maze) runs 200 iterations, the smaller ones 1,000: at
+# 10⁶ states the 0.1% target lies beyond the run's end.
 #
 # The objective weighs every state equally (ρ uniform, `rho=uniform`): with the thesis' ρ on
 # the start state and γ = 0.9, only the few hundred states near the start would matter and a
@@ -57,6 +58,8 @@ def load(name: str, dimension: str, **small) -> tuple[pd.DataFrame, pd.DataFrame
 SMALL = dict(fast_seeds=2)
 size_results, size_runs = load(
     "scaling_size", "S", **SMALL, fast_problem={"tasks": [maze(4, 2), maze(8, 2)]}, iterations=300)
+million_results, million_runs = load("scaling_million", "S", **SMALL, fast_problem={"tasks": maze(12, 2, "1")},
+                                     iterations=60)
 _, task_runs = load("scaling_tasks", "N", **SMALL, fast_problem={"tasks": [maze(4, n) for n in (1, 2, 4)]},
                     iterations=3000)
 _, tau_runs = load("scaling_tau", "τ", **SMALL, fast_problem={"tasks": maze(4, 6)}, tau=[6, 12], iterations=3000)
@@ -75,7 +78,7 @@ _, gamma_runs = load("scaling_gamma", "1/(1−γ)", **SMALL, fast_problem={"task
 # certified prediction for the ρ-uniform objective.
 
 # %%
-runs = pd.concat([size_runs, task_runs, tau_runs, gamma_runs], ignore_index=True)
+runs = pd.concat([size_runs, million_runs, task_runs, tau_runs, gamma_runs], ignore_index=True)
 runs["initial_error"] = runs.optimum - runs.objective0
 runs["block"] = np.where(runs.order == "block", runs.tau, runs.n_tasks).astype(int)
 runs["window"] = np.where(runs.order == "block", 2 * runs.block - 2 * runs.block // runs.n_tasks + 1,
@@ -152,11 +155,11 @@ print(exponents.pivot(index="quantity", columns="dimension", values="slope").to_
 save_table(exponents, "scaling_exponents")
 
 # %% [markdown]
-# ## 3. The error against k, up to 10⁵ states
+# ## 3. The error against k, up to 10⁶ states
 
 # %%
 curves = []
-for results, frame in ((size_results, size_runs),):
+for results, frame in ((size_results, size_runs), (million_results, million_runs)):
     merged = results.merge(frame[["run", "n_states", "optimum", "objective0"]], on="run")
     merged["relative_error"] = merged.error / (merged.optimum - merged.objective0)
     curves.append(merged.groupby(["n_states", "k"]).relative_error.median().reset_index())
