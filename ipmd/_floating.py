@@ -14,8 +14,13 @@ is no maintained Python package that sets them (``daz`` 0.0.1 dates from 2018), 
 uses the C library's ``fegetenv``/``fesetenv`` through :mod:`ctypes`, on x86-64 Linux with
 glibc, whose ``fenv_t`` holds MXCSR at byte 28. Elsewhere, or if a self-check finds that the
 flags had no effect, :func:`flush_subnormals` does nothing and the factorisations run at their
-normal (slower, equally exact) pace. SuperLU in SciPy runs on the calling thread, which is the
-one whose flags are set.
+normal (slower, equally exact) pace.
+
+The flags are per thread. SuperLU itself runs on the calling thread, but it calls BLAS for its
+supernodes, and OpenBLAS's worker threads do not take the caller's MXCSR: inside the block BLAS
+is therefore limited to the calling thread (threadpoolctl; no measurable cost to SuperLU on the
+random mazes, 0.52–0.56 s either way at 10⁵ states). Threads started inside the block inherit
+the flags and keep them.
 """
 
 from __future__ import annotations
@@ -34,6 +39,22 @@ _FTZ_DAZ = (1 << 15) | (1 << 6)
 _ENV_BYTES = 64  # room beyond sizeof(fenv_t) = 32, in case a libc grows it
 
 
+def _mxcsr(env) -> int:
+    return int.from_bytes(bytes(env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4]), "little")
+
+
+def _with_mxcsr(env, value: int) -> None:
+    env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4] = list(value.to_bytes(4, "little"))
+
+
+@functools.cache
+def _blas():
+    """A threadpoolctl controller of the BLAS libraries loaded by now (numpy's and SciPy's)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 @functools.cache
 def _libm():
     """The C maths library if FTZ/DAZ can be set through it here, else None (checked once)."""
@@ -47,11 +68,11 @@ def _libm():
     saved = (ctypes.c_uint8 * _ENV_BYTES)()
     if getenv(saved) != 0:
         return None
-    mxcsr = int.from_bytes(bytes(saved[_MXCSR_OFFSET:_MXCSR_OFFSET + 4]), "little")
+    mxcsr = _mxcsr(saved)
     if mxcsr >> 16:  # MXCSR's upper half is reserved and always 0: this is not MXCSR
         return None
     modified = (ctypes.c_uint8 * _ENV_BYTES).from_buffer_copy(saved)
-    modified[_MXCSR_OFFSET:_MXCSR_OFFSET + 4] = list((mxcsr | _FTZ_DAZ).to_bytes(4, "little"))
+    _with_mxcsr(modified, mxcsr | _FTZ_DAZ)
     tiny = np.array([1e-308])
     try:
         if setenv(modified) != 0:
@@ -69,23 +90,26 @@ def supported() -> bool:
 
 @contextlib.contextmanager
 def flush_subnormals():
-    """Within the block, the calling thread flushes subnormal operands and results to zero.
+    """Within the block, the calling thread flushes subnormal operands and results to zero and
+    BLAS runs on that thread alone.
 
-    Only the two flags are changed on entry and put back on exit; the exception flags raised
-    inside the block stay raised. Yields whether the flags were set (see :func:`supported`)."""
+    Only the two flags are changed on entry and put back on exit; the rest of MXCSR and the
+    exception flags raised inside the block are kept. Yields whether the flags were set (see
+    :func:`supported`)."""
     libm = _libm()
-    if libm is None:
+    env = (ctypes.c_uint8 * _ENV_BYTES)()
+    if libm is None or libm.fegetenv(env) != 0:
         yield False
         return
-    env = (ctypes.c_uint8 * _ENV_BYTES)()
-    libm.fegetenv(env)
-    before = int.from_bytes(bytes(env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4]), "little")
-    env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4] = list((before | _FTZ_DAZ).to_bytes(4, "little"))
-    libm.fesetenv(env)
-    try:
-        yield True
-    finally:
-        libm.fegetenv(env)
-        now = int.from_bytes(bytes(env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4]), "little")
-        env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4] = list(((now & ~_FTZ_DAZ) | (before & _FTZ_DAZ)).to_bytes(4, "little"))
-        libm.fesetenv(env)
+    before = _mxcsr(env)
+    _with_mxcsr(env, before | _FTZ_DAZ)
+    with _blas().limit(limits=1, user_api="blas"):
+        if libm.fesetenv(env) != 0:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            if libm.fegetenv(env) == 0:
+                _with_mxcsr(env, (_mxcsr(env) & ~_FTZ_DAZ) | (before & _FTZ_DAZ))
+                libm.fesetenv(env)

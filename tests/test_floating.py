@@ -1,5 +1,6 @@
 """Flush-to-zero around SuperLU (ipmd._floating)."""
 
+import ctypes
 import platform
 import sys
 
@@ -49,12 +50,54 @@ def test_flags_restored_when_the_block_raises():
     assert (np.array([TINY]) * 0.5)[0] == TINY / 2
 
 
-def test_exception_flags_raised_inside_survive():
-    with _floating.flush_subnormals(), np.errstate(divide="raise"), pytest.raises(FloatingPointError):
-        np.array([1.0]) / np.array([0.0])
+FE_DIVBYZERO = 0x04  # x86's <fenv.h>
 
 
-def test_sparse_solve_unchanged_by_the_flush():
+@pytest.mark.skipif(not _floating.supported(), reason="FTZ/DAZ not available here")
+def test_only_the_two_flags_change_and_raised_exception_flags_survive():
+    libm = _floating._libm()
+    env = (ctypes.c_uint8 * _floating._ENV_BYTES)()
+    assert libm.fegetenv(env) == 0
+    before = _floating._mxcsr(env)
+    libm.feclearexcept(FE_DIVBYZERO)
+    with _floating.flush_subnormals():
+        assert libm.fegetenv(env) == 0
+        assert _floating._mxcsr(env) == before | (1 << 15) | (1 << 6)
+        libm.feraiseexcept(FE_DIVBYZERO)
+    assert libm.fetestexcept(FE_DIVBYZERO), "the exception flag raised inside the block was lost"
+    libm.feclearexcept(FE_DIVBYZERO)
+    assert libm.fegetenv(env) == 0
+    assert _floating._mxcsr(env) == before  # rounding mode, masks and the two flags as they were
+    assert (np.array([5e-324]) * 2)[0] == 1e-323  # DAZ is off again: a subnormal input counts
+
+
+@pytest.mark.skipif(not _floating.supported(), reason="FTZ/DAZ not available here")
+def test_blas_runs_on_the_calling_thread_inside_the_block():
+    """OpenBLAS's worker threads do not take the caller's MXCSR, so BLAS is held to one thread."""
+    from threadpoolctl import threadpool_info
+
+    with _floating.flush_subnormals():
+        assert all(library["num_threads"] == 1 for library in threadpool_info() if library["user_api"] == "blas")
+
+
+@pytest.mark.skipif(not _floating.supported(), reason="FTZ/DAZ not available here")
+def test_sparse_solve_factorises_with_the_flags_set(monkeypatch):
+    import ipmd.evaluation as evaluation
+
+    monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
+    flushed = []
+
+    def recording_splu(matrix):
+        flushed.append((np.array([TINY]) * 0.5)[0] == 0.0)
+        return splu(matrix)
+
+    monkeypatch.setattr(evaluation, "splu", recording_splu)
+    evaluation.sparse_solve(chain_matrix(), np.ones(3))
+    assert flushed == [True]
+
+
+def test_sparse_solve_unchanged_by_the_flush(monkeypatch):
+    monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
     rng = np.random.default_rng(0)
     n = 200
     P = sps.random(n, n, density=0.03, random_state=rng, format="csr") + sps.identity(n) * 1e-3
