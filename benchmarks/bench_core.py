@@ -209,7 +209,7 @@ def late_run_benchmark(side: int = 316) -> None:
     from scipy.sparse.linalg import splu
 
     from ipmd import _floating
-    from ipmd.evaluation import Evaluator
+    from ipmd.evaluation import Evaluator, _superlu_solve  # the package's flushed SuperLU solve
 
     mdp = gridworld.random_mazes(side, 6, seed=1, gamma=0.9, rho="uniform")
     late = ipmd.ipmd(mdp, 10, steps.constant(5.0)).policy
@@ -217,14 +217,11 @@ def late_run_benchmark(side: int = 316) -> None:
     print(f"late in a run (random maze, S = {mdp.n_states:,}, 6 tasks, γ = 0.9; π after 10 steps of α = 5, "
           f"smallest probability {late[late > 0].min():.0e})")
 
-    def flushed(system):
-        with _floating.flush_subnormals():
-            return splu(system).solve(rhs)
-
+    evaluator = Evaluator(mdp, mdp.R)
     for name, pi in (("π₀ (uniform)", ipmd.uniform_policy(mdp)), ("late π", late)):
-        system = Evaluator(mdp, mdp.R).system_matrix(pi)
+        system = evaluator.system_matrix(pi)
         bare = best_of(lambda system=system: splu(system).solve(rhs), number=1, repeat=3)
-        flush = best_of(lambda system=system: flushed(system), number=1, repeat=3)
+        flush = best_of(lambda system=system: _superlu_solve(system, rhs), number=1, repeat=3)
         print(f"  {name:<13}: SuperLU {bare * 1e3:7.1f} ms, subnormals flushed {flush * 1e3:7.1f} ms: "
               f"{bare / flush:4.2f}× faster   (target > 1 late in a run)")
     if not _floating.supported():

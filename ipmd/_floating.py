@@ -55,6 +55,27 @@ def _blas():
     return ThreadpoolController()
 
 
+@contextlib.contextmanager
+def _ftz_daz(libm):
+    """Set FTZ and DAZ on the calling thread, yield whether they were set, and put those two bits
+    back as they were (the rest of MXCSR, sticky exception flags included, stays as it is then)."""
+    env = (ctypes.c_uint8 * _ENV_BYTES)()
+    if libm.fegetenv(env) != 0:
+        yield False
+        return
+    before = _mxcsr(env)
+    _with_mxcsr(env, before | _FTZ_DAZ)
+    if libm.fesetenv(env) != 0:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        if libm.fegetenv(env) == 0:
+            _with_mxcsr(env, (_mxcsr(env) & ~_FTZ_DAZ) | (before & _FTZ_DAZ))
+            libm.fesetenv(env)
+
+
 @functools.cache
 def _libm():
     """The C maths library if FTZ/DAZ can be set through it here, else None (checked once)."""
@@ -62,24 +83,16 @@ def _libm():
         return None
     try:
         libm = ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6")
-        getenv, setenv = libm.fegetenv, libm.fesetenv
-    except (OSError, AttributeError):
+    except OSError:
         return None
-    saved = (ctypes.c_uint8 * _ENV_BYTES)()
-    if getenv(saved) != 0:
+    if not (hasattr(libm, "fegetenv") and hasattr(libm, "fesetenv")):
         return None
-    mxcsr = _mxcsr(saved)
-    if mxcsr >> 16:  # MXCSR's upper half is reserved and always 0: this is not MXCSR
+    env = (ctypes.c_uint8 * _ENV_BYTES)()
+    if libm.fegetenv(env) != 0 or _mxcsr(env) >> 16:  # MXCSR's upper half is reserved, always 0
         return None
-    modified = (ctypes.c_uint8 * _ENV_BYTES).from_buffer_copy(saved)
-    _with_mxcsr(modified, mxcsr | _FTZ_DAZ)
     tiny = np.array([1e-308])
-    try:
-        if setenv(modified) != 0:
-            return None
-        flushed = (tiny * 0.5)[0] == 0.0  # 5e-309 is subnormal: FTZ makes it 0
-    finally:
-        setenv(saved)
+    with _ftz_daz(libm) as set_:
+        flushed = set_ and (tiny * 0.5)[0] == 0.0  # 5e-309 is subnormal: FTZ makes it 0
     return libm if flushed and (tiny * 0.5)[0] != 0.0 else None
 
 
@@ -97,19 +110,8 @@ def flush_subnormals():
     exception flags raised inside the block are kept. Yields whether the flags were set (see
     :func:`supported`)."""
     libm = _libm()
-    env = (ctypes.c_uint8 * _ENV_BYTES)()
-    if libm is None or libm.fegetenv(env) != 0:
+    if libm is None:
         yield False
         return
-    before = _mxcsr(env)
-    _with_mxcsr(env, before | _FTZ_DAZ)
-    with _blas().limit(limits=1, user_api="blas"):
-        if libm.fesetenv(env) != 0:
-            yield False
-            return
-        try:
-            yield True
-        finally:
-            if libm.fegetenv(env) == 0:
-                _with_mxcsr(env, (_mxcsr(env) & ~_FTZ_DAZ) | (before & _FTZ_DAZ))
-                libm.fesetenv(env)
+    with _blas().limit(limits=1, user_api="blas"), _ftz_daz(libm) as set_:
+        yield set_

@@ -96,7 +96,7 @@ def test_sparse_solve_factorises_with_the_flags_set(monkeypatch):
     assert flushed == [True]
 
 
-def test_sparse_solve_unchanged_by_the_flush(monkeypatch):
+def test_sparse_solve_with_the_flush_matches_lapack(monkeypatch):
     monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
     rng = np.random.default_rng(0)
     n = 200
