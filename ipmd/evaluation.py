@@ -77,7 +77,7 @@ def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
 def _superlu_solve(system, rhs: np.ndarray) -> np.ndarray:
     """One SuperLU factorisation and solve, with subnormal numbers flushed to zero: late in a
     run they would otherwise slow the factorisation down, 2.3× at π₂₀₀ on a 10⁵-state maze (see
-    :mod:`ipmd._floating`) and 2.7× in ``make bench``'s late-run case."""
+    :mod:`ipmd._floating`) and 2.6–2.7× in ``make bench``'s late-run case."""
     with flush_subnormals():
         return splu(sps.csc_matrix(system)).solve(rhs)
 
