@@ -38,6 +38,78 @@ def test_it_steps_on_the_sum_of_the_remembered_qs():
         np.testing.assert_allclose(run.policies[k + 1], expected, atol=1e-12)
 
 
+def _normalised(logits):
+    """log-softmax per state: the log-policy that the logits stand for (shift-invariant)."""
+    top = logits.max(axis=1, keepdims=True)
+    return logits - top - np.log(np.exp(logits - top).sum(axis=1, keepdims=True))
+
+
+def _drawn_qs(mdp, run):
+    """Q^{i_t}_{π_t} for t = 0, …, K − 1, evaluated independently at the kept iterates."""
+    return np.stack([ipmd.evaluate(mdp, run.policies[t])[1][run.tasks[t]] for t in range(run.iterations)])
+
+
+def _weighted(theta0, alpha, weights, qs):
+    """θ₀ + α Σ_t w_t Q_t, weights (K,), qs (K, S, A)."""
+    return theta0 + alpha * np.tensordot(weights, qs, axes=1)
+
+
+@pytest.mark.parametrize("n_tasks, seed", [(2, 0), (3, 1), (5, 2)])
+def test_with_a_cyclic_order_and_a_constant_step_its_logits_are_ramped_ipmd_logits(n_tasks, seed):
+    """Cyclic order, constant α: log π_k = θ₀ + α Σ_{t<k} min(N, k − t) Q^{i_t}_{π_t} up to a constant
+    per state, the Qs recomputed by ipmd.evaluate at the run's own iterates. That is the sum plain
+    IPMD with step Nα forms (weight N on every Q) less the ramp α Σ_{j=1}^{N−1} (N − j) Q_{k−j}:
+    the latest N − 1 Qs count less, by a ramp that the check below shows is not negligible."""
+    mdp = _garnet(seed, n_tasks=n_tasks)
+    alpha, K = 0.4, 8 * n_tasks + 1
+    run = ipmd.aggregated_ipmd(mdp, K, alpha, order="cyclic", keep_policies=True)
+    qs, theta0 = _drawn_qs(mdp, run), np.log(run.policies[0])
+    assert run.tasks.tolist() == [t % n_tasks for t in range(K)]
+    for k in range(1, K + 1):
+        t = np.arange(k)
+        ramped = _weighted(theta0, alpha, np.minimum(n_tasks, k - t), qs[:k])
+        np.testing.assert_allclose(np.log(run.policies[k]), _normalised(ramped), rtol=0, atol=1e-9)
+        plain = _weighted(theta0, n_tasks * alpha, np.ones(k), qs[:k])  # plain IPMD's sum, step Nα
+        latest = t[t > k - n_tasks]  # the latest N − 1 updates (fewer while k < N)
+        ramp = _weighted(0.0, alpha, n_tasks - (k - latest), qs[latest])
+        np.testing.assert_allclose(np.log(run.policies[k]), _normalised(plain - ramp), rtol=0, atol=1e-9)
+        if k >= 2:  # the ramp matters: without it the two sums are different policies
+            assert np.abs(_normalised(plain) - np.log(run.policies[k])).max() > 1e-3
+    np.testing.assert_allclose(run.log_policy, _normalised(_weighted(theta0, alpha, np.minimum(n_tasks, K - t), qs)),
+                               rtol=0, atol=1e-9)
+
+
+def test_plain_ipmd_with_a_constant_step_sums_its_qs_with_equal_weights():
+    """The other side of the identity, on plain IPMD's own run: log π_k = θ₀ + c Σ_{t<k} Q^{i_t}_{π_t}."""
+    mdp = _garnet(3, n_tasks=3)
+    run = ipmd.ipmd(mdp, 25, 1.2, order="cyclic", keep_policies=True)
+    qs, theta0 = _drawn_qs(mdp, run), np.log(run.policies[0])
+    for k in range(1, 26):
+        np.testing.assert_allclose(np.log(run.policies[k]), _normalised(_weighted(theta0, 1.2, np.ones(k), qs[:k])),
+                                   rtol=0, atol=1e-9)
+
+
+def test_with_a_random_order_the_cyclic_identity_fails_and_the_weights_are_the_waits():
+    """I.i.d. random order: Q^{i_t}_{π_t} stays in the memory until task i_t is drawn again, so its
+    weight at k is min(next_t, k) − t with next_t the next draw of i_t, not min(N, k − t): the
+    identity with plain IPMD does not apply (the waits are random, unbounded, and no constant step
+    of plain IPMD reproduces them)."""
+    mdp = _garnet(4, n_tasks=3)
+    alpha, K = 0.4, 30
+    run = ipmd.aggregated_ipmd(mdp, K, alpha, order="random", seed=5, keep_policies=True)
+    qs, theta0, tasks = _drawn_qs(mdp, run), np.log(run.policies[0]), run.tasks
+    following = np.array([next((s for s in range(t + 1, K) if tasks[s] == tasks[t]), K) for t in range(K)])
+    assert np.any(following - np.arange(K) != 3), "this seed must draw some task sooner or later than cyclically"
+    cyclic_fails = []
+    for k in range(1, K + 1):
+        t = np.arange(k)
+        waits = _weighted(theta0, alpha, np.minimum(following[:k], k) - t, qs[:k])
+        np.testing.assert_allclose(np.log(run.policies[k]), _normalised(waits), rtol=0, atol=1e-9)
+        cyclic = _weighted(theta0, alpha, np.minimum(3, k - t), qs[:k])
+        cyclic_fails.append(np.abs(_normalised(cyclic) - np.log(run.policies[k])).max())
+    assert max(cyclic_fails) > 1e-2
+
+
 def test_the_initial_pass_makes_the_first_update_a_pmd_step():
     mdp = _garnet(1)
     with_pass = ipmd.aggregated_ipmd(mdp, 1, 0.3, initial_pass=True)
