@@ -29,7 +29,7 @@ __all__ = [
     "iterate_errors", "against_bound", "fitted_rate", "reward_interval", "block_order", "step_length",
     "stationary_average", "descent_step", "value_drift", "block_inequality", "summed_blocks",
     "repaired_step_sums", "repaired_holds", "repaired_checks", "search_violations", "advantage_gap",
-    "pass_contraction",
+    "pass_contraction", "q_error_holds", "visitation_average", "inexact_step_sums",
 ]  # fmt: skip
 
 
@@ -92,16 +92,21 @@ def _drawn_q(traj: Trajectory) -> np.ndarray:
     return traj.Q[np.arange(K), traj.tasks]
 
 
-def lemma_3_2(traj: Trajectory, mu=None, tolerance: float = 1e-8) -> Check:
+def lemma_3_2(traj: Trajectory, mu=None, tolerance: float = 1e-8, *, q=None) -> Check:
     """Lemma 3.2 (three-point), μ = π* by default, for every k and s:
 
         α_k ⟨Q^{i_k}_k(s,·), μ(·|s) − π_{k+1}(·|s)⟩ ≤ D_{π_k}^μ(s) − D_{π_{k+1}}^μ(s) − D_{π_k}^{π_{k+1}}(s).
 
     For the exact KL step it holds with equality, so the worst slack is rounding (|slack| ~ 1e-12)
-    and any iterate not produced by the mirror step shows up.
+    and any iterate not produced by the mirror step shows up. ``q`` (K, S, A): the Q each step
+    actually used (the estimates Q̂_k of a sampled run, E0 of ``docs/theorem_3_6.md``) in place of
+    the exact Q^{i_k}_{π_k}.
     """
     mu = optimal_policy(traj.mdp) if mu is None else np.asarray(mu, dtype=np.float64)
-    pi, alpha, q = traj.pi, traj.steps, _drawn_q(traj)
+    pi, alpha = traj.pi, traj.steps
+    q = _drawn_q(traj) if q is None else np.asarray(q, dtype=np.float64)
+    if q.shape != pi[1:].shape:
+        raise ValueError(f"q must be (K, S, A) = {pi[1:].shape}, one Q per step, got {q.shape}")
     lhs = alpha[:, None] * np.einsum("ksa,ksa->ks", q, mu[None] - pi[1:])
     rhs = bregman_kl(pi[:-1], mu[None]) - bregman_kl(pi[1:], mu[None]) - bregman_kl(pi[:-1], pi[1:])
     scale = 1.0 + np.abs(lhs).max()
@@ -331,15 +336,17 @@ def _half_span(mdp: MultiTaskMDP) -> float:
     return (r_max - r_min) / (2 * (1 - mdp.gamma))
 
 
-def _rho_errors(traj: Trajectory, rho) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _rho_errors(traj: Trajectory, rho, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """π*, per-task gaps gⁱ_t = E_ρ[Vⁱ_* − Vⁱ_t] (K+1, N), e_t = Σᵢ gⁱ_t and
-    Φ_t = E_ρ[D_{π_t}^{π*}] (K+1,)."""
+    Φ_t = E_w[D_{π_t}^{π*}] (K+1,), w = ``weights`` (ρ by default: ρ* is its own d_{ρ*}^{π*};
+    for another ρ pass w = ``bounds.visitation_distribution(mdp, π*, ρ)``, §7 of the document)."""
     mdp = traj.mdp
     pi_star = optimal_policy(mdp)
     V_star, _ = evaluate(mdp, pi_star)
     rho = np.asarray(rho, dtype=np.float64)
+    weights = rho if weights is None else np.asarray(weights, dtype=np.float64)
     gaps = np.einsum("s,kns->kn", rho, V_star[None] - traj.V)
-    divergence = bregman_kl(traj.pi, pi_star[None]) @ rho
+    divergence = bregman_kl(traj.pi, pi_star[None]) @ weights
     return pi_star, gaps, gaps.sum(axis=1), divergence
 
 
@@ -363,17 +370,48 @@ def block_order(tasks, n_tasks: int, block: int) -> Check:
                   ("block", "task"))
 
 
-def step_length(traj: Trajectory, tolerance: float = 1e-12) -> Check:
-    """(R1) Lemma 3.5 with the half-span of Q: ‖π_{t+1}(·|s) − π_t(·|s)‖₁ ≤ α_t·c,
-    c = ΔR/(2(1−γ)).
+def _per_step(traj: Trajectory, q_error) -> np.ndarray:
+    """ε_t for t < K, (K,): ``q_error`` as a number or one per step."""
+    K = traj.steps.shape[0]
+    eps = np.asarray(q_error, dtype=np.float64)
+    if eps.ndim == 0:
+        eps = np.full(K, float(eps))
+    if eps.shape[0] < K or eps.ndim != 1 or not np.all(eps >= 0):
+        raise ValueError(f"q_error must be a number >= 0 or one per step (>= {K} entries), got shape {eps.shape}")
+    return eps[:K]
 
-    Lemma 3.2 with μ = π_t and Pinsker give ‖π_{t+1} − π_t‖₁² ≤ α_t⟨Q, π_{t+1} − π_t⟩, and
-    ⟨Q, x⟩ ≤ c‖x‖₁ for Σx = 0 because Q(s,·) lies in an interval of length 2c.
+
+def q_error_holds(traj: Trajectory, q_hat, q_error, *, modulo_constants: bool = False,
+                  tolerance: float = 1e-12) -> Check:
+    """(E0) The assumption of the inexact chain: ‖Q̂_t − Q^{i_t}_{π_t}‖∞ ≤ ε_t for every step t,
+    with ``q_hat`` (K, S, A) the estimates the steps used. With ``modulo_constants`` the weaker
+    form: min_κ max_a |Q̂_t(s,a) − Q_t(s,a) − κ| = ½(max_a − min_a of the difference) ≤ ε_t for
+    every s (the KL step is the same for Q̂ and Q̂ − κ(s))."""
+    _require_incremental(traj, "q_error_holds")
+    q_hat = np.asarray(q_hat, dtype=np.float64)
+    difference = q_hat - _drawn_q(traj)
+    if modulo_constants:
+        size = (difference.max(axis=2) - difference.min(axis=2)) / 2
+    else:
+        size = np.abs(difference).max(axis=2)
+    slack = _per_step(traj, q_error)[:, None] - size
+    return _worst("(E0) ‖Q̂_t − Q_t‖ ≤ ε_t" + (" modulo constants" if modulo_constants else ""), slack, tolerance,
+                  ("t", "s"))
+
+
+def step_length(traj: Trajectory, tolerance: float = 1e-12, *, q_error=0.0) -> Check:
+    """(R1) Lemma 3.5 with the half-span of Q: ‖π_{t+1}(·|s) − π_t(·|s)‖₁ ≤ α_t·c,
+    c = ΔR/(2(1−γ)); (E1) with estimates ‖Q̂_t − Q_t‖∞ ≤ ε_t (``q_error``), ≤ α_t(c + ε_t).
+
+    Lemma 3.2 with μ = π_t and Pinsker give ‖π_{t+1} − π_t‖₁² ≤ α_t⟨Q̂, π_{t+1} − π_t⟩, and
+    ⟨Q̂, x⟩ ≤ (c + ε)‖x‖₁ for Σx = 0 because Q̂(s,·) lies in an interval of length 2c + 2ε.
     """
     _require_incremental(traj, "step_length")
     moved = np.abs(traj.pi[1:] - traj.pi[:-1]).sum(axis=2)
-    slack = traj.steps[:, None] * _half_span(traj.mdp) - moved
-    return _worst("(R1) step length ≤ α_t ΔR/(2(1−γ))", slack, tolerance, ("t", "s"))
+    slack = traj.steps[:, None] * (_half_span(traj.mdp) + _per_step(traj, q_error)[:, None]) - moved
+    name = "(R1) step length ≤ α_t ΔR/(2(1−γ))" if np.all(_per_step(traj, q_error) == 0) else \
+        "(E1) step length ≤ α_t(c + ε_t)"
+    return _worst(name, slack, tolerance, ("t", "s"))
 
 
 def stationary_average(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
@@ -394,33 +432,58 @@ def stationary_average(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
     return _worst("(R2a) E_ρ*⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t", -error[:, None], tolerance, ("t", "_"))
 
 
-def descent_step(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
+def visitation_average(traj: Trajectory, rho, weights=None, tolerance: float = 1e-9) -> Check:
+    """(R2a for any ρ, §7 of ``docs/theorem_3_6.md``) Lemma 3.3 with π′ = π* from ρ, for the
+    drawn task i = i_t and every t:
+
+        E_{s∼d_ρ^{π*}}⟨Qⁱ_t(s,·), π*(·|s) − π_t(·|s)⟩ = (1−γ)·E_{s∼ρ}[Vⁱ_*(s) − Vⁱ_t(s)],
+
+    d_ρ^{π*} = ``bounds.visitation_distribution(mdp, π*, ρ)`` (``weights``, computed if None).
+    For the start state ρ of the thesis' figures this is the weighting of Φ and D0 that makes
+    R2 hold; with ``weights = ρ`` it fails unless ρ is stationary for π*.
+    """
+    _require_incremental(traj, "visitation_average")
+    pi_star, gaps, _, _ = _rho_errors(traj, rho)
+    if weights is None:
+        weights = bounds.visitation_distribution(traj.mdp, pi_star, np.asarray(rho, dtype=np.float64))
+    K = traj.tasks.shape[0]
+    q = _drawn_q(traj)
+    left = np.einsum("s,ts->t", np.asarray(weights), np.einsum("tsa,tsa->ts", q, pi_star[None] - traj.pi[:K]))
+    right = (1 - traj.mdp.gamma) * gaps[np.arange(K), traj.tasks]
+    error = np.abs(left - right) / (1.0 + np.abs(right).max())
+    return _worst("(R2a, §7) E_{d_ρ^π*}⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t(ρ)", -error[:, None], tolerance, ("t", "_"))
+
+
+def descent_step(traj: Trajectory, rho, tolerance: float = 1e-9, *, q_error=0.0, weights=None) -> Check:
     """(R2) The per-iteration inequality of the repaired chain, for every t with i = i_t::
 
         (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t² c²/2,
 
     gⁱ_t = E_ρ*[Vⁱ_* − Vⁱ_t] (may be negative), Φ_t = E_ρ*[D_{π_t}^{π*}], c = ΔR/(2(1−γ)).
     From Lemma 3.2 with μ = π* (3.3), R2a, and α⟨Q, π_{t+1} − π_t⟩ − D_{π_t}^{π_{t+1}} ≤ α²c²/2
-    (Pinsker and ⟨Q, x⟩ ≤ c‖x‖₁) in place of Lemma 3.4.
+    (Pinsker and ⟨Q, x⟩ ≤ c‖x‖₁) in place of Lemma 3.4. (E2) with estimates (``q_error`` ε_t)
+    the right side gains: α_t²(c + ε_t)²/2 + 2α_t ε_t. ``weights``: the weighting of Φ (§7).
     """
     _require_incremental(traj, "descent_step")
-    _, gaps, _, phi = _rho_errors(traj, rho)
+    _, gaps, _, phi = _rho_errors(traj, rho, weights)
     K = traj.tasks.shape[0]
     alpha, g = traj.steps, traj.mdp.gamma
+    eps = _per_step(traj, q_error)
     lhs = (1 - g) * alpha * gaps[np.arange(K), traj.tasks]
-    rhs = phi[:-1] - phi[1:] + alpha**2 * _half_span(traj.mdp) ** 2 / 2
+    rhs = phi[:-1] - phi[1:] + alpha**2 * (_half_span(traj.mdp) + eps) ** 2 / 2 + 2 * alpha * eps
     scale = 1.0 + np.abs(phi).max()
     return _worst("(R2) (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t²c²/2", (rhs - lhs)[:, None], tolerance * scale, ("t", "_"))
 
 
-def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10) -> Check:
+def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10, *, q_error=0.0) -> Check:
     """(R3) How far a task's value moves within a block, for every t in block b, task i and
     state s, E = (b+1)τ the block's end::
 
         |Vⁱ_E(s) − Vⁱ_t(s)| ≤ (c²/(1−γ)) Σ_{u=t}^{E−1} α_u.
 
     Lemma 3.3 bounds |Vⁱ_{π'} − Vⁱ_π| by (c/(1−γ)) max_{s'}‖π' − π‖₁ (Q's half-span again), and
-    R1 sums the steps. This is Eq. (3.5) with the 1/(1−γ) the printed last line drops.
+    R1 sums the steps. This is Eq. (3.5) with the 1/(1−γ) the printed last line drops. (E3) with
+    estimates (``q_error`` ε_u) E1 makes it (c/(1−γ)) Σ_{u=t}^{E−1} α_u(c + ε_u).
     """
     _require_incremental(traj, "value_drift")
     K = traj.tasks.shape[0]
@@ -430,8 +493,8 @@ def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10) -> Check
     c = _half_span(traj.mdp)
     t = np.arange(n_blocks * block)
     end = (t // block + 1) * block
-    remaining = np.concatenate(([0.0], np.cumsum(traj.steps)))  # Σ_{u<t} α_u
-    allowance = c**2 / (1 - traj.mdp.gamma) * (remaining[end] - remaining[t])
+    remaining = np.concatenate(([0.0], np.cumsum(traj.steps * (c + _per_step(traj, q_error)))))  # Σ_{u<t} α_u ĉ_u
+    allowance = c / (1 - traj.mdp.gamma) * (remaining[end] - remaining[t])
     moved = np.abs(traj.V[end] - traj.V[t])  # (T, N, S)
     return _worst("(R3) |Vⁱ_E − Vⁱ_t| ≤ c²/(1−γ) Σ α", allowance[:, None, None] - moved, tolerance, ("t", "i", "s"))
 
@@ -443,7 +506,8 @@ def _block_terms(traj: Trajectory, block: int):
     return (n_blocks, *bounds.block_step_terms(traj.steps, block))
 
 
-def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9) -> Check:
+def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9, *, q_error=0.0,
+                     weights=None) -> Check:
     """(R4) The inequality of one block b (iterations bτ, …, E − 1, E = (b+1)τ), for a block
     order with m = τ/N draws of each task per block::
 
@@ -452,33 +516,38 @@ def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9)
     α_b^min = α_{E−1}. Sum R2 over the block, move each gap to the block's end with R3, and
     split α_t = α_b^min + (α_t − α_b^min): the first part weighs every task equally (m times,
     so the gaps add up to e_E), the second is bounded with gⁱ ≥ −ΔR/(1−γ) (negative gaps).
+    (E4) with estimates (``q_error``) the right side gains X_b (``bounds.block_error_terms``).
     """
     _require_incremental(traj, "block_inequality")
     mdp = traj.mdp
-    _, _, error, phi = _rho_errors(traj, rho)
+    _, _, error, phi = _rho_errors(traj, rho, weights)
     n_blocks, smallest, variation, squares = _block_terms(traj, block)
     r_min, r_max = reward_interval(mdp)
     ends = (np.arange(n_blocks) + 1) * block
     g = mdp.gamma
     lhs = block / mdp.n_tasks * (1 - g) * smallest * error[ends]
     rhs = phi[ends - block] - phi[ends] + (r_max - r_min) * variation + _half_span(mdp) ** 2 * squares
+    rhs = rhs + bounds.block_error_terms(traj.steps, block, _per_step(traj, q_error), _half_span(mdp))
     scale = 1.0 + np.abs(phi).max()
     return _worst("(R4) block inequality", (rhs - lhs)[:, None], tolerance * scale, ("block", "_"))
 
 
-def summed_blocks(traj: Trajectory, rho, block: int, tolerance: float = 1e-9) -> Check:
+def summed_blocks(traj: Trajectory, rho, block: int, tolerance: float = 1e-9, *, q_error=0.0,
+                  weights=None) -> Check:
     """(R5–R6) R4 summed over the blocks b < B, divided by m(1−γ)Σ_b α_b^min: for every B,
 
         min_{b<B} e_{(b+1)τ} ≤ [D0 + ΔR·S_var + c²·S_sq] / (m(1−γ)·S_min)
 
     with the run's exact step sums (``bounds.repaired_from_steps``). Slack is bound − error.
+    (E5) with estimates (``q_error``) the numerator gains Σ_b X_b.
     """
     _require_incremental(traj, "summed_blocks")
     mdp = traj.mdp
-    _, _, error, phi = _rho_errors(traj, rho)
+    _, _, error, phi = _rho_errors(traj, rho, weights)
     n_blocks = traj.tasks.shape[0] // block
     r_min, r_max = reward_interval(mdp)
-    bound = bounds.repaired_from_steps(mdp.n_tasks, block, mdp.gamma, traj.steps, phi[0], r_min=r_min, r_max=r_max)
+    bound = bounds.repaired_from_steps(mdp.n_tasks, block, mdp.gamma, traj.steps, phi[0], r_min=r_min, r_max=r_max,
+                                       q_error=_per_step(traj, q_error))
     best = np.minimum.accumulate(error[(np.arange(n_blocks) + 1) * block])
     return _worst("(R6) best block end ≤ summed bound", (bound - best)[:, None], tolerance, ("B−1", "_"))
 
@@ -508,29 +577,69 @@ def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable
     return _worst_over_taus(names, taus, slacks, "B")
 
 
-def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tolerance: float = 1e-9) -> Check:
+def inexact_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable = _theorem_steps) -> list[Check]:
+    """(E6) The three extra step-size bounds of the inexact chain, for α_t = 2/√(t+τ+1), every
+    B = 1..``n_blocks`` and every block length τ in ``taus``::
+
+        S_step   = Σ_{t<Bτ} α_t                                  ≤ 4√τ(√(B+1) − 1)
+        S_cross  = Σ_{b<B} [½(Σ_{t∈b}α_t)² + (3/2)Σ_{t∈b}α_t²]   ≤ (2τ + 6)(1 + ln B)
+        S_square = Σ_{t<Bτ} α_t²                                 ≤ 4 ln(B+1)
+
+    ``step(t, tau)`` replaces the schedule (to show the checks can fail).
+    """
+    B = np.arange(1, n_blocks + 1, dtype=np.float64)
+
+    def slacks(tau_):
+        alpha = step(np.arange(n_blocks * tau_, dtype=np.float64), tau_).reshape(n_blocks, tau_)
+        return (
+            4 * np.sqrt(tau_) * (np.sqrt(B + 1) - 1) - np.cumsum(alpha.sum(axis=1)),
+            (2 * tau_ + 6) * (1 + np.log(B)) - np.cumsum(0.5 * alpha.sum(axis=1) ** 2 + 1.5 * (alpha**2).sum(axis=1)),
+            4 * np.log(B + 1) - np.cumsum((alpha**2).sum(axis=1)),
+        )
+
+    names = ("(E6) S_step ≤ 4√τ(√(B+1) − 1)", "(E6) S_cross ≤ (2τ+6)(1 + ln B)", "(E6) S_square ≤ 4 ln(B+1)")
+    return _worst_over_taus(names, taus, slacks, "B")
+
+
+def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tolerance: float = 1e-9, *,
+                   q_error=0.0, weights=None) -> Check:
     """The end of the chain: min_{1≤t≤k}[f(π*) − f(π_t)] ≤ ``bounds.repaired`` at every k of
-    the run (rewards in :func:`reward_interval`). The run must use ``steps.theorem(block)``."""
+    the run (rewards in :func:`reward_interval`). The run must use ``steps.theorem(block)``.
+    ``q_error``: a number ε or one per step (E0–E6); ``weights``: the weighting of D0 (§7)."""
     _require_incremental(traj, "repaired_holds")
     mdp = traj.mdp
-    _, _, error, phi = _rho_errors(traj, rho)
+    _, _, error, phi = _rho_errors(traj, rho, weights)
     K = traj.tasks.shape[0]
     r_min, r_max = reward_interval(mdp)
     ks = np.arange(1, K + 1)
+    eps = q_error if np.ndim(q_error) == 0 else _per_step(traj, q_error)
     bound = bounds.repaired(mdp.n_tasks, block, mdp.gamma, ks, 0.0, max(float(phi[0]), 0.0),
-                            r_min=r_min, r_max=r_max, order=order)
+                            r_min=r_min, r_max=r_max, order=order, q_error=eps)
     best = np.minimum.accumulate(error[1:])
     return _worst("repaired bound ≥ best iterate", (bound - best)[:, None], tolerance, ("k−1", "_"))
 
 
-def repaired_checks(mdp: MultiTaskMDP, run: Run, rho, block: int | None = None) -> pd.DataFrame:
+def repaired_checks(mdp: MultiTaskMDP, run: Run, rho, block: int | None = None, *, q_error=0.0, q_hat=None,
+                    weights=None) -> pd.DataFrame:
     """Every step of the repaired chain (R1–R7 and the final bound) along one run, as a tidy
-    table. ``rho`` is ρ*; ``block`` defaults to N (cyclic or shuffled order)."""
+    table. ``rho`` is ρ*; ``block`` defaults to N (cyclic or shuffled order). For a run with
+    estimated Q pass ``q_error`` (ε, a number or one per step) and ``q_hat`` (K, S, A), the
+    estimates the steps used: the table then checks E0–E5 (Lemma 3.2 with Q̂, and E0 itself).
+    For a ρ that is not stationary for π* (the start state) pass ``weights`` = d_ρ^{π*} (§7):
+    R2a is then checked as :func:`visitation_average`."""
     block = mdp.n_tasks if block is None else block
     traj = trajectory(mdp, run)
-    checks = [block_order(run.tasks, mdp.n_tasks, block), step_length(traj), stationary_average(traj, rho),
-              descent_step(traj, rho), value_drift(traj, block), block_inequality(traj, rho, block),
-              summed_blocks(traj, rho, block), repaired_holds(traj, rho, block)]
+    average = stationary_average(traj, rho) if weights is None else visitation_average(traj, rho, weights)
+    if q_hat is not None:
+        average = q_error_holds(traj, q_hat, q_error)
+    checks = [block_order(run.tasks, mdp.n_tasks, block), step_length(traj, q_error=q_error), average,
+              descent_step(traj, rho, q_error=q_error, weights=weights), value_drift(traj, block, q_error=q_error),
+              block_inequality(traj, rho, block, q_error=q_error, weights=weights),
+              summed_blocks(traj, rho, block, q_error=q_error, weights=weights),
+              repaired_holds(traj, rho, block, q_error=q_error, weights=weights)]
+    if q_hat is not None:
+        checks.insert(2, lemma_3_2(traj, q=q_hat))
+        checks.insert(3, stationary_average(traj, rho) if weights is None else visitation_average(traj, rho, weights))
     return pd.DataFrame([c.as_row() for c in checks])
 
 

@@ -85,6 +85,8 @@ def test_repaired_refuses_what_it_does_not_cover(kwargs, message):
 
 def test_every_form_has_an_honest_status():
     assert {name: form.status for name, form in bounds.FORMS.items()} == {
+        "theorem_3_6": "false", "proof_final": "false", "corrected": "false", "repaired": "proven"}
+    assert {name: form.block_orders for name, form in bounds.FORMS.items()} == {
         "theorem_3_6": "false", "proof_final": "unproven", "corrected": "unproven", "repaired": "proven"}
     assert all(form.verdict for form in bounds.FORMS.values())
     assert "valid" not in bounds.__doc__.lower().replace("invalid", "")
@@ -214,6 +216,44 @@ def test_an_assumption_1_order_keeps_the_best_iterate_away_from_zero():
         assert bounds.evaluate_form(form, 2, 3, 0.5, 10**14, 0.0, math.log(2)) < plateau
     with pytest.raises(ValueError, match="block orders only"):
         bounds.repaired(2, 3, 0.5, 10**14, 0.0, math.log(2), order=list(order))
+
+
+def by_hand_proof_final(N, t, g, k, gap0, D0):
+    """The proof's last display as bounds' docstring prints it, transcribed without sympy."""
+    delta, alpha0 = math.sqrt(k + t + 2) - math.sqrt(t + 3), 2 / math.sqrt(t + 1)
+    return (g * t * alpha0 * gap0 / (4 * (1 - g) * t * delta) + N * t * D0 / (4 * (1 - g) * t * delta)
+            + N * g * math.sqrt(t) / ((1 - g) ** 2 * t * delta)
+            + N * (1 + g) * t**2 * (1 + math.log(k + t)) / ((1 - g) ** 3 * t * delta))
+
+
+def by_hand_corrected(N, t, g, k, gap0, D0):
+    """chain_from_3_7 with p = 3 and the difference term multiplied by τ, transcribed by hand."""
+    delta, alpha0 = math.sqrt(k + t + 2) - math.sqrt(t + 3), 2 / math.sqrt(t + 1)
+    rhs = (g * t * alpha0 * gap0 + N * t * D0 + t * 2 * N * g / (1 - g) * 2 * math.sqrt(t)
+           + N * (1 + g) * t**2 / (1 - g) ** 3 * (4 + 4 * math.log(k + t)))
+    return rhs / ((1 - g) * t * 4 * delta)
+
+
+def test_proof_final_and_corrected_are_false_under_assumption_1():
+    """§5's skewed order: the best iterate's error is 0.4·σ(ℓ₃) for every k ≥ 3, with ℓ the log-odds of
+    the wrong action (computed by hand below), while both forms drop below it at the k the verdicts state."""
+    mdp = skewed_counterexample()
+    alpha = [2 / math.sqrt(t + 4) for t in range(3)]  # steps.theorem(3)
+    ell1, ell3 = 0.4 * alpha[0], 0.4 * (alpha[0] + alpha[1]) - 0.6 * alpha[2]
+    # in window j, ℓ_t ≥ ℓ_{3j} (+0.4α, +0.4α, then −0.6α), and ℓ_{3j} increases (§5): min_{1≤t≤k} ℓ_t = min(ℓ₁, ℓ₃);
+    # f* − f(π) = 0.4·π(wrong action) (f* = 1.2, f(π) = (0.4p + 0.6(1 − p))/(1 − γ)).
+    plateau = 0.4 / (1 + math.exp(-min(ell1, ell3)))
+    run = ipmd.ipmd(mdp, 3000, steps.theorem(3), order=np.resize([0, 0, 1], 3000))
+    error = ipmd.optimal_objective(mdp) - run.objective
+    assert error[2:].min() == pytest.approx(plateau, rel=1e-12) and round(plateau, 4) == 0.2266
+    gap0, D0 = 0.2, math.log(2)  # f* − f(uniform) = 1.2 − 1.0; π* deterministic, π₀ uniform
+    assert bounds.problem_terms(mdp) == pytest.approx((gap0, D0), rel=1e-12)
+    for form, by_hand, stated in (("proof_final", by_hand_proof_final, 34_159_781),
+                                  ("corrected", by_hand_corrected, 160_725_340)):
+        first = bounds.first_k_below(form, plateau, 2, 3, 0.5, gap0, D0)
+        assert first == stated and f"{stated:,}" in bounds.FORMS[form].verdict
+        assert by_hand(2, 3, 0.5, first, gap0, D0) <= plateau < by_hand(2, 3, 0.5, first - 1, gap0, D0)
+        assert bounds.FORMS[form].status == "false" and "false under Assumption 1" in bounds.FORMS[form].verdict
 
 
 # --- the violation search ------------------------------------------------------------------
