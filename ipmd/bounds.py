@@ -30,7 +30,9 @@ Forms
     the last line of Eq. (3.5) (and so 3.6) drops a factor 1/(1−γ), and "summing over
     τ_k^i = k−τ+1, …, k" multiplies every term by τ except (2Nγ/(1−γ))(α_{k−τ} − α_k).
     ``chain_from_3_7(v_power=2, difference_factor=1)`` reproduces ``PROOF_FINAL`` exactly.
-    It still rests on three unproven steps (see its verdict).
+    It still rests on three unproven steps (see its verdict). Under Assumption 1 both it and
+    ``PROOF_FINAL`` are false (the skewed order of ``docs/theorem_3_6.md`` §5); for block orders
+    they are unproven (``Form.block_orders``).
 ``REPAIRED``
     A bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] proven in full
     (:func:`chain_repaired`, ``docs/theorem_3_6.md``) for *block orders*: the iterations fall
@@ -40,7 +42,9 @@ Forms
 
         N·[D0 + ΔR(τ−1)α₀ + ΔR²(τ+2)(1+ln B)/(2(1−γ)²)] / (4√τ(1−γ)(√(B+2) − √2)),  k ≥ τ,
 
-    and the trivial bound NΔR/(1−γ) for k < τ. It does not use gap0. It does not cover every
+    and the trivial bound NΔR/(1−γ) for k < τ. It does not use gap0. With steps taken on estimates
+    ‖Q̂ − Q‖∞ ≤ ε (``q_error``) it gains the terms of :func:`chain_inexact` (E0–E6), tending to
+    2Nε/(1−γ); for the start-state objective D0 is weighted by d_ρ^{π*} (§7). It does not cover every
     order of Assumption 1: an order that draws some task more often than others can keep the
     best iterate's error bounded away from 0 (``docs/theorem_3_6.md``, §5), so no bound that
     tends to 0 holds under Assumption 1 alone.

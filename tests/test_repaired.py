@@ -288,3 +288,16 @@ def test_search_rejects_bad_options():
         theory.search_violations(orders=("zigzag",))
     with pytest.raises(ValueError, match="screen_horizon"):
         theory.search_violations(horizon=10, screen_horizon=100)
+
+
+def test_the_stated_asymptote_is_the_closed_forms():
+    """§4: repaired ~ N(τ+2)ln(k/τ)ΔR²/(8(1−γ)³√k); the ratio tends to 1 (slowly: 1 + O(1/ln k))."""
+    for N, t, g, dR in ((1, 1, 0.5, 1.0), (6, 6, 0.99, 2.0), (2, 4, 0.9, 1.0)):
+        order = "cyclic" if t == N else "block"
+        ratios = []
+        for kk in (10.0**20, 10.0**60, 10.0**200):
+            stated = N * (t + 2) * math.log(kk / t) * dR**2 / (8 * (1 - g) ** 3 * math.sqrt(kk))
+            ratios.append(bounds.repaired(N, t, g, kk, 0.0, 1.0, r_min=0.0, r_max=dR, order=order) / stated)
+        assert ratios[-1] == pytest.approx(1, abs=0.01) and abs(ratios[-1] - 1) < abs(ratios[0] - 1)
+        if t == 1:  # with τ in place of τ + 2 the constant is 3 times too small
+            assert ratios[-1] * (t + 2) / t == pytest.approx(3, rel=0.01)

@@ -226,3 +226,36 @@ def test_checks_scale_with_rewards_beyond_one():
     pmd_run = ipmd.pmd(scaled, 10, 0.1, keep_policies=True)
     with pytest.raises(ValueError, match="incremental run"):
         theory.eq_3_5(theory.trajectory(scaled, pmd_run), 3)
+
+
+# --- the start-state objective: Φ and D0 under d_ρ^{π*} (docs/theorem_3_6.md, §7) ----------------
+
+def test_visitation_distribution_by_power_series():
+    mdp = random_mdp(5, n_tasks=2, n_states=5, n_actions=3, gamma=0.8)
+    pi = ipmd.optimal_policy(mdp)
+    rho = np.eye(5)[2]
+    P = np.einsum("sap,sa->sp", mdp.P, pi)  # dense P (S, A, S')
+    series = (1 - 0.8) * sum(0.8**t * rho @ np.linalg.matrix_power(P, t) for t in range(400))
+    np.testing.assert_allclose(bounds.visitation_distribution(mdp, pi, rho), series, atol=1e-12)
+    stationary = bounds.stationary_distribution(mdp, pi)  # a stationary ρ is its own visitation distribution
+    np.testing.assert_allclose(bounds.visitation_distribution(mdp, pi, stationary), stationary, atol=1e-12)
+    with pytest.raises(ValueError, match="rho must be a distribution"):
+        bounds.visitation_distribution(mdp, pi, np.ones(5))
+
+
+def test_the_chain_holds_for_the_start_state_with_d_rho_weights():
+    mdp = ipmd.gridworld.thesis_tasks()  # ρ = the start state, as the thesis' figures use
+    pi_star = ipmd.optimal_policy(mdp)
+    weights = bounds.visitation_distribution(mdp, pi_star)
+    gap0, D0 = bounds.problem_terms(mdp, weighting="start")
+    assert D0 == pytest.approx(np.log(mdp.n_actions), rel=1e-12)  # uniform π₀, deterministic π*
+    f_star = mdp.rho @ ipmd.evaluate(mdp, pi_star)[0].sum(axis=0)
+    assert gap0 == pytest.approx(f_star - mdp.rho @ ipmd.evaluate(mdp, ipmd.uniform_policy(mdp))[0].sum(axis=0))
+    run = ipmd.ipmd(mdp, 120, steps.theorem(6), keep_policies=True)
+    table = theory.repaired_checks(mdp, run, mdp.rho, weights=weights)
+    assert table.passed.all(), table[~table.passed].to_string()
+    traj = theory.trajectory(mdp, run)
+    assert theory.visitation_average(traj, mdp.rho).passed
+    assert not theory.visitation_average(traj, mdp.rho, weights=mdp.rho).passed  # ρ is not stationary for π*
+    with pytest.raises(ValueError, match="weighting must be"):
+        bounds.problem_terms(mdp, weighting="uniform")
