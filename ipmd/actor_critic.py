@@ -2,23 +2,20 @@
 
 from __future__ import annotations
 
-import math
 import time
-from bisect import bisect_left
-from itertools import accumulate
 
 import numpy as np
-from scipy.linalg.blas import daxpy as _axpy
 from tqdm.auto import tqdm
 
 from . import steps as _steps
+from ._compiled import COMPILED, actor_critic_steps, sequence, uniforms
 from ._validate import integer
 from .descent import solver_arguments
 from .evaluation import Evaluator
 from .mirror import LOG_FLOOR
 from .orders import realised_tau, task_sequence
 from .run import Run
-from .sampling import TransitionModel, check_exploration, td_transition, td_update, transition_draws, visit_schedule
+from .sampling import StepTable, TransitionModel, check_exploration, visit_schedule
 
 __all__ = ["actor_critic", "MAX_RECORDS"]
 
@@ -28,6 +25,7 @@ MAX_RECORDS = 10_000
 #: Every this many updates the log-policy is normalised in place (on a schedule of its own, so
 #: that what is recorded never changes the run): its entries stay within q_max·Σα of [LOG_FLOOR, 0].
 _REBASE = 4096
+
 
 
 def _default_record_every(iterations: int) -> int:
@@ -74,18 +72,18 @@ def actor_critic(
        before the update of step 2, as printed.
 
     Steps 1 and 2 are the transition and the TD update of Algorithm 2.2
-    (:func:`ipmd.sampling.td_transition`, :func:`ipmd.sampling.td_update`). One critic table per
-    task (tasks differ in reward only, so the trajectory is shared). After entering a state
-    absorbing with reward 0 (the GridWorld goal) the trajectory restarts at a uniformly random
-    state (``restart="uniform"``) or at s ∼ ρ (``"rho"``); Algorithm 2.3 is silent on episodes.
-    ``critic_step`` β is a number in (0, 1] or a callable of the pair's visit count n (default
-    n^(−0.7)).
+    (:func:`ipmd.sampling.td_transition`). One critic table per task (tasks differ in reward
+    only, so the trajectory is shared). After entering a state absorbing with reward 0 (the
+    GridWorld goal) the trajectory restarts at a uniformly random state (``restart="uniform"``)
+    or at s ∼ ρ (``"rho"``); Algorithm 2.3 is silent on episodes. ``critic_step`` β is a number in
+    (0, 1] or a callable of the pair's visit count n (default n^(−0.7)).
 
     Step 3 is applied to every state, as printed, on the log-policy: log π_{k+1} = log π_k +
-    α_k Qⁱ_k, one BLAS axpy over the |𝒮|·|𝒜| entries, normalised per state only when a row is
-    sampled from, when π is read out, and every 4,096 updates (the same π_k as
-    :func:`ipmd.mirror.log_mirror_step` at every step, to rounding; a transition costs
-    O(|𝒮|·|𝒜|) in one BLAS call and O(|𝒜|) in Python).
+    α_k Qⁱ_k over the |𝒮|·|𝒜| entries, normalised per state only when a row is sampled from,
+    when π is read out, and every 4,096 updates (the same π_k as
+    :func:`ipmd.mirror.log_mirror_step` at every step, to rounding). The loop over transitions is
+    compiled with numba (:func:`ipmd._compiled.actor_critic_steps`; ``IPMD_NO_NUMBA=1`` runs the
+    same code in the interpreter, with the same numbers): a transition costs O(|𝒮|·|𝒜|).
 
     f(π) is evaluated exactly, for the record only, after every ``record_every``-th transition
     and after the last: ``Run.objective[j]`` = f(π_{k_j}) with k_j = ``Run.recorded[j]`` =
@@ -98,7 +96,7 @@ def actor_critic(
     keeps all π₀, …, π_K (each normalised over every state: slow).
 
     Randomness, all from ``seed``: the task order first, then one uniform for s₀ ∼ ρ, then six
-    per transition (:func:`ipmd.sampling.transition_draws`).
+    per transition (:func:`ipmd.sampling.td_transition`).
     """
     pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
     check_exploration(epsilon, restart)
@@ -113,28 +111,20 @@ def actor_critic(
 
     evaluator = Evaluator(mdp, mdp.R)
     model = TransitionModel(mdp, 0, restart)
-    models = [model] + [model.for_task(i) for i in range(1, N)]
-    rewards = mdp.R.reshape(N, S * A).tolist()  # [i][s·A + a]
-    visits = [[0] * (S * A) for _ in range(N)]
-    critic_array = np.zeros((N, S * A))  # Qⁱ(s, a) at [i, s·A + a], for the axpy,
-    critic = critic_array.tolist()  # and the same as lists, for the transitions
-    log_pi = np.log(pi0).ravel()  # log π_k up to a constant per state, [s·A + a]
-    infinities = [math.inf] * A
-
-    def policy_cdf(s: int) -> list[float]:
-        """The CDF of π_k(·|s), as :func:`ipmd.sampling.td_transition` takes it: +inf from the
-        last action of positive probability on (the form it documents), so no action of
-        probability 0 is ever drawn."""
-        logits = log_pi[s * A:(s + 1) * A].tolist()
-        top = max(logits)
-        cumulative = list(accumulate([math.exp(x - top) for x in logits]))
-        total = cumulative[-1]  # ≥ 1: the largest logit's weight is 1
-        last = bisect_left(cumulative, total)
-        return [c / total for c in cumulative[:last]] + infinities[last:]
+    next_states, next_cdf, _, rho_cdf = model.flat
+    terminal = sequence(np.concatenate([mdp.terminal(i) for i in range(N)]), np.bool_)
+    rewards = sequence(mdp.R)  # Rⁱ(s, a) at i·S·A + s·A + a
+    critic = sequence(np.zeros(N * S * A))  # Qⁱ(s, a), the same layout
+    visits = sequence(np.zeros(N * S * A, dtype=np.int64), np.int64)
+    log_pi = sequence(np.log(pi0))  # log π_k up to a constant per state, at s·A + a
+    scratch = sequence(np.zeros(A))
+    task_seq, alpha_seq = sequence(tasks, np.int64), sequence(alphas)
+    betas = StepTable(critic_step)
 
     def normalised() -> np.ndarray:
         """log π_k (S, A), each row's logsumexp 0, floored at ``mirror.LOG_FLOOR``."""
-        z = log_pi.reshape(S, A) - log_pi.reshape(S, A).max(axis=1, keepdims=True)
+        z = np.array(log_pi, dtype=np.float64).reshape(S, A)
+        z -= z.max(axis=1, keepdims=True)
         z -= np.log(np.exp(z).sum(axis=1, keepdims=True))
         return np.maximum(z, LOG_FLOOR, out=z)
 
@@ -143,34 +133,29 @@ def actor_critic(
     policies = np.empty((iterations + 1, S, A)) if keep_policies else None
     if keep_policies:
         policies[0] = pi0
-    task_list, alpha_list = tasks.tolist(), alphas.tolist()
     start = time.perf_counter()
     objective0, _ = evaluator.solve(pi0, 0)
     state = int(np.searchsorted(model.rho_cdf_array, rng.random(), side="right"))
-    draws = transition_draws(rng, iterations)
-    j, next_record = 0, int(updates[0])
-    for k in tqdm(range(iterations), desc="actor-critic", disable=not progress, leave=False):
-        i = task_list[k]
-        # steps [1] and [2]: a_k ∼ π_k(·|s_k), s_{k+1}, a′ ∼ π_k(·|s_{k+1}) (Algorithm 2.2's transition)
-        action, nxt, target, absorbed, after = td_transition(models[i], policy_cdf, epsilon, state, next(draws))
-        sa = state * A + action
-        q = critic[i]
-        n = visits[i][sa] = visits[i][sa] + 1
-        future = 0.0 if absorbed else q[nxt * A + target]  # Q_π = 0 where absorbed
-        new = td_update(q[sa], critic_step(n), rewards[i][sa], gamma, future)
-        _axpy(critic_array[i], log_pi, a=alpha_list[k])  # step [3], Eq. (2.4) with Qⁱ_k: before the update
-        q[sa] = critic_array[i, sa] = new  # step [2]'s update of the critic
-        if (k + 1) % _REBASE == 0 or k + 1 == next_record or keep_policies:
-            z = normalised()
-            if (k + 1) % _REBASE == 0:
-                log_pi[:] = z.ravel()
-            if k + 1 == next_record:
-                objective[j], _ = evaluator.solve(np.exp(z), 0)
+    # Segments end at every record (at every update with keep_policies).
+    ends = np.arange(1, iterations + 1) if keep_policies else updates
+    j, k, most = 0, 0, 0
+    with tqdm(total=iterations, desc="actor-critic", disable=not progress, leave=False) as bar:
+        for end in ends.tolist():
+            if most + end - k >= betas.size:  # β(n) for every count the segment can reach
+                most = int(np.max(visits))
+            table = betas.cover(most + end - k)
+            with uniforms(rng) as stream:
+                state = actor_critic_steps(
+                    k, end, task_seq, alpha_seq, critic, visits, table, rewards, gamma, epsilon, log_pi, scratch, A,
+                    next_states, next_cdf, model.width, terminal, S, rho_cdf, restart == "uniform", state, stream,
+                    _REBASE, LOG_FLOOR)
+            bar.update(end - k)
+            most, k = most + end - k, end
+            if j < updates.size and k == updates[j]:
+                objective[j], _ = evaluator.solve(np.exp(normalised()), 0)
                 j += 1
-                next_record = int(updates[j]) if j < updates.size else 0
             if keep_policies:
-                policies[k + 1] = np.exp(z)
-        state = after
+                policies[k] = np.exp(normalised())
     final = normalised()
     wall_time = time.perf_counter() - start
     return Run(
@@ -187,7 +172,7 @@ def actor_critic(
         policies=policies,
         samples=updates.copy(),
         settings={"order": order if isinstance(order, str) else "explicit", "step": repr(step), "restart": restart,
-                  "record_every": record_every},
+                  "record_every": record_every, "compiled": COMPILED},
         recorded=updates,
     )
 

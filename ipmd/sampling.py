@@ -11,19 +11,19 @@ number it did; Q is (n_states, n_actions). Pass one to ``ipmd.ipmd(..., q_estima
 
 from __future__ import annotations
 
-from bisect import bisect_right
 from functools import cached_property
 
 import numpy as np
 
+from ._compiled import COMPILED, sequence, td_chains, transition, uniforms
+from ._compiled import array as as_array
 from ._validate import check_memory, integer, is_integer, is_real, multitask_mdp, real
 from .mdp import MultiTaskMDP
 from .policy import check_policy
 
 __all__ = [
     "Simulator", "as_gymnasium", "monte_carlo_q", "td_q", "truncation_bias_bound", "ESTIMATORS",
-    "resolve_estimator", "TransitionModel", "td_transition", "td_transitions", "td_update", "policy_columns",
-    "transition_draws", "check_exploration", "visit_schedule",
+    "resolve_estimator", "TransitionModel", "td_transition", "StepTable", "check_exploration", "visit_schedule",
 ]  # fmt: skip
 
 
@@ -332,9 +332,9 @@ class TransitionModel:
     Built once per (mdp, task, restart) and not changed afterwards. The absorbing states are
     those absorbing under every action with reward 0 for the task (the GridWorld goal):
     Qⁱ_π = 0 there, so TD does not bootstrap from them, and the trajectory continues at a
-    uniformly random state (``restart="uniform"``) or at s ∼ ρ (``"rho"``). Arrays serve the
-    vectorised :func:`td_transitions`; the same data as Python lists (built on first use)
-    serve :func:`td_transition`, one transition at a time.
+    uniformly random state (``restart="uniform"``) or at s ∼ ρ (``"rho"``). The ``*_flat``
+    attributes are the same tables as the flat sequences the kernels of :mod:`ipmd._compiled`
+    take (numpy arrays when compiled, lists when not).
     """
 
     def __init__(self, mdp: MultiTaskMDP, task: int, restart: str = "uniform", *, _sampler=None):
@@ -347,111 +347,58 @@ class TransitionModel:
         #: (S·A, width) next states of row s·A + a, likeliest first, and their CDFs (+inf padded).
         self.next_state_array = self._sampler.next_states
         self.next_cdf_array = self._sampler.cdf
+        self.width = self.next_state_array.shape[1]
         #: (n_states,) bool: where the task's trajectory is absorbed with value 0.
         self.terminal_array = mdp.terminal(task)
         #: (n_states,) the CDF of ρ (+inf from its last positive entry on).
         self.rho_cdf_array = _cdf(mdp.rho)[0]
-        #: The next-state CDF's columns but the last (+inf), contiguous, for the vectorised step,
-        #: and the next state of each row when every row has one (deterministic transitions).
-        self.next_cdf_columns = policy_columns(self.next_cdf_array)
-        self.only_next_state = None if self.next_cdf_columns else np.ascontiguousarray(self.next_state_array[:, 0])
 
     def for_task(self, task: int) -> TransitionModel:
         """The model of another task of the same MDP (shares the next-state tables)."""
         return TransitionModel(self._mdp, task, self.restart, _sampler=self._sampler)
 
     @cached_property
-    def lists(self):
-        """(next_states, next_cdf, terminal, rho_cdf) as Python lists, for the scalar step."""
-        return (self.next_state_array.tolist(), self.next_cdf_array.tolist(), self.terminal_array.tolist(),
-                self.rho_cdf_array.tolist())
+    def flat(self):
+        """(next_states, next_cdf, terminal, rho_cdf) as the kernels take them."""
+        return (sequence(self.next_state_array, np.intp), sequence(self.next_cdf_array),
+                sequence(self.terminal_array, np.bool_), sequence(self.rho_cdf_array))
 
 
-def td_transition(model: TransitionModel, policy_cdf, epsilon: float, state: int, draws):
-    """One transition of Algorithm 2.2 (and of Algorithm 2.3, which samples the same way), pure.
+def td_transition(model: TransitionModel, pi_cdf, epsilon: float, state: int, draws):
+    """One transition of Algorithm 2.2 (and of Algorithm 2.3, which samples the same way).
 
+    ``pi_cdf`` (n_states, n_actions) holds the CDF of every π(·|s), +inf from the last action
+    of positive probability on (so that rounding never selects an action of probability 0);
     ``draws`` = (u_explore, u_action, u_policy, u_next, u_target, u_restart), six uniforms on
-    [0, 1); ``policy_cdf(s)`` returns the CDF of π(·|s) as a list, +inf from the last action of
-    positive probability on (so that rounding never selects an action of probability 0). Then,
-    by inverse CDF (``bisect_right``: the number of CDF entries ≤ u):
+    [0, 1). Then, by inverse CDF (the number of CDF entries ≤ u, as ``bisect_right`` counts):
 
     - a = ⌊u_action·|𝒜|⌋ (explore) if u_explore < ε, else a ∼ π(·|s) from u_policy;
     - s′ ∼ P(·|s, a) from u_next; a′ ∼ π(·|s′) from u_target (the TD target's action);
     - if s′ is absorbing for the task (Qⁱ_π(s′, ·) = 0), the trajectory continues at the restart
       state drawn from u_restart (uniform or ρ, as the model says), else at s′.
 
-    Returns (a, s′, a′, absorbed, next state of the trajectory), a plain tuple: this runs once
-    per transition in Python. :func:`td_transitions` does the same for many chains at once, with
-    the same result for the same uniforms.
+    Returns (a, s′, a′, absorbed, next state of the trajectory). This is the function the
+    kernels of :func:`td_q` and :func:`ipmd.actor_critic` call for every transition
+    (:func:`ipmd._compiled.transition`), here for one transition from Python.
     """
-    u_explore, u_action, u_policy, u_next, u_target, u_restart = draws
-    next_states, next_cdf, terminal, rho_cdf = model.lists
-    n_actions = model.n_actions
-    if u_explore < epsilon:
-        action = min(int(u_action * n_actions), n_actions - 1)
-    else:
-        action = bisect_right(policy_cdf(state), u_policy)
-    sa = state * n_actions + action
-    nxt = next_states[sa][bisect_right(next_cdf[sa], u_next)]
-    target = bisect_right(policy_cdf(nxt), u_target)
-    absorbed = terminal[nxt]
-    if not absorbed:
-        return action, nxt, target, False, nxt
-    if model.restart == "uniform":
-        return action, nxt, target, True, min(int(u_restart * model.n_states), model.n_states - 1)
-    return action, nxt, target, True, bisect_right(rho_cdf, u_restart)
+    next_states, next_cdf, terminal, rho_cdf = model.flat
+    cdf = sequence(pi_cdf)
+    one = getattr(transition, "py_func", transition)  # given uniforms: from Python
+    action, nxt, target, absorbed, after = one(
+        cdf, cdf, False, cdf, model.n_actions, next_states, next_cdf, model.width, terminal, 0, rho_cdf,
+        model.n_states, model.restart == "uniform", float(epsilon), int(state), _Uniforms(draws))
+    return int(action), int(nxt), int(target), bool(absorbed), int(after)
 
 
-def policy_columns(cdf: np.ndarray) -> list[np.ndarray]:
-    """The columns that :func:`td_transitions` compares against, each contiguous, of row-wise
-    CDFs (rows, n) in the form :func:`td_transition` takes (+inf from the last positive
-    probability on): all but the last, which is +inf."""
-    return [np.ascontiguousarray(cdf[:, j]) for j in range(cdf.shape[1] - 1)]
+class _Uniforms:
+    """Given uniforms in the interface of the one ``numpy.random.Generator`` method the kernels
+    call, ``random()``."""
 
+    def __init__(self, values):
+        self._values = iter([float(u) for u in values])
 
-def _inverse_cdf(columns: list[np.ndarray], rows: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Per element, the number of CDF entries ≤ u in its row: ``bisect_right`` vectorised, over
-    the columns of :func:`policy_columns` (the last, +inf, would count 0); int8 for up to 127
-    columns, else intp."""
-    if len(columns) == 0 or len(columns) > 127:
-        count = np.zeros(rows.shape, dtype=np.intp)
-        for column in columns:
-            count += column[rows] <= u
-        return count
-    count = (columns[0][rows] <= u).view(np.int8)
-    for column in columns[1:]:
-        count = count + (column[rows] <= u).view(np.int8)
-    return count
-
-
-def td_transitions(model: TransitionModel, pi_columns: list[np.ndarray], epsilon: float, states: np.ndarray,
-                   draws: np.ndarray):
-    """:func:`td_transition` for M chains at once: ``states`` (M,) int, ``draws`` (6, M) with the
-    rows u_explore, u_action, u_policy, u_next, u_target, u_restart; ``pi_columns`` the
-    :func:`policy_columns` of the policy's CDF. Returns the arrays (M,) (a, s′, a′, absorbed,
-    next state), element for element what :func:`td_transition` returns for the same uniforms."""
-    u_explore, u_action, u_policy, u_next, u_target, u_restart = draws
-    n_states, n_actions = model.n_states, model.n_actions
-    explored = np.minimum((u_action * n_actions).astype(np.intp), n_actions - 1)
-    action = np.where(u_explore < epsilon, explored, _inverse_cdf(pi_columns, states, u_policy))
-    sa = states * n_actions + action
-    if model.only_next_state is not None:
-        nxt = model.only_next_state[sa]
-    else:
-        nxt = model.next_state_array[sa, _inverse_cdf(model.next_cdf_columns, sa, u_next)]
-    target = _inverse_cdf(pi_columns, nxt, u_target)
-    absorbed = model.terminal_array[nxt]
-    if model.restart == "uniform":
-        restart = np.minimum((u_restart * n_states).astype(np.intp), n_states - 1)
-    else:
-        restart = np.searchsorted(model.rho_cdf_array, u_restart, side="right")
-    return action, nxt, target, absorbed, np.where(absorbed, restart, nxt)
-
-
-def td_update(q, step, reward, gamma, future):
-    """The TD(0) update of Algorithms 2.2 and 2.3, Q(s, a) + α (r + γ Q(s′, a′) − Q(s, a)), on
-    numbers or arrays alike (``future`` = Q(s′, a′), 0 where s′ is absorbing)."""
-    return q + step * (reward + gamma * future - q)
+    def random(self):
+        return next(self._values)
 
 
 def _check_chains(chains, budget: int) -> int:
@@ -465,18 +412,37 @@ def _check_chains(chains, budget: int) -> int:
     return chains
 
 
-def transition_draws(rng: np.random.Generator, transitions: int):
-    """The uniforms of :func:`td_transition`, six per transition, for ``transitions`` transitions
-    one after the other: lists drawn from ``rng`` in chunks, the same stream as drawing them all
-    at once, so memory stays bounded whatever the number."""
-    for start in range(0, transitions, _TD_CHUNK):
-        yield from rng.random((min(_TD_CHUNK, transitions - start), 6)).tolist()
+class StepTable:
+    """α(n) for n = 0, 1, …, grown on demand: the visit-count schedule of :func:`visit_schedule`
+    as the sequence a kernel indexes (entry 0 unused). Values come from the schedule itself, one
+    call per n, so a compiled run takes exactly the steps an interpreted one does."""
+
+    def __init__(self, schedule):
+        self.schedule = schedule
+        self.size = 1  # α(0), …, α(size − 1) are filled in
+        self.table = np.zeros(1 << 12) if COMPILED else [0.0]
+
+    def cover(self, n: int):
+        """The table (array or list, as the kernels take it) with α(m) for every m ≤ n."""
+        if n < self.size:
+            return self.table if isinstance(self.table, list) else self.table[:self.size]
+        new = [self.schedule(m) for m in range(self.size, n + 1)]
+        if isinstance(self.table, list):
+            self.table.extend(new)
+        else:
+            if n >= self.table.size:  # capacity doubles: amortised O(1) per entry
+                grown = np.zeros(max(2 * self.table.size, n + 1))
+                grown[:self.size] = self.table[:self.size]
+                self.table = grown
+            self.table[self.size:n + 1] = new
+        self.size = n + 1
+        return self.table if isinstance(self.table, list) else self.table[:self.size]
 
 
 def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: float = 0.1,
          step_size=None, q0=None, restart: str = "uniform", *, chains: int = 1):
     """Algorithm 2.2 (the thesis' "Q-learning"), as printed: TD evaluation of Qⁱ_π on one
-    trajectory of ``budget`` transitions, or on ``chains`` independent trajectories at once.
+    trajectory of ``budget`` transitions, or on ``chains`` trajectories that update one table.
 
     For k = 0, …, budget − 1: draw ε_k ∈ (0, 1); a_k is a uniformly random action if ε_k < ε,
     else a_k ∼ π(·|s_k); observe r_k, s_{k+1}; draw a′ ∼ π(·|s_{k+1}) and update
@@ -489,28 +455,31 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
 
     Parameters beyond the common signature: ``epsilon`` ∈ [0, 1]; ``step_size`` α, a number or
     a callable n -> α of the number n ≥ 1 of updates made so far to that (s, a) (default
-    n^(−0.7), which satisfies Robbins–Monro); ``q0`` the initial table (default 0);
-    ``restart``: where a trajectory continues after entering a state absorbing with reward 0
-    (the GridWorld goal), ``"uniform"`` (a uniformly random state, so every state keeps being
-    visited) or ``"rho"`` (the start distribution). Algorithm 2.2 is silent on episodes.
+    n^(−0.7), which satisfies Robbins–Monro; a callable is evaluated for every n up to the
+    largest count a chunk of transitions could reach, before the chunk runs); ``q0`` the
+    initial table (default 0); ``restart``: where a trajectory continues after entering a state
+    absorbing with reward 0 (the GridWorld goal), ``"uniform"`` (a uniformly random state, so
+    every state keeps being visited) or ``"rho"`` (the start distribution). Algorithm 2.2 is
+    silent on episodes.
 
-    ``chains`` = M ≥ 1 runs M independent copies of Algorithm 2.2, advanced together as numpy
-    arrays (one array operation per step for all chains), each of L = ⌊budget/M⌋ transitions
-    from its own s₀ ∼ ρ with its own table (from ``q0``) and visit counts; the budget counts
-    the transitions of all chains, and M·L ≤ budget are used (and returned). The estimate is
-    the per-(s, a) mean of the M tables. The chains are i.i.d., so it has the expectation of one
-    chain of L transitions and 1/M of its variance: at a fixed budget more chains trade the
-    variance of a long trajectory for the bias of short ones (TD's bias toward ``q0`` and from
-    pairs visited rarely in L steps, which averaging does not remove). The chains share no
-    table: sharing one would make the result depend on the order of simultaneous updates.
-    Memory: 16·M·|𝒮|·|𝒜| bytes for the tables and visit counts (8 for the tables alone with
-    a constant ``step_size``, which needs no counts), plus the uniforms of a chunk of steps,
-    48·max(M, 65,536) bytes.
+    ``chains`` = M ≥ 1 runs M trajectories, each from its own s₀ ∼ ρ, for L = ⌊budget/M⌋
+    rounds on **one** shared table: in every round chain 0, 1, …, M − 1 in turn makes a
+    transition and applies Algorithm 2.2's update at once, with the visit counts of the shared
+    table (:func:`ipmd._compiled.td_chains`). Every update is the algorithm's, on the freshest
+    table, so at a fixed budget M chains are as accurate as one trajectory (measured in
+    ``tests/test_fast_sampling.py``), and the result is deterministic: it depends on nothing but
+    the seed. With M = 1 it is Algorithm 2.2 on one trajectory, bit for bit as before ``chains``
+    existed (``tests/legacy_td.py``). Chains help where one trajectory mixes slowly, since each
+    starts from ρ; compiled, they are no faster and no slower than one trajectory. (Before
+    issue 19 ``chains`` averaged M independent tables, whose bias toward ``q0`` did not shrink
+    with the budget: on the thesis tasks at γ = 0.8 it was 1.27 off after 4 × 10⁶ transitions.)
 
-    With M = 1 the estimate is computed one transition at a time in Python, and is bit for bit
-    what it was before ``chains`` existed. Randomness: the first M uniforms of the stream draw
-    the chains' s₀ ∼ ρ, then each step draws six rows of M (u_explore, u_action, u_policy,
-    u_next, u_target, u_restart of :func:`td_transition`, one column per chain).
+    The loop over transitions is compiled with numba (:mod:`ipmd._compiled`; ``IPMD_NO_NUMBA=1``
+    runs the same code in the interpreter with the same numbers). Randomness: the first M
+    uniforms of the stream draw the chains' s₀ ∼ ρ, then each round draws six rows of M
+    (u_explore, u_action, u_policy, u_next, u_target, u_restart of :func:`td_transition`, one
+    column per chain). Memory: 24·|𝒮|·|𝒜| bytes for the table, the counts and the sums, and the
+    uniforms of a chunk, 48·max(M, 65,536) bytes.
 
     Returns (Q, transitions): Q (n_states, n_actions) and M·⌊budget/M⌋.
     """
@@ -524,69 +493,37 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     q = np.zeros((S, A)) if q0 is None else np.array(q0, dtype=np.float64)
     if q.shape != (S, A):
         raise ValueError(f"q0 must have shape ({S}, {A}), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q0 must be finite")
+    check_memory(f"td_q with chains = {chains}", 16.0 * S * A + 8.0 * chains)
     rng = np.random.default_rng(seed)
     model = TransitionModel(mdp, task, restart)
-    if chains == 1:
-        return _td_one_chain(model, _cdf(pi), mdp.R[task], gamma, epsilon, step_size, q, rng, budget), budget
     length = budget // chains
-    check_memory(f"td_q with chains = {chains}", 16.0 * chains * S * A + 48.0 * max(_TD_CHUNK, chains))
-    return _td_chains(model, _cdf(pi), mdp.R[task], gamma, epsilon, step_size, q, rng, chains, length), chains * length
+    return _td(model, _cdf(pi), mdp.R[task], gamma, epsilon, StepTable(step_size), q, rng, chains, length), \
+        chains * length
 
 
-def _td_one_chain(model, pi_cdf, reward, gamma, epsilon, step_size, q, rng, budget) -> np.ndarray:
-    """Algorithm 2.2 on one trajectory. One transition per Python iteration (the algorithm is
-    sequential), so the loop works on plain lists and bisect rather than on numpy scalars."""
+def _td(model, pi_cdf, reward, gamma, epsilon, steps, q0, rng, chains, length) -> np.ndarray:
+    """The driver of :func:`ipmd._compiled.td_chains`: it runs until the visit counts reach the end
+    of the step table, which then doubles, so α(n) is evaluated only for counts about to be
+    reached."""
     S, A = model.n_states, model.n_actions
-    policy_cdf = pi_cdf.tolist().__getitem__
-    reward = reward.tolist()
-    table = q.tolist()
-    visits = [[0] * A for _ in range(S)]
-    state = bisect_right(model.lists[3], rng.random())
-    for draws in transition_draws(rng, budget):
-        action, nxt, target, absorbed, after = td_transition(model, policy_cdf, epsilon, state, draws)
-        n = visits[state][action] = visits[state][action] + 1
-        row = table[state]
-        future = 0.0 if absorbed else table[nxt][target]  # Q_π = 0 where absorbed
-        row[action] = td_update(row[action], step_size(n), reward[state][action], gamma, future)
-        state = after
-    return np.array(table)
+    next_states, next_cdf, terminal, rho_cdf = model.flat
+    q = sequence(q0)
+    visits = sequence(np.zeros(S * A, dtype=np.int64), np.int64)
+    states = sequence(np.searchsorted(model.rho_cdf_array, rng.random(chains), side="right"), np.int64)
+    cdf, reward = sequence(pi_cdf), sequence(reward)
+    rounds, most = length, 0
+    while rounds:
+        table = steps.cover(2 * (most + chains) + 1024)  # ahead of the counts: the table doubles
+        with uniforms(rng) as stream:
+            done, most = td_chains(q, visits, table, reward, gamma, epsilon, cdf, A, next_states, next_cdf,
+                                             model.width, terminal, rho_cdf, S, model.restart == "uniform", states,
+                                             rounds, stream, most)
+        rounds -= done
+    return as_array(q).reshape(S, A)
 
 
-def _td_chains(model, pi_cdf, reward, gamma, epsilon, step_size, q0, rng, chains, length) -> np.ndarray:
-    """M chains of Algorithm 2.2 as arrays; chain c's table is q[c·S·A : (c+1)·S·A]."""
-    S, A = model.n_states, model.n_actions
-    pairs = S * A
-    columns = policy_columns(pi_cdf)
-    reward = np.ascontiguousarray(reward).ravel()
-    q = np.tile(q0.ravel(), chains)
-    offset = np.arange(chains, dtype=np.intp) * pairs
-    constant = step_size.constant
-    visits = None if constant is not None else np.zeros(chains * pairs, dtype=np.int64)
-    steps = np.zeros(1)  # steps[n] = α(n) for the visit counts n reached so far
-    states = np.searchsorted(model.rho_cdf_array, rng.random(chains), side="right")
-    per_chunk = max(1, _TD_CHUNK // chains)
-    for start in range(0, length, per_chunk):
-        draws = rng.random((min(per_chunk, length - start), 6, chains))
-        for u in draws:
-            action, nxt, target, absorbed, after = td_transitions(model, columns, epsilon, states, u)
-            sa = states * A + action
-            index = offset + sa
-            if constant is None:
-                n = visits[index] + 1
-                visits[index] = n
-                top = int(n.max())
-                if top >= steps.size:  # α(n) for every n reached: the values one chain would ask for
-                    steps = np.concatenate((steps, [step_size(m) for m in range(steps.size, top + 1)]))
-                alpha = steps[n]
-            else:
-                alpha = constant
-            future = np.where(absorbed, 0.0, q[offset + nxt * A + target])  # Q_π = 0 where absorbed
-            q[index] = td_update(q[index], alpha, reward[sa], gamma, future)
-            states = after
-    return q.reshape(chains, S, A).mean(axis=0)
-
-
-_TD_CHUNK = 1 << 16
 ESTIMATORS = {"monte_carlo": monte_carlo_q, "td": td_q}
 
 

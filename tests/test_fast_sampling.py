@@ -1,5 +1,6 @@
-"""Sampling at speed (issue #12, item 5): TD on many chains at once (``td_q(..., chains=M)``),
-the TD transition shared by Algorithms 2.2 and 2.3, and the actor-critic's ``record_every``."""
+"""Sampling at speed (issues #12 and #19): TD on one trajectory and on many chains sharing one
+table (``td_q(..., chains=M)``), the TD transition shared by Algorithms 2.2 and 2.3, and the
+actor-critic's ``record_every``."""
 
 from bisect import bisect_right
 
@@ -55,7 +56,7 @@ def test_one_chain_reproduces_the_estimator_before_chains_on_mazes(make):
         np.testing.assert_array_equal(sampling.td_q(mdp, pi, 1, 30_000, seed=7, restart=restart)[0], expected)
 
 
-# --- the vectorised transition is the scalar one, chain by chain -----------------------------
+# --- the transition, against a reference written from its documentation ---------------------
 
 def inverse_cdf_table(pi):
     """Row-wise CDFs in the form td_transition documents: +inf from the last positive entry on."""
@@ -65,22 +66,39 @@ def inverse_cdf_table(pi):
     return cdf
 
 
-def _check_vectorised_transition(mdp, task, pi, epsilon, restart, states, draws):
+def reference_transition(mdp, task, cdf, epsilon, restart, state, draws):
+    """td_transition as its docstring states it, with the standard library's bisect and the
+    dense P (next states by decreasing probability, ties by index: the support's order)."""
+    u_explore, u_action, u_policy, u_next, u_target, u_restart = draws
+    A, S = mdp.n_actions, mdp.n_states
+    action = min(int(u_action * A), A - 1) if u_explore < epsilon else bisect_right(cdf[state].tolist(), u_policy)
+    row = (mdp.P.toarray().reshape(S, A, S) if mdp.is_sparse else mdp.P)[state, action]
+    support = sorted(np.flatnonzero(row > 0), key=lambda s: (-row[s], s))
+    nxt = support[bisect_right(inverse_cdf_table(row[support][None, :])[0].tolist(), u_next)]
+    target = bisect_right(cdf[nxt].tolist(), u_target)
+    if not mdp.terminal(task)[nxt]:
+        return action, nxt, target, False, nxt
+    if restart == "uniform":
+        return action, nxt, target, True, min(int(u_restart * S), S - 1)
+    return action, nxt, target, True, bisect_right(inverse_cdf_table(mdp.rho[None, :])[0].tolist(), u_restart)
+
+
+def _check_transition(mdp, task, pi, epsilon, restart, states, draws):
     model = sampling.TransitionModel(mdp, task, restart)
     cdf = inverse_cdf_table(pi)
-    vectorised = sampling.td_transitions(model, sampling.policy_columns(cdf), epsilon, states, draws)
-    rows = cdf.tolist()
     for c in range(states.size):
-        scalar = sampling.td_transition(model, rows.__getitem__, epsilon, int(states[c]), draws[:, c].tolist())
-        assert tuple(int(part[c]) for part in vectorised) == tuple(int(x) for x in scalar), c
+        got = sampling.td_transition(model, cdf, epsilon, int(states[c]), draws[:, c])
+        assert got == tuple(int(x) if not isinstance(x, bool) else x
+                            for x in reference_transition(mdp, task, cdf, epsilon, restart, int(states[c]),
+                                                          draws[:, c].tolist())), c
 
 
 @settings(max_examples=40)
 @given(mdp=mdps(max_tasks=2, max_states=6, max_actions=4), seed=st.integers(0, 2**32 - 1),
        epsilon=st.sampled_from([0.0, 0.3, 1.0]), restart=st.sampled_from(["uniform", "rho"]))
-def test_vectorised_transition_equals_the_scalar_one(mdp, seed, epsilon, restart):
-    """For the same uniforms, td_transitions gives element for element what td_transition gives:
-    also at ties (uniforms equal to a CDF entry, where bisect_right counts the entry) and for
+def test_transition_follows_its_documentation(mdp, seed, epsilon, restart):
+    """For given uniforms, td_transition (the kernels' transition) is the documented inverse-CDF
+    draw: also at ties (uniforms equal to a CDF entry, where bisect_right counts the entry) and for
     policies with zero-probability actions."""
     rng = np.random.default_rng(seed)
     pi = random_policy(mdp, seed)
@@ -93,49 +111,84 @@ def test_vectorised_transition_equals_the_scalar_one(mdp, seed, epsilon, restart
     cdf = np.cumsum(pi, axis=1)[states]  # ties: some u_policy exactly on a CDF entry of their state
     tie = rng.random(M) < 0.3
     draws[2, tie] = np.minimum(cdf[tie, rng.integers(mdp.n_actions, size=M)[tie]], np.nextafter(1.0, 0.0))
-    _check_vectorised_transition(mdp, mdp.n_tasks - 1, pi, epsilon, restart, states, draws)
+    _check_transition(mdp, mdp.n_tasks - 1, pi, epsilon, restart, states, draws)
 
 
 @pytest.mark.parametrize("restart", ["uniform", "rho"])
-def test_vectorised_transition_equals_the_scalar_one_on_a_maze_with_a_goal(restart):
+def test_transition_follows_its_documentation_on_a_maze_with_a_goal(restart):
     mdp = slippery_maze()
     rng = np.random.default_rng(1)
     pi = random_policy(mdp, 1)
     goal = mdp.n_states - 1
     states = np.concatenate((rng.integers(mdp.n_states, size=300), np.full(50, goal)))
-    _check_vectorised_transition(mdp, 0, pi, 0.2, restart, states, rng.random((6, states.size)))
+    _check_transition(mdp, 0, pi, 0.2, restart, states, rng.random((6, states.size)))
 
 
-# --- chains > 1: the distribution --------------------------------------------------------------
+# --- chains > 1: one table, batched updates ----------------------------------------------------
 
-def test_chains_average_independent_copies_of_the_single_chain_estimator(small):
-    """td_q(budget = M·L, chains = M) against td_q(budget = L): the same mean (the same bias
-    against exact Q) and 1/M of the variance.
+def reference_chains(mdp, pi, task, budget, seed, chains, epsilon=0.1, step=lambda n: n ** -0.7,
+                     restart="uniform"):
+    """td_q(..., chains=M) as its docstring states it, one plain loop: s₀ of every chain from the
+    first M uniforms; per round, chain after chain, six uniforms, a transition and Algorithm 2.2's
+    update of the one table."""
+    rng = np.random.default_rng(seed)
+    S, A = mdp.n_states, mdp.n_actions
+    cdf = inverse_cdf_table(pi)
+    q, visits = np.zeros((S, A)), np.zeros((S, A), dtype=int)
+    rho_cdf = inverse_cdf_table(mdp.rho[None, :])[0].tolist()
+    states = [bisect_right(rho_cdf, u) for u in rng.random(chains)]
+    for _ in range(budget // chains):
+        for c in range(chains):
+            s = states[c]
+            a, nxt, target, absorbed, after = reference_transition(mdp, task, cdf, epsilon, restart, s,
+                                                                   rng.random(6).tolist())
+            future = 0.0 if absorbed else q[nxt, target]
+            visits[s, a] += 1
+            q[s, a] = q[s, a] + step(visits[s, a]) * (mdp.R[task, s, a] + mdp.gamma * future - q[s, a])
+            states[c] = after
+    return q
 
-    L = 150 transitions on 4 states × 2 actions leaves TD far from Q (biased toward q0 = 0) with
-    a large spread, so both properties are visible. Tolerances: each of the 8 per-(s, a) mean
-    differences within 4.5 standard errors of the difference (CLT over 600 and 200 seeds; a
-    false alarm has probability < 1e-4 over all 8); the ratio of the total variances (summed
-    over (s, a)) within 4.5 standard errors of M on a log scale, the standard error of each total
-    from the spread of the per-seed squared deviations (delta method; this accounts for the
-    estimates' non-normal tails)."""
+
+@settings(max_examples=15, deadline=None)
+@given(mdp=mdps(max_tasks=2, max_states=4, max_actions=3), seed=st.integers(0, 2**32 - 1),
+       chains=st.sampled_from([1, 2, 5, 16]), restart=st.sampled_from(["uniform", "rho"]))
+def test_chains_follow_their_documentation_bit_for_bit(mdp, seed, chains, restart):
+    pi = random_policy(mdp, seed)
+    expected = reference_chains(mdp, pi, 0, 400, seed, chains, restart=restart)
+    q, used = sampling.td_q(mdp, pi, 0, 400, seed=seed, chains=chains, restart=restart)
+    np.testing.assert_array_equal(q, expected)
+    assert used == chains * (400 // chains)
+
+
+def test_chains_are_as_accurate_as_one_trajectory_of_the_same_budget(small):
+    """At a fixed budget the shared table sees every transition, so M chains are as accurate as
+    one trajectory: the mean over 40 seeds of max |Q̂ − Q| with 16 and 64 chains within 20% of
+    one chain's, while the mean of 16 independent chains of 500 transitions (what chains=16 was
+    before issue 19) is far worse: its bias does not shrink with the budget."""
     pi = np.random.default_rng(2).dirichlet(np.ones(2), size=4)
     _, Q = ipmd.evaluate(small, pi)
-    L, M = 150, 8
-    single = np.array([sampling.td_q(small, pi, 1, L, seed=s, epsilon=0.2)[0].ravel() for s in range(600)])
-    chains = np.array([sampling.td_q(small, pi, 1, M * L, seed=10_000 + s, epsilon=0.2, chains=M)[0].ravel()
-                       for s in range(200)])
-    bias_single, bias_chains = single.mean(axis=0) - Q[1].ravel(), chains.mean(axis=0) - Q[1].ravel()
-    assert np.abs(bias_single).max() > 0.2  # the setting is one where the bias shows
-    standard_error = np.sqrt(single.var(axis=0, ddof=1) / len(single) + chains.var(axis=0, ddof=1) / len(chains))
-    assert np.all(np.abs(bias_chains - bias_single) <= 4.5 * standard_error)
 
-    def total_variance(x):
-        deviations = np.square(x - x.mean(axis=0)).sum(axis=1) * len(x) / (len(x) - 1)
-        return deviations.mean(), deviations.std(ddof=1) / np.sqrt(len(x))
+    def error(chains):
+        return np.mean([np.abs(sampling.td_q(small, pi, 1, 8_000, seed=s, epsilon=0.2, chains=chains)[0] - Q[1]).max()
+                        for s in range(40)])
 
-    (v1, se1), (vM, seM) = total_variance(single), total_variance(chains)
-    assert abs(np.log(v1 / vM) - np.log(M)) <= 4.5 * np.hypot(se1 / v1, seM / vM), v1 / vM
+    one = error(1)
+    assert error(16) <= 1.2 * one and error(64) <= 1.2 * one, one
+    independent = np.mean([np.abs(np.mean([sampling.td_q(small, pi, 1, 500, seed=100 * s + c, epsilon=0.2)[0]
+                                           for c in range(16)], axis=0) - Q[1]).max() for s in range(40)])
+    assert independent > 2 * one, (independent, one)
+
+
+def test_td_meets_the_accuracy_target_on_the_thesis_tasks():
+    """Issue 19: thesis tasks at γ = 0.8, a random (Dirichlet) policy, 4 × 10⁶ transitions give
+    max |Q̂ − Q| ≤ 0.2, on one trajectory and on 1,000 chains (the mean of 1,000 independent
+    chains, the earlier chains=1000, was 1.27 off)."""
+    mdp = gw.thesis_tasks(0.8)
+    pi = np.random.default_rng(0).dirichlet(np.ones(4), size=mdp.n_states)
+    _, Q = ipmd.evaluate(mdp, pi)
+    for chains in (1, 1000):
+        q, _ = sampling.td_q(mdp, pi, 0, 4_000_000, seed=1, chains=chains)
+        assert np.abs(q - Q[0]).max() <= 0.2, chains
 
 
 def test_chains_converge_to_exact_q(small):
@@ -162,7 +215,7 @@ def test_chains_never_bootstrap_from_an_absorbing_goal():
 
 def one_state_mdp():
     """One state, one action, reward 1, γ = 0.5: with step 1, L TD updates give
-    Q = 1 + 0.5 + … + 0.5^(L−1) = 2(1 − 2^−L), so Q tells how many transitions a chain made."""
+    Q = 1 + 0.5 + … + 0.5^(L−1) = 2(1 − 2^−L), so Q tells how many updates the table had."""
     return ipmd.MultiTaskMDP(np.ones((1, 1, 1)), np.ones((1, 1, 1)), 0.5, [1.0])
 
 
@@ -175,9 +228,14 @@ def test_the_budget_counts_the_transitions_of_all_chains(chains, per_chain, extr
     step_size = (lambda n: 1.0) if step == "callable" else step
     q, transitions = sampling.td_q(one_state_mdp(), np.ones((1, 1)), 0, budget, seed=0, chains=chains,
                                    step_size=step_size)
-    length = -np.log2(1 - q[0, 0] / 2)  # the transitions of every chain, from the closed form
-    assert length == pytest.approx(budget // chains, abs=1e-3)  # rounding: 2^−24 is ≫ 1e-16
-    assert transitions == chains * (budget // chains) <= budget
+    # One state, one action: the draws change nothing, so M chains of L rounds on one table are one
+    # trajectory of M·L updates, whose Q is 2(1 − 2^−M·L) with step 1 (exactly 2 from M·L = 54 on).
+    used = chains * (budget // chains)
+    one, _ = sampling.td_q(one_state_mdp(), np.ones((1, 1)), 0, used, seed=1, step_size=step_size)
+    assert q[0, 0] == one[0, 0]
+    if used < 20:
+        assert -np.log2(1 - q[0, 0] / 2) == pytest.approx(used, abs=1e-6)
+    assert transitions == used <= budget
 
 
 def test_sample_based_ipmd_counts_the_transitions_of_all_chains(small):

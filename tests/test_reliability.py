@@ -272,17 +272,18 @@ def test_chernoff_rounds_are_found_at_once_for_a_huge_budget():
     assert time.perf_counter() - start < 30  # a bisection, not a countdown (generous for shared machines)
 
 
-def test_td_randomness_in_chunks_is_the_same_stream():
-    mdp = small()
-    q_small_chunks = None
-    original = sampling._TD_CHUNK
-    try:
-        sampling._TD_CHUNK = 7
-        q_small_chunks, _ = sampling.td_q(mdp, pi_small(), 0, 200, seed=3)
-    finally:
-        sampling._TD_CHUNK = original
-    q_one_chunk, _ = sampling.td_q(mdp, pi_small(), 0, 200, seed=3)
-    np.testing.assert_array_equal(q_small_chunks, q_one_chunk)
+def test_td_randomness_across_step_table_growth_is_the_same_stream():
+    """The compiled TD loop stops whenever a visit count reaches the end of its step table, which
+    then doubles: one state and one action, 20,000 visits, so it stops and goes on several times.
+    The result is bit for bit the frozen estimator's (tests/legacy_td.py), which drew all its
+    uniforms in one stream and evaluated the step at every visit."""
+    import legacy_td
+
+    mdp = ipmd.MultiTaskMDP(np.ones((1, 1, 1)), [[[1.0]]], gamma=0.9, rho=[1.0])
+    for step in (None, lambda n: 1 / n):
+        expected, _ = legacy_td.td_q(mdp, np.ones((1, 1)), 0, 20_000, seed=3, step_size=step)
+        np.testing.assert_array_equal(sampling.td_q(mdp, np.ones((1, 1)), 0, 20_000, seed=3, step_size=step)[0],
+                                      expected)
 
 
 # --- the command line -------------------------------------------------------------------------

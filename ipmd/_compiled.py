@@ -1,0 +1,329 @@
+"""The per-transition loops of Algorithms 2.2 and 2.3, written once and run compiled or not.
+
+Each kernel here is plain Python over flat sequences (``x[i]``, ``len(x)``, ``math``, loops and
+scalars only). With numba installed, :func:`kernel` compiles it (``numba.njit``, no fastmath, so
+every operation rounds as IEEE 754 says, as in CPython) and the callers pass numpy arrays. With
+numba missing, or ``IPMD_NO_NUMBA=1`` in the environment when ipmd is imported, the same source
+runs in the interpreter on Python lists (:func:`sequence` converts): the same operations in the
+same order, so both paths give the same numbers bit for bit (``tests/test_compiled.py`` holds
+them to it), the compiled one 20–60× faster.
+
+What a kernel does is documented where it is called: :func:`ipmd.sampling.td_q` (Algorithm
+2.2, one trajectory or interleaved chains on one table) and :func:`ipmd.actor_critic`
+(Algorithm 2.3).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from contextlib import contextmanager
+
+import numpy as np
+
+__all__ = ["COMPILED", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition", "td_chains",
+           "actor_critic_steps"]
+
+
+def _numba():
+    if os.environ.get("IPMD_NO_NUMBA", "").strip() not in ("", "0"):
+        return None
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency; the fallback is tested by IPMD_NO_NUMBA
+        return None
+    return numba
+
+
+_NUMBA = _numba()
+#: True when the kernels are compiled by numba, False when they run in the interpreter.
+COMPILED = _NUMBA is not None
+
+
+def kernel(function):
+    """``numba.njit(cache=True)`` when numba is in use, else the function itself."""
+    if _NUMBA is None:
+        return function
+    return _NUMBA.njit(cache=True, nogil=True)(function)
+
+
+def sequence(values, dtype=np.float64):
+    """What a kernel takes: a contiguous numpy array of ``dtype`` when compiled, a flat Python
+    list when interpreted (indexing a list is several times faster than indexing an array)."""
+    flat = np.ascontiguousarray(values, dtype=dtype).ravel()
+    return flat if COMPILED else flat.tolist()
+
+
+def array(values, dtype=np.float64) -> np.ndarray:
+    """A kernel's sequence back as a numpy array (a copy when interpreted)."""
+    return values if isinstance(values, np.ndarray) else np.array(values, dtype=dtype)
+
+
+# --- uniforms: numpy's PCG64 stream, drawn inside compiled code -------------------------------
+#
+# Every transition draws its six uniforms with ``six_uniforms(stream)``. Interpreted, the stream is
+# the ``numpy.random.Generator`` and that is six calls of its ``random()``. Compiled, a Generator on PCG64
+# (what ``numpy.random.default_rng`` makes) is handed over as its 128-bit state and increment in
+# four uint64 words and stepped inline, in registers, exactly as numpy's PCG64 does (the state times the
+# multiplier plus the increment, mod 2¹²⁸; the XSL-RR output of the new state; the top 53 bits as
+# the double): the same numbers as ``rng.random()``, a few times faster than calling it through
+# numba's Generator support, which is what other bit generators get. ``uniforms(rng)`` hands the
+# state over and writes it back, so the Generator goes on where the kernel stopped.
+
+_MULTIPLIER = 0x2360ED051FC65DA44385DF649FCCF645  # PCG's default 128-bit multiplier, numpy's PCG64
+_MASK64 = (1 << 64) - 1
+
+
+def six_uniforms(stream):
+    """The next six uniforms on [0, 1) of ``stream`` (a Generator's ``random()``, six times)."""
+    return stream.random(), stream.random(), stream.random(), stream.random(), stream.random(), stream.random()
+
+
+@contextmanager
+def uniforms(rng: np.random.Generator):
+    """The stream the kernels draw from while the block runs: ``rng`` itself, or, compiled and on
+    PCG64, its state as a uint64 array, written back to ``rng`` when the block ends."""
+    bit_generator = rng.bit_generator
+    if not COMPILED or type(bit_generator) is not np.random.PCG64:
+        yield rng
+        return
+    state = bit_generator.state
+    words = np.array([state["state"]["state"] >> 64, state["state"]["state"] & _MASK64,
+                      state["state"]["inc"] >> 64, state["state"]["inc"] & _MASK64], dtype=np.uint64)
+    try:
+        yield words
+    finally:
+        state["state"]["state"] = (int(words[0]) << 64) | int(words[1])
+        bit_generator.state = state
+
+
+if _NUMBA is not None:
+    from llvmlite import ir as _ir
+    from numba import types as _types
+    from numba.extending import intrinsic as _intrinsic
+    from numba.extending import overload as _overload
+
+    _M_HI, _M_LO = np.uint64(_MULTIPLIER >> 64), np.uint64(_MULTIPLIER & _MASK64)
+    _S11, _S58, _S64, _U63 = np.uint64(11), np.uint64(58), np.uint64(64), np.uint64(63)
+    _TWO_M53 = 1.0 / 9007199254740992.0
+
+    @_intrinsic
+    def _high_product(typingctx, a, b):
+        """The high 64 bits of the 128-bit product of two uint64 (one LLVM i128 multiply)."""
+        def codegen(context, builder, signature, args):
+            wide = _ir.IntType(128)
+            product = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
+            return builder.trunc(builder.lshr(product, _ir.Constant(wide, 64)), _ir.IntType(64))
+        return _types.uint64(_types.uint64, _types.uint64), codegen
+
+    @_NUMBA.njit(inline="always")
+    def _pcg64_step(hi, lo, inc_hi, inc_lo):
+        """(hi, lo)·M + inc mod 2¹²⁸, and the double of its XSL-RR output: (hi, lo, u)."""
+        low = lo * _M_LO
+        high = _high_product(lo, _M_LO) + hi * _M_LO + lo * _M_HI
+        new_lo = low + inc_lo
+        new_hi = high + inc_hi + np.uint64(new_lo < low)
+        value = new_hi ^ new_lo
+        rotation = new_hi >> _S58
+        value = (value >> rotation) | (value << ((_S64 - rotation) & _U63))
+        return new_hi, new_lo, np.float64(value >> _S11) * _TWO_M53
+
+    @_overload(six_uniforms, inline="always")
+    def _six_uniforms_overload(stream):
+        if isinstance(stream, _types.Array):
+            def pcg64(stream):
+                hi, lo, inc_hi, inc_lo = stream[0], stream[1], stream[2], stream[3]
+                hi, lo, u0 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u1 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u2 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u3 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u4 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u5 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                stream[0], stream[1] = hi, lo
+                return u0, u1, u2, u3, u4, u5
+            return pcg64
+        return lambda stream: (stream.random(), stream.random(), stream.random(), stream.random(), stream.random(),
+                               stream.random())
+
+
+@kernel
+def _bisect_right(a, lo, hi, x):
+    """The number of entries of the sorted a[lo:hi] that are ≤ x (``bisect.bisect_right``), by a
+    linear scan: the rows searched here are short (actions, next states) and end in +inf."""
+    j = lo
+    while j < hi and a[j] <= x:
+        j += 1
+    return j - lo
+
+
+@kernel
+def _logit_cdf(logits, state, n_actions, out, offset):
+    """The CDF of the policy ∝ exp(logits[state·A : state·A + A]) into out[offset : offset + A]:
+    weights exp(x − max), cumulated; entries from the first at the total on are +inf (so an action
+    whose weight underflowed to 0 after the last positive one is never drawn)."""
+    start = state * n_actions
+    top = logits[start]
+    for a in range(1, n_actions):
+        if logits[start + a] > top:
+            top = logits[start + a]
+    total = 0.0
+    for a in range(n_actions):
+        total += math.exp(logits[start + a] - top)
+        out[offset + a] = total
+    last = n_actions - 1
+    for a in range(n_actions):
+        if out[offset + a] >= total:
+            last = a
+            break
+    for a in range(n_actions):
+        out[offset + a] = out[offset + a] / total if a < last else math.inf
+
+
+@kernel
+def transition(cdf, logits, from_logits, scratch, n_actions, next_states, next_cdf, width, terminal, terminal_offset,
+               rho_cdf, n_states, uniform_restart, epsilon, state, rng):
+    """One transition of Algorithms 2.2 and 2.3 from six uniforms u_explore, u_action, u_policy,
+    u_next, u_target, u_restart, drawn in that order from ``rng`` (a ``numpy.random.Generator``:
+    compiled code draws from its stream exactly as ``rng.random()`` does):
+
+    - a = ⌊u_action·|𝒜|⌋ (explore) if u_explore < ε, else a ∼ π(·|s) from u_policy;
+    - s′ ∼ P(·|s, a) from u_next; a′ ∼ π(·|s′) from u_target (the TD target's action);
+    - if s′ is absorbing for the task (Qⁱ_π(s′, ·) = 0: ``terminal[terminal_offset + s′]``), the
+      trajectory continues at the restart state drawn from u_restart (uniform if
+      ``uniform_restart``, else s ∼ ρ), otherwise at s′.
+
+    Sampling is by inverse CDF, as ``bisect_right`` counts: π's CDF rows are ``cdf[s·A : s·A + A]``
+    or, with ``from_logits``, made from ``logits`` (:func:`_logit_cdf`) into ``scratch``; P's are
+    ``next_cdf[(s·A + a)·W : …]`` over ``next_states``. Returns (a, s′, a′, absorbed, next state).
+    """
+    u_explore, u_action, u_policy, u_next, u_target, u_restart = six_uniforms(rng)
+    if u_explore < epsilon:
+        action = min(int(u_action * n_actions), n_actions - 1)
+    elif from_logits:
+        _logit_cdf(logits, state, n_actions, scratch, 0)
+        action = _bisect_right(scratch, 0, n_actions, u_policy)
+    else:
+        action = _bisect_right(cdf, state * n_actions, state * n_actions + n_actions, u_policy)
+    row = (state * n_actions + action) * width
+    nxt = next_states[row + _bisect_right(next_cdf, row, row + width, u_next)]
+    if from_logits:
+        _logit_cdf(logits, nxt, n_actions, scratch, 0)
+        target = _bisect_right(scratch, 0, n_actions, u_target)
+    else:
+        target = _bisect_right(cdf, nxt * n_actions, nxt * n_actions + n_actions, u_target)
+    if not terminal[terminal_offset + nxt]:
+        return action, nxt, target, False, nxt
+    if uniform_restart:
+        return action, nxt, target, True, min(int(u_restart * n_states), n_states - 1)
+    return action, nxt, target, True, _bisect_right(rho_cdf, 0, n_states, u_restart)
+
+
+@kernel
+def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal,
+              rho_cdf, n_states, uniform_restart, states, rounds, stream, most):
+    """Up to ``rounds`` rounds of Algorithm 2.2 on M chains that share one table q (S·A), in place.
+
+    ``states`` (M) are the chains' states. In every round chain 0, 1, …, M − 1 in turn makes one
+    transition (:func:`transition`, six uniforms from ``stream``) and updates the table at once,
+    Q(s, a) ← Q(s, a) + α(n)·(r + γ·Q(s′, a′) − Q(s, a)) with n the pair's visit count including
+    this visit (Q(s′, a′) = 0 where s′ is absorbing): Algorithm 2.2's update, applied to the
+    transitions of M interleaved trajectories. With M = 1 it is the algorithm on one trajectory.
+
+    ``steps[n]`` = α(n) for n < len(steps); ``most`` is the largest visit count so far. The
+    kernel stops before a round that could need a step beyond the table and returns (rounds done,
+    largest visit count), so that the caller can extend the table and go on.
+    """
+    chains = len(states)
+    limit = len(steps) - 1
+    if chains == 1:  # one trajectory, its state in a register
+        state, done, most = _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states,
+                                           next_cdf, width, terminal, rho_cdf, n_states, uniform_restart, states[0],
+                                           rounds, stream, most)
+        states[0] = state
+        return done, most
+    for done in range(rounds):
+        if most + chains > limit:
+            return done, most
+        for c in range(chains):
+            state, _, most = _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states,
+                                            next_cdf, width, terminal, rho_cdf, n_states, uniform_restart, states[c],
+                                            1, stream, most)
+            states[c] = state
+    return rounds, most
+
+
+@kernel
+def _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal,
+                   rho_cdf, n_states, uniform_restart, state, transitions, rng, most):
+    """Algorithm 2.2 on one trajectory from ``state`` (:func:`td_chains` with M = 1), stopping
+    before a step beyond the table could be needed; returns (state, transitions done, largest
+    visit count)."""
+    limit = len(steps) - 1
+    for done in range(transitions):
+        if most >= limit:
+            return state, done, most
+        action, nxt, target, absorbed, after = transition(
+            cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
+            uniform_restart, epsilon, state, rng)
+        sa = state * n_actions + action
+        future = 0.0 if absorbed else q[nxt * n_actions + target]
+        n = visits[sa] + 1
+        visits[sa] = n
+        most = max(most, n)
+        q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
+        state = after
+    return state, transitions, most
+
+
+@kernel
+def actor_critic_steps(first, last, tasks, alphas, critic, visits, betas, rewards, gamma, epsilon, log_pi, scratch,
+                       n_actions, next_states, next_cdf, width, terminal, n_states, rho_cdf, uniform_restart, state,
+                       rng, rebase, log_floor):
+    """Updates k = first, …, last − 1 of Algorithm 2.3 (:func:`ipmd.actor_critic`), in place.
+
+    ``critic`` and ``rewards`` (N·S·A) hold task i's table at i·S·A, ``visits`` its visit counts,
+    ``terminal`` (N·S) its absorbing states; ``log_pi`` (S·A) is log π_k up to a constant per
+    state; each update draws its six uniforms from ``rng``. Update k, with i = tasks[k]: a
+    transition from π_k (:func:`transition`, π's rows made from the logits); the critic's TD step
+    with β(n) = ``betas[n]``; log π_{k+1} = log π_k + α_k·Qⁱ with Qⁱ the critic before this
+    update (Eq. 2.4, every state, as printed); every ``rebase`` updates the log-policy is
+    normalised per state and floored at ``log_floor``. Returns the trajectory's state after the
+    last update.
+    """
+    pairs = n_states * n_actions
+    for k in range(first, last):
+        i = tasks[k]
+        action, nxt, target, absorbed, after = transition(
+            log_pi, log_pi, True, scratch, n_actions, next_states, next_cdf, width, terminal, i * n_states, rho_cdf,
+            n_states, uniform_restart, epsilon, state, rng)
+        base = i * pairs
+        sa = base + state * n_actions + action
+        n = visits[sa] + 1
+        visits[sa] = n
+        future = 0.0 if absorbed else critic[base + nxt * n_actions + target]
+        new = critic[sa] + betas[n] * (rewards[sa] + gamma * future - critic[sa])
+        alpha = alphas[k]
+        for j in range(pairs):
+            log_pi[j] = log_pi[j] + alpha * critic[base + j]
+        critic[sa] = new
+        if (k + 1) % rebase == 0:
+            _normalise(log_pi, n_states, n_actions, log_floor)
+        state = after
+    return state
+
+
+@kernel
+def _normalise(log_pi, n_states, n_actions, log_floor):
+    """Each state's row of log_pi shifted so that its logsumexp is 0, floored at ``log_floor``."""
+    for s in range(n_states):
+        start = s * n_actions
+        top = log_pi[start]
+        for a in range(1, n_actions):
+            if log_pi[start + a] > top:
+                top = log_pi[start + a]
+        total = 0.0
+        for a in range(n_actions):
+            total += math.exp(log_pi[start + a] - top)
+        log_total = math.log(total)
+        for a in range(n_actions):
+            log_pi[start + a] = max((log_pi[start + a] - top) - log_total, log_floor)
