@@ -15,36 +15,69 @@ What a kernel does is documented where it is called: :func:`ipmd.sampling.td_q` 
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
 import os
 from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["COMPILED", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition", "td_chains",
-           "actor_critic_steps"]
+__all__ = ["COMPILED", "compile_kernels", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition",
+           "td_chains", "actor_critic_steps"]
 
 
-def _numba():
+def _wanted() -> bool:
+    """numba is used when it is installed and ``IPMD_NO_NUMBA`` is unset (or 0). It is imported,
+    and the kernels compiled (or loaded from numba's cache), on the first call of a kernel, so
+    that ``import ipmd`` does not pay for it (about 0.3 s)."""
     if os.environ.get("IPMD_NO_NUMBA", "").strip() not in ("", "0"):
-        return None
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency; the fallback is tested by IPMD_NO_NUMBA
-        return None
-    return numba
+        return False
+    return importlib.util.find_spec("numba") is not None
 
 
-_NUMBA = _numba()
 #: True when the kernels are compiled by numba, False when they run in the interpreter.
-COMPILED = _NUMBA is not None
+COMPILED = _wanted()
+
+
+class _Kernel:
+    """A kernel before its first call: calling it compiles every kernel of this module (numba
+    resolves the kernels a kernel calls from the module's globals, which then hold the compiled
+    dispatchers) and forwards the call. ``py_func`` is the Python function, as numba's."""
+
+    def __init__(self, function):
+        self.py_func = function
+        self.compiled = None
+        functools.update_wrapper(self, function)
+
+    def __call__(self, *args):
+        if self.compiled is None:
+            compile_kernels()
+        return self.compiled(*args)
 
 
 def kernel(function):
-    """``numba.njit(cache=True)`` when numba is in use, else the function itself."""
-    if _NUMBA is None:
-        return function
-    return _NUMBA.njit(cache=True, nogil=True)(function)
+    """A kernel compiled with ``numba.njit(cache=True)`` on first use when numba is in use (no
+    fastmath: every operation rounds as in CPython), else the function itself."""
+    return _Kernel(function) if COMPILED else function
+
+
+_READY = []
+
+
+def compile_kernels() -> None:
+    """Import numba and turn every kernel of this module into its compiled dispatcher (once)."""
+    if _READY or not COMPILED:
+        return
+    import numba
+
+    _register_uniforms(numba)
+    _READY.append(True)
+    namespace = globals()
+    for name, value in list(namespace.items()):
+        if isinstance(value, _Kernel):
+            value.compiled = numba.njit(cache=True, nogil=True)(value.py_func)
+            namespace[name] = value.compiled
 
 
 def sequence(values, dtype=np.float64):
@@ -97,48 +130,49 @@ def uniforms(rng: np.random.Generator):
         bit_generator.state = state
 
 
-if _NUMBA is not None:
-    from llvmlite import ir as _ir
-    from numba import types as _types
-    from numba.extending import intrinsic as _intrinsic
-    from numba.extending import overload as _overload
+def _register_uniforms(numba) -> None:
+    """The compiled ``six_uniforms``: PCG64 stepped inline on a uint64 state array, or the
+    Generator's ``random()`` through numba for other bit generators."""
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic, overload
 
-    _M_HI, _M_LO = np.uint64(_MULTIPLIER >> 64), np.uint64(_MULTIPLIER & _MASK64)
-    _S11, _S58, _S64, _U63 = np.uint64(11), np.uint64(58), np.uint64(64), np.uint64(63)
-    _TWO_M53 = 1.0 / 9007199254740992.0
+    M_HI, M_LO = np.uint64(_MULTIPLIER >> 64), np.uint64(_MULTIPLIER & _MASK64)
+    S11, S58, S64, U63 = np.uint64(11), np.uint64(58), np.uint64(64), np.uint64(63)
+    TWO_M53 = 1.0 / 9007199254740992.0
 
-    @_intrinsic
-    def _high_product(typingctx, a, b):
+    @intrinsic
+    def high_product(typingctx, a, b):
         """The high 64 bits of the 128-bit product of two uint64 (one LLVM i128 multiply)."""
         def codegen(context, builder, signature, args):
-            wide = _ir.IntType(128)
+            wide = ir.IntType(128)
             product = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
-            return builder.trunc(builder.lshr(product, _ir.Constant(wide, 64)), _ir.IntType(64))
-        return _types.uint64(_types.uint64, _types.uint64), codegen
+            return builder.trunc(builder.lshr(product, ir.Constant(wide, 64)), ir.IntType(64))
+        return types.uint64(types.uint64, types.uint64), codegen
 
-    @_NUMBA.njit(inline="always")
-    def _pcg64_step(hi, lo, inc_hi, inc_lo):
+    @numba.njit(inline="always")
+    def pcg64_step(hi, lo, inc_hi, inc_lo):
         """(hi, lo)·M + inc mod 2¹²⁸, and the double of its XSL-RR output: (hi, lo, u)."""
-        low = lo * _M_LO
-        high = _high_product(lo, _M_LO) + hi * _M_LO + lo * _M_HI
+        low = lo * M_LO
+        high = high_product(lo, M_LO) + hi * M_LO + lo * M_HI
         new_lo = low + inc_lo
         new_hi = high + inc_hi + np.uint64(new_lo < low)
         value = new_hi ^ new_lo
-        rotation = new_hi >> _S58
-        value = (value >> rotation) | (value << ((_S64 - rotation) & _U63))
-        return new_hi, new_lo, np.float64(value >> _S11) * _TWO_M53
+        rotation = new_hi >> S58
+        value = (value >> rotation) | (value << ((S64 - rotation) & U63))
+        return new_hi, new_lo, np.float64(value >> S11) * TWO_M53
 
-    @_overload(six_uniforms, inline="always")
-    def _six_uniforms_overload(stream):
-        if isinstance(stream, _types.Array):
+    @overload(six_uniforms, inline="always")
+    def six_uniforms_overload(stream):
+        if isinstance(stream, types.Array):
             def pcg64(stream):
                 hi, lo, inc_hi, inc_lo = stream[0], stream[1], stream[2], stream[3]
-                hi, lo, u0 = _pcg64_step(hi, lo, inc_hi, inc_lo)
-                hi, lo, u1 = _pcg64_step(hi, lo, inc_hi, inc_lo)
-                hi, lo, u2 = _pcg64_step(hi, lo, inc_hi, inc_lo)
-                hi, lo, u3 = _pcg64_step(hi, lo, inc_hi, inc_lo)
-                hi, lo, u4 = _pcg64_step(hi, lo, inc_hi, inc_lo)
-                hi, lo, u5 = _pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u0 = pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u1 = pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u2 = pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u3 = pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u4 = pcg64_step(hi, lo, inc_hi, inc_lo)
+                hi, lo, u5 = pcg64_step(hi, lo, inc_hi, inc_lo)
                 stream[0], stream[1] = hi, lo
                 return u0, u1, u2, u3, u4, u5
             return pcg64

@@ -813,9 +813,9 @@ def monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, h
 
         ε = min_ℓ  b_ℓ + W_ℓ·√(ln(2|𝒮||𝒜|/δ')/(2m)),   b_ℓ = γ^ℓ max(|r_min|, |r_max|)/(1−γ)
 
-    over ℓ ≥ 1 (a scan). m is the number of rounds ``monte_carlo_q`` uses: the largest m whose
-    total length exceeds the budget with probability below 10⁻⁹ by its Chernoff bound. ``sampling``
-    does not expose that rule as a public function, so it must be passed as ``rounds`` here;
+    over ℓ ≥ 1 (a scan). m is the number of rounds ``monte_carlo_q`` uses
+    (:func:`ipmd.sampling.monte_carlo_rounds`: the largest m whose total length exceeds the
+    budget with probability below 10⁻⁹ by its Chernoff bound), unless ``rounds`` gives another;
     the bound decreases in m, so any lower bound on it is safe.
     """
     budget = integer("budget", budget, minimum=1)
@@ -840,8 +840,9 @@ def monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, h
         bias = gamma**horizon * scale / (1 - gamma)
         return float(bias + width * np.sqrt(np.log(2 * pairs / per_estimate) / (2 * m)))
     if rounds is None:
-        raise ValueError("horizon=None (geometric lengths) needs rounds=, the number of rounds monte_carlo_q uses "
-                         "for this budget (ipmd.sampling has no public function for its rule yet)")
+        from .sampling import monte_carlo_rounds
+
+        rounds = monte_carlo_rounds(budget, gamma, pairs)
     m = integer("rounds", rounds, minimum=1)
     if m * pairs / (1 - gamma) > budget:
         raise ValueError(f"rounds = {m} cannot be monte_carlo_q's for budget {budget}: its expected length "

@@ -104,6 +104,9 @@ class Trajectory:
         Seconds in the loop (f(π₀) before it excluded).
     transitions : (K,) int
         Transitions sampled by each update's Q estimate (0 for exact Q).
+    q_errors : (K,) or None
+        ‖Q̂_k − Q_{π_k}‖∞ of each update's estimate against the exact Q of its reward (the
+        ε_k of the inexact-Q bound, docs/theorem_3_6.md §8); None for exact Q.
     """
 
     objective0: float
@@ -113,12 +116,14 @@ class Trajectory:
     policies: np.ndarray | None
     wall_time: float
     transitions: np.ndarray
+    q_errors: np.ndarray | None = None
 
     def to_run(self, method: str, **fields) -> Run:
         """A :class:`~ipmd.run.Run` of this trajectory; ``fields`` give the rest (``tasks``,
         ``steps``, ``q_evaluations``, ``tau``, ``settings``, ``samples``)."""
         return Run(method=method, objective=self.objective, objective0=self.objective0, policy=self.policy,
-                   log_policy=self.log_policy, wall_time=self.wall_time, policies=self.policies, **fields)
+                   log_policy=self.log_policy, wall_time=self.wall_time, policies=self.policies,
+                   q_errors=self.q_errors, **fields)
 
 
 def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_policies: bool = False,
@@ -137,6 +142,7 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
     log_pi = np.log(pi0) if exact else None
     objective = np.empty(K)
     transitions = np.zeros(K, dtype=np.int64)
+    q_errors = np.empty(K) if descent.estimate is not None else None
     policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
     if keep_policies:
         policies[0] = pi0
@@ -145,7 +151,8 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
     for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
         # step [2]: Q_{π_k} of the drawn task
         if descent.estimate is not None:
-            q, transitions[k] = descent.estimate(pi, k)  # from samples
+            q, transitions[k] = descent.estimate(pi, k)  # from samples; its error, for the record:
+            q_errors[k] = np.abs(q - evaluator.q(index[k], v)).max()  # ε_k of docs/theorem_3_6.md §8
         elif exact:
             q = evaluator.q(index[k], v)  # exactly, from the last factorization
         else:
@@ -163,4 +170,4 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
         if keep_policies:
             policies[k + 1] = pi
     wall_time = time.perf_counter() - start
-    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions)
+    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors)

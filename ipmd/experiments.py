@@ -251,6 +251,9 @@ def _execute(job: dict, out: str) -> dict:
                                   "error": optimum - result.objective[index]})
             if result.samples is not None:
                 frame["transitions"] = result.samples[index]
+            if result.q_errors is not None:  # ε_k, and its running maximum over updates 0, …, k
+                frame["q_error"] = result.q_errors[updates[index] - 1]
+                frame["q_error_max"] = np.maximum.accumulate(result.q_errors)[updates[index] - 1]
             errors, initial = optimum - result.objective, optimum - result.objective0
             for target in job.get("targets", []):  # the first k from which the error stays ≤ target·e₀
                 k = iterations_to_error(errors, target * initial) if initial > 0 else 0

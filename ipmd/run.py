@@ -16,7 +16,8 @@ from ._validate import real
 __all__ = ["Run"]
 
 #: The array fields :meth:`Run.save` writes (those that are None are left out).
-_ARRAYS = ("objective", "tasks", "steps", "q_evaluations", "policy", "log_policy", "policies", "samples", "recorded")
+_ARRAYS = ("objective", "tasks", "steps", "q_evaluations", "policy", "log_policy", "policies", "samples", "recorded",
+           "q_errors")
 #: The file format :meth:`Run.save` writes and :meth:`Run.load` accepts.
 _FORMAT = "ipmd.Run/1"
 
@@ -72,6 +73,10 @@ class Run:
         records every ``record_every`` transitions). None: every update was recorded (J = K).
         ``tasks`` and ``steps`` always hold all K updates; :attr:`updates` gives the k of each
         ``objective`` entry either way.
+    q_errors : (K,) or None
+        For sample-based IPMD and aggregated IPMD: ‖Q̂_k − Qⁱ_{π_k}‖∞, the sup-norm error of update
+        k's estimate against the exact Q of its task (measured along the run, as f is), the ε_k of
+        ``bounds.repaired(..., q_error=)``. None for exact Q and the actor-critic.
     """
 
     method: str
@@ -88,6 +93,7 @@ class Run:
     samples: np.ndarray | None = None
     settings: dict = field(default_factory=dict)
     recorded: np.ndarray | None = None
+    q_errors: np.ndarray | None = None
 
     @property
     def iterations(self) -> int:
@@ -147,7 +153,8 @@ class Run:
         """One row per recorded update (every update unless ``recorded`` says otherwise), with
         k the update's 0-based index: ``k``, ``task``, ``step``, ``q_evaluations``,
         ``objective`` (= f(π_{k+1})), and with ``optimum`` = f(π*) also ``error`` =
-        f(π*) − f(π_{k+1}); ``samples`` for sample-based runs."""
+        f(π*) − f(π_{k+1}); ``samples`` for sample-based runs, and ``q_error`` where the run
+        measured its estimates' errors."""
         k = self.updates - 1
         frame = pd.DataFrame(
             {
@@ -161,6 +168,8 @@ class Run:
         )
         if self.samples is not None:
             frame["samples"] = self.samples
+        if self.q_errors is not None:
+            frame["q_error"] = self.q_errors[k]
         if optimum is not None:
             frame["error"] = real("optimum", optimum) - self.objective
         return frame

@@ -22,7 +22,7 @@ from .mdp import MultiTaskMDP
 from .policy import check_policy
 
 __all__ = [
-    "Simulator", "as_gymnasium", "monte_carlo_q", "td_q", "truncation_bias_bound", "ESTIMATORS",
+    "Simulator", "as_gymnasium", "monte_carlo_q", "monte_carlo_rounds", "td_q", "truncation_bias_bound", "ESTIMATORS",
     "resolve_estimator", "TransitionModel", "td_transition", "StepTable", "check_exploration", "visit_schedule",
 ]  # fmt: skip
 
@@ -235,6 +235,37 @@ def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> flo
     return gamma**horizon * r_max / (1 - gamma)
 
 
+def monte_carlo_rounds(budget: int, gamma: float, n_pairs: int, horizon: int | None = None) -> int:
+    """m, the number of rounds (one rollout from every one of the ``n_pairs`` state-action pairs
+    each) that :func:`monte_carlo_q` draws for ``budget`` transitions: ⌊budget/(n_pairs·H)⌋ for
+    rollouts truncated at H steps; for geometric lengths (``horizon=None``) the largest m whose
+    total length exceeds the budget with probability at most 10⁻⁹ by a Chernoff bound, fixed
+    from the budget alone, before any length is drawn (keeping the rounds that happen to fit
+    would favour short rollouts and bias Q down). Raises ValueError when not even one round fits.
+    ``bounds.monte_carlo_error`` uses the same m."""
+    budget = integer("budget", budget, minimum=1)
+    gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    n_pairs = integer("n_pairs", n_pairs, minimum=1)
+    if horizon is not None:
+        if not is_integer(horizon) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer or None, got {horizon!r}")
+        rounds = budget // (n_pairs * int(horizon))
+        if rounds < 1:
+            raise ValueError(f"budget {budget} is smaller than one rollout of horizon {horizon} per (s, a) "
+                             f"({n_pairs * horizon} transitions)")
+        return rounds
+    # The tail bound grows with the number of rollouts: bisect for the largest safe m.
+    low, high = 0, int(budget * (1 - gamma) // n_pairs)
+    while low < high:
+        middle = (low + high + 1) // 2
+        safe = _geometric_sum_tail(middle * n_pairs, 1 - gamma, budget) <= 1e-9
+        low, high = (middle, high) if safe else (low, middle - 1)
+    if low < 1:
+        raise ValueError(f"budget {budget} is too small for one rollout per (s, a) without risking "
+                         f"the budget (expected length {n_pairs / (1 - gamma):.0f} transitions)")
+    return low
+
+
 #: Bytes per rollout the Monte Carlo estimator holds at once (lengths, start pairs, returns and
 #: the live states, actions and indices, with numpy's temporaries).
 _BYTES_PER_ROLLOUT = 96
@@ -274,29 +305,11 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
     rng = np.random.default_rng(seed)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     pairs = S * A
+    rounds = monte_carlo_rounds(budget, gamma, pairs, horizon)
+    _check_rollout_memory(rounds * pairs, budget)
     if horizon is not None:
-        if not is_integer(horizon) or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer or None, got {horizon!r}")
-        rounds = budget // (pairs * horizon)
-        if rounds < 1:
-            raise ValueError(f"budget {budget} is smaller than one rollout of horizon {horizon} per (s, a) "
-                             f"({pairs * horizon} transitions)")
-        _check_rollout_memory(rounds * pairs, budget)
         lengths = np.full(rounds * pairs, horizon)
     else:
-        # The number of rounds is fixed from the budget alone (drawing lengths first and keeping
-        # the rounds that fit would favour short rollouts and bias Q down): the largest m for
-        # which a Chernoff bound puts P(total length > budget) below 1e-9.
-        # The tail bound grows with the number of rollouts: bisect for the largest safe m.
-        low, high = 0, int(budget * (1 - gamma) // pairs)
-        while low < high:
-            mid = (low + high + 1) // 2
-            low, high = (mid, high) if _geometric_sum_tail(mid * pairs, 1 - gamma, budget) <= 1e-9 else (low, mid - 1)
-        rounds = low
-        if rounds < 1:
-            raise ValueError(f"budget {budget} is too small for one rollout per (s, a) without risking "
-                             f"the budget (expected length {pairs / (1 - gamma):.0f} transitions)")
-        _check_rollout_memory(rounds * pairs, budget)
         lengths = rng.geometric(1 - gamma, size=rounds * pairs)
         while lengths.sum() > budget:  # probability < 1e-9: drop whole rounds
             rounds -= 1

@@ -68,6 +68,8 @@ def test_the_inline_generator_draws_numpys_stream_and_hands_it_back(seed):
         pytest.skip("numba is not in use in this environment")
     import numba
 
+    _compiled.compile_kernels()  # registers the compiled six_uniforms
+
     @numba.njit
     def draw(stream, rounds):
         out = np.empty(6 * rounds)

@@ -280,7 +280,9 @@ def test_geometric_error_covers_monte_carlo_q():
     budget, delta = 20_000, 0.2
     m = rounds_of((3, 2), budget, 0.7)
     assert 1 <= m <= budget * 0.3 / 6
+    assert ipmd.sampling.monte_carlo_rounds(budget, 0.7, 6) == m  # the public rule is the estimator's
     eps = bounds.monte_carlo_error(budget, delta, 0.7, 3, 2, 0.0, 1.0, rounds=m)
+    assert bounds.monte_carlo_error(budget, delta, 0.7, 3, 2, 0.0, 1.0) == eps  # rounds by default
     errors = [np.abs(ipmd.sampling.monte_carlo_q(mdp, pi, 0, budget, seed=s)[0] - Q[0]).max() for s in range(40)]
     assert np.mean(np.array(errors) > eps) <= delta and max(errors) < eps
     # the truncated bound at the same budget, and fewer rounds give a larger ε
@@ -288,7 +290,7 @@ def test_geometric_error_covers_monte_carlo_q():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({}, "needs rounds="),
+    ({"budget": 50}, "too small for one rollout"),
     ({"horizon": 10, "rounds": 5}, "rounds is fixed by the budget"),
     ({"horizon": 10**6}, "smaller than one rollout"),
     ({"rounds": 10**6}, "cannot be monte_carlo_q's"),
