@@ -8,8 +8,9 @@ Everything is measured in this one process, as ratios against baselines measured
   ``xvfb-run`` are available; otherwise against this package's SLSQP mode, which does the
   appendix's per-state SLSQP solves without its Tk-driven model building (a lower bound on the
   appendix's cost);
-- sampling throughput (:func:`sampling_benchmarks`): TD on one and on many chains against
-  Monte Carlo, and the actor-critic, in transitions per second.
+- sampling throughput (:func:`sampling_benchmarks`): compiled TD on one trajectory against Monte
+  Carlo at the same budget (target: at least as fast), TD on many chains, and the compiled
+  actor-critic (target ≥ 10⁶ transitions/s), in transitions per second.
 """
 
 from __future__ import annotations
@@ -101,29 +102,33 @@ def transitions_per_second(function) -> tuple[float, float]:
     return transitions / (time.perf_counter() - wall), transitions / (time.process_time() - cpu)
 
 
-def sampling_benchmarks(chains=(256, 1024, 4096), repeat: int = 3) -> None:
-    """Sampling throughput on thesis task 0 (uniform π, γ = 0.99), in transitions/s, every
-    method in this process and in turns (each repetition runs all of them, the best is kept), so
-    that load on a shared machine hits them alike: ``monte_carlo_q`` (4 × 10⁶ transitions),
-    ``td_q`` on one chain (5 × 10⁵) and on M chains (4 × 10⁶ in all; targets ≥ 10⁷/s and ≥ ½ of
-    Monte Carlo), and ``actor_critic`` (10⁶ transitions with the default record_every, ⌈K/10⁴⌉ =
-    100, and 2 × 10⁵ recording f only at the end: the transitions alone; target ≥ 10⁵/s). Whole
-    calls are timed, set-up included."""
+def sampling_benchmarks(repeat: int = 5) -> None:
+    """Sampling throughput on thesis task 0 (γ = 0.99), in transitions/s, every method in this
+    process and in turns (each repetition runs all of them, the best is kept), so that load on a
+    shared machine hits them alike: ``monte_carlo_q`` and ``td_q`` on one trajectory (Algorithm
+    2.2, compiled) at the same budget, 4 × 10⁶ transitions, under the uniform policy and under a
+    random (Dirichlet) one (target: TD at least as fast as Monte Carlo); ``td_q`` on 1,000 chains
+    sharing one table; and ``actor_critic`` (Algorithm 2.3, compiled; 10⁶ transitions recording f
+    every 10⁵, and 10⁶ with the default record_every, ⌈K/10⁴⌉ = 100; target ≥ 10⁶/s). Whole
+    calls are timed, set-up included; the kernels are compiled (or loaded from numba's cache)
+    before the clock starts."""
     from ipmd import sampling
 
     mdp = gridworld.thesis_tasks()
-    pi = ipmd.uniform_policy(mdp)
-    runs = {
-        "monte_carlo_q": lambda: sampling.monte_carlo_q(mdp, pi, 0, 4_000_000, seed=0)[1],
-        "td_q, chains = 1": lambda: sampling.td_q(mdp, pi, 0, 500_000, seed=0)[1],
-        **{f"td_q, chains = {m}": (lambda m=m: sampling.td_q(mdp, pi, 0, 4_000_000, seed=0, chains=m)[1])
-           for m in chains},
-    }
+    uniform = ipmd.uniform_policy(mdp)
+    dirichlet = np.random.default_rng(0).dirichlet(np.ones(mdp.n_actions), size=mdp.n_states)
+    sampling.td_q(mdp, uniform, 0, 1_000, seed=0)  # compile the kernels (or load them from the cache)
+    ipmd.actor_critic(mdp, 1_000, steps.constant(0.01), seed=0, epsilon=0.3)
+    runs = {}
+    for label, pi in (("uniform π", uniform), ("Dirichlet π", dirichlet)):
+        runs[f"monte_carlo_q, {label}"] = lambda pi=pi: sampling.monte_carlo_q(mdp, pi, 0, 4_000_000, seed=0)[1]
+        runs[f"td_q, one trajectory, {label}"] = lambda pi=pi: sampling.td_q(mdp, pi, 0, 4_000_000, seed=0)[1]
+    runs["td_q, chains = 1000, uniform π"] = lambda: sampling.td_q(mdp, uniform, 0, 4_000_000, seed=0, chains=1000)[1]
+    runs["actor_critic, K = 10⁶, f every 10⁵"] = lambda: ipmd.actor_critic(
+        mdp, 1_000_000, steps.constant(0.01), seed=0, epsilon=0.3, record_every=100_000).iterations
     critic = {
         "actor_critic, K = 10⁶, default record_every": lambda: ipmd.actor_critic(
             mdp, 1_000_000, steps.constant(0.01), seed=0, epsilon=0.3).iterations,
-        "actor_critic, K = 2 × 10⁵, f at K only": lambda: ipmd.actor_critic(
-            mdp, 200_000, steps.constant(0.01), seed=0, epsilon=0.3, record_every=200_000).iterations,
     }
     best = {name: (0.0, 0.0) for name in (*runs, *critic)}
     for _ in range(repeat):
@@ -131,19 +136,15 @@ def sampling_benchmarks(chains=(256, 1024, 4096), repeat: int = 3) -> None:
             best[name] = tuple(map(max, best[name], transitions_per_second(function)))
     for name, function in critic.items():  # long runs: once each
         best[name] = transitions_per_second(function)
-    mc_wall, mc_cpu = best["monte_carlo_q"]
-    print(f"sampling throughput, M transitions/s (thesis task 0, uniform π, γ = 0.99; wall-clock and CPU "
-          f"time, best of {repeat} in turns; actor-critic once)")
+    print(f"sampling throughput, M transitions/s (thesis task 0, γ = 0.99; wall-clock and CPU time, best of "
+          f"{repeat} in turns; the last line once)")
     for name, (wall, cpu) in best.items():
         line = f"  {name:<45}: {wall / 1e6:6.2f} wall {cpu / 1e6:6.2f} cpu"
-        if name.startswith("td_q"):
-            line += f"   td/MC {wall / mc_wall:4.2f} wall {cpu / mc_cpu:4.2f} cpu"
-            if not name.endswith("= 1"):
-                line += "   (targets ≥ 10 M/s, td/MC ≥ 0.5)"
-        elif name == "monte_carlo_q":
+        if name.startswith("td_q, one"):
+            mc_wall, mc_cpu = best["monte_carlo_q, " + name.split(", ")[-1]]
+            line += f"   td/MC {wall / mc_wall:4.2f} wall {cpu / mc_cpu:4.2f} cpu   (target ≥ 1)"
+        elif name.startswith("actor_critic"):
             line += "   (target ≥ 1 M/s)"
-        else:
-            line += "   (target ≥ 0.1 M/s)"
         print(line)
 
 

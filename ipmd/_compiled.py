@@ -45,8 +45,9 @@ class _Kernel:
     resolves the kernels a kernel calls from the module's globals, which then hold the compiled
     dispatchers) and forwards the call. ``py_func`` is the Python function, as numba's."""
 
-    def __init__(self, function):
+    def __init__(self, function, inline: bool):
         self.py_func = function
+        self.inline = inline
         self.compiled = None
         functools.update_wrapper(self, function)
 
@@ -56,10 +57,14 @@ class _Kernel:
         return self.compiled(*args)
 
 
-def kernel(function):
+def kernel(function=None, *, inline: bool = False):
     """A kernel compiled with ``numba.njit(cache=True)`` on first use when numba is in use (no
-    fastmath: every operation rounds as in CPython), else the function itself."""
-    return _Kernel(function) if COMPILED else function
+    fastmath: every operation rounds as in CPython), else the function itself. ``inline=True``
+    (the small helpers the loops call once per transition) has numba inline it into its callers:
+    a call between compiled functions is not free."""
+    if function is None:
+        return functools.partial(kernel, inline=inline)
+    return _Kernel(function, inline) if COMPILED else function
 
 
 _READY = []
@@ -76,7 +81,8 @@ def compile_kernels() -> None:
     namespace = globals()
     for name, value in list(namespace.items()):
         if isinstance(value, _Kernel):
-            value.compiled = numba.njit(cache=True, nogil=True)(value.py_func)
+            options = {"inline": "always"} if value.inline else {}
+            value.compiled = numba.njit(cache=True, nogil=True, **options)(value.py_func)
             namespace[name] = value.compiled
 
 
@@ -180,7 +186,7 @@ def _register_uniforms(numba) -> None:
                                stream.random())
 
 
-@kernel
+@kernel(inline=True)
 def _bisect_right(a, lo, hi, x):
     """The number of entries of the sorted a[lo:hi] that are ≤ x (``bisect.bisect_right``), by a
     linear scan: the rows searched here are short (actions, next states) and end in +inf."""
@@ -190,7 +196,7 @@ def _bisect_right(a, lo, hi, x):
     return j - lo
 
 
-@kernel
+@kernel(inline=True)
 def _logit_cdf(logits, state, n_actions, out, offset):
     """The CDF of the policy ∝ exp(logits[state·A : state·A + A]) into out[offset : offset + A]:
     weights exp(x − max), cumulated; entries from the first at the total on are +inf (so an action
@@ -213,7 +219,7 @@ def _logit_cdf(logits, state, n_actions, out, offset):
         out[offset + a] = out[offset + a] / total if a < last else math.inf
 
 
-@kernel
+@kernel(inline=True)
 def transition(cdf, logits, from_logits, scratch, n_actions, next_states, next_cdf, width, terminal, terminal_offset,
                rho_cdf, n_states, uniform_restart, epsilon, state, rng):
     """One transition of Algorithms 2.2 and 2.3 from six uniforms u_explore, u_action, u_policy,
@@ -279,11 +285,27 @@ def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_sta
         if most + chains > limit:
             return done, most
         for c in range(chains):
-            state, _, most = _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states,
-                                            next_cdf, width, terminal, rho_cdf, n_states, uniform_restart, states[c],
-                                            1, stream, most)
-            states[c] = state
+            after, n = _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width,
+                                terminal, rho_cdf, n_states, uniform_restart, states[c], stream)
+            states[c] = after
+            most = max(most, n)
     return rounds, most
+
+
+@kernel(inline=True)
+def _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal, rho_cdf,
+             n_states, uniform_restart, state, stream):
+    """One transition of Algorithm 2.2 from ``state`` and its update of q, in place; returns (the
+    trajectory's next state, the updated pair's visit count)."""
+    action, nxt, target, absorbed, after = transition(
+        cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
+        uniform_restart, epsilon, state, stream)
+    sa = state * n_actions + action
+    future = 0.0 if absorbed else q[nxt * n_actions + target]
+    n = visits[sa] + 1
+    visits[sa] = n
+    q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
+    return after, n
 
 
 @kernel
@@ -296,16 +318,9 @@ def _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, nex
     for done in range(transitions):
         if most >= limit:
             return state, done, most
-        action, nxt, target, absorbed, after = transition(
-            cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
-            uniform_restart, epsilon, state, rng)
-        sa = state * n_actions + action
-        future = 0.0 if absorbed else q[nxt * n_actions + target]
-        n = visits[sa] + 1
-        visits[sa] = n
+        state, n = _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width,
+                            terminal, rho_cdf, n_states, uniform_restart, state, rng)
         most = max(most, n)
-        q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
-        state = after
     return state, transitions, most
 
 

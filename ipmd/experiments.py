@@ -7,7 +7,9 @@ A spec (a TOML file or the equivalent dict)::
     master_seed = 0
     record = "log"        # "log": log-spaced k plus the last k; "all": every k
     targets = [0.01]      # optional: runs.parquet gets k_to_0.01, the first k from which the
-                          # error stays below 1% of the initial error (NaN if never)
+                          # error stays below 1% of the initial error (NaN if never), and
+                          # best_k_to_0.01, the first k at which it is below (the best iterate);
+                          # sample-based runs also transitions_to_0.01, best_transitions_to_0.01
     [problem]
     tasks = "thesis"      # any value that `ipmd run --tasks` accepts; "{seed}" in it is
                           # replaced by the replicate's seed (a new random instance per seed)
@@ -258,6 +260,15 @@ def _execute(job: dict, out: str) -> dict:
             for target in job.get("targets", []):  # the first k from which the error stays ≤ target·e₀
                 k = iterations_to_error(errors, target * initial) if initial > 0 else 0
                 row[f"k_to_{target:g}"] = np.nan if k is None else float(updates[k - 1] if k else 0)
+                # and the first k at which the best iterate so far is within target·e₀
+                reached = np.flatnonzero(errors <= target * initial)
+                best = 0 if initial <= 0 else (int(reached[0]) + 1 if reached.size else None)
+                row[f"best_k_to_{target:g}"] = np.nan if best is None else float(updates[best - 1] if best else 0)
+                if result.samples is not None:  # the same two in transitions sampled
+                    row[f"transitions_to_{target:g}"] = np.nan if k is None else \
+                        float(result.samples[k - 1] if k else 0)
+                    row[f"best_transitions_to_{target:g}"] = np.nan if best is None else \
+                        float(result.samples[best - 1] if best else 0)
             row.update(status="ok", objective0=float(result.objective0), objective=float(result.objective[-1]),
                        optimum=float(optimum), error=float(errors[-1]),
                        solver_time=float(result.wall_time), wall_time=time.perf_counter() - started)
