@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 import ipmd
-from ipmd import analysis, experiments, steps, theory
+from ipmd import analysis, bounds, experiments, steps, theory
 from ipmd import gridworld as gw
 from ipmd.outputs import fast, save_figure, save_table
 
@@ -44,7 +44,7 @@ for name in SPECS:
         iterations_of[labels[run_id]] = int(run_row.iterations)
         parts.append(pd.DataFrame({"gamma": run_row.gamma, "method": labels[run_id], "seed": run_row.seed,
                                    "k": group.k.to_numpy(), "samples": group.transitions.to_numpy(),
-                                   "error": group.error.to_numpy()}))
+                                   "error": group.error.to_numpy(), "q_error_max": group.q_error_max.to_numpy()}))
 results, runs_of, spec = experiments.notebook_sweep("sample_actor_critic_09", fast(), iterations=2_000)
 for _, group in results.groupby("run", sort=False):
     parts.append(pd.DataFrame({"gamma": 0.9, "method": "actor-critic (Alg. 2.3, ε = 0.3)",
@@ -53,6 +53,44 @@ for _, group in results.groupby("run", sort=False):
 runs = pd.concat(parts, ignore_index=True)
 SEEDS = sorted(runs.seed.unique())
 assert (runs.error > -1e-9).all()  # nothing beats π*
+
+# %% [markdown]
+# Every sample-based IPMD run stays under the repaired bound at its own accuracy
+# (docs/theorem_3_6.md §7–8): at every recorded k ≥ τ, the best error so far against
+# `bounds.repaired_from_steps` for the runs' step 1/√(⌊k/6⌋ + 1), cyclic order (τ = N = 6),
+# rewards in [−1, 1], D0 under π*'s visitation from the start state (`problem_terms(weighting=
+# "start")`: ln 4), and ε the largest ‖Q̂_t − Q_{π_t}‖∞ of the run's estimates up to k (the
+# bound grows with ε). The actor-critic's critic error is not measured per update, so its runs
+# are not checked. The bound is vacuous here: the ratio column says how far above the trivial
+# N·ΔR/(1 − γ) it stays.
+
+# %%
+bound_rows = []
+for gamma, group_gamma in runs[runs.method.str.startswith(("MC", "TD"))].groupby("gamma"):
+    mdp = gw.thesis_tasks(gamma)
+    D0_start = bounds.problem_terms(mdp, weighting="start")[1]
+    assert abs(D0_start - np.log(4)) < 1e-12  # π₀ uniform, π* deterministic
+    trivial = bounds.trivial_bound(6, gamma, 1.0, -1.0)
+    for (method, seed), group in group_gamma.groupby(["method", "seed"]):
+        group = group.sort_values("k")
+        K = int(group.k.max())
+        schedule = steps.thesis_code(6)(np.arange(K))
+        best = np.minimum.accumulate(group.error.to_numpy())
+        rows_k = group.k.to_numpy()
+        at = np.unique(np.geomspace(6, K, 40).astype(int))  # the recorded k ≥ τ to check (record = "all")
+        ratios, over_trivial = [], []
+        for k in at:
+            i = int(np.searchsorted(rows_k, k))
+            bound = bounds.repaired_from_steps(6, 6, gamma, schedule[:k], D0_start, r_min=-1.0, r_max=1.0,
+                                               q_error=float(group.q_error_max.iloc[i]))[k // 6 - 1]
+            ratios.append(best[i] / bound)
+            over_trivial.append(bound / trivial)
+        bound_rows.append({"gamma": gamma, "method": method, "seed": seed, "held": max(ratios) <= 1.0,
+                           "largest error/bound": max(ratios), "smallest bound/trivial": min(over_trivial)})
+bound_checks = pd.DataFrame(bound_rows)
+print(bound_checks.groupby(["gamma", "method"]).agg({"largest error/bound": "max", "smallest bound/trivial": "min"})
+      .to_string())
+assert bound_checks.held.all()
 
 # %%
 LONGEST = max(iterations_of.values())

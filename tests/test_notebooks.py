@@ -19,6 +19,8 @@ EXPECTED = {
     "aggregated": ["aggregated.png", "aggregated_methods.csv", "aggregated_rates.csv", "aggregated_checks.csv",
                    "aggregated_sampled.csv"],
     "scaling": ["scaling.png", "scaling.csv", "scaling_exponents.csv", "scaling_curves.csv"],
+    "sample_scaling": ["sample_scaling.png", "sample_scaling.csv", "sample_scaling_slopes.csv",
+                       "sample_scaling_bound.csv"],
 }
 
 
