@@ -76,7 +76,8 @@ ax.loglog(errors.k, np.maximum(errors["last"], floor), color="#2F5597", label="l
 ax.loglog(errors.k, np.maximum(errors["best"], floor), color="#70AD47", ls="--", label="best iterate min_t≤k")
 ax.loglog(k_grid, np.full(k_grid.shape, worst), color="#C00000", label="worst iterate max_t≤k (= f* − f(π₁))")
 ax.loglog(curves.k, curves.theorem_3_6, color="k", label="Eq. (3.2) as printed")
-ax.loglog(curves.k, curves.corrected, color="0.5", ls=":", label="corrected form (false under Assumption 1, unproven for block orders)")
+ax.loglog(curves.k, curves.corrected, color="0.5", ls=":",
+          label="corrected form (false under Assumption 1, unproven for block orders)")
 ax.loglog(curves.k, curves.repaired, color="#7030A0", ls="-.", label="repaired form (proven, best iterate)")
 ax.axvline(k_fail, color="#C00000", lw=0.6)
 ax.annotate(f"printed form fails\nfrom k = {k_fail:,}", (k_fail, worst), xytext=(k_fail * 1.5, worst * 30), fontsize=8)
