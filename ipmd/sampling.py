@@ -345,9 +345,9 @@ class TransitionModel:
     Built once per (mdp, task, restart) and not changed afterwards. The absorbing states are
     those absorbing under every action with reward 0 for the task (the GridWorld goal):
     Qⁱ_π = 0 there, so TD does not bootstrap from them, and the trajectory continues at a
-    uniformly random state (``restart="uniform"``) or at s ∼ ρ (``"rho"``). The ``*_flat``
-    attributes are the same tables as the flat sequences the kernels of :mod:`ipmd._compiled`
-    take (numpy arrays when compiled, lists when not).
+    uniformly random state (``restart="uniform"``) or at s ∼ ρ (``"rho"``). :attr:`flat` gives
+    the same tables as the flat sequences the kernels of :mod:`ipmd._compiled` take (numpy arrays
+    when compiled, lists when not).
     """
 
     def __init__(self, mdp: MultiTaskMDP, task: int, restart: str = "uniform", *, _sampler=None):
