@@ -9,12 +9,20 @@
 #
 # 1. Error against task Q-evaluations, every method at equal cost, on the thesis mazes, their
 #    continuing variant, a random maze, a GARNET MDP, random mazes of 10⁴ and 10⁵ states and
-#    GARNET MDPs of 10⁴ and 10⁵ states.
-# 2. The linear rate of aggregated IPMD (α = 1) against N, the order and γ.
-# 3. With sampled Q (Monte Carlo): error against transitions, IPMD and aggregated IPMD.
+#    GARNET MDPs of 10⁴ and 10⁵ states. Among the methods, plain IPMD with a constant step:
+#    with a cyclic order and a constant α, aggregated IPMD's logits are θ₀ + α Σ_{t<k} min(N, k − t)
+#    Q^{i_t}_{π_t} (tested in `tests/test_aggregated.py`), plain IPMD's with step Nα are
+#    θ₀ + Nα Σ_{t<k} Q^{i_t}_{π_t}: the memory only ramps the weights of the latest N − 1 Qs. So
+#    IPMD with α = 6 = N·1 is the fair partner of aggregated IPMD with α = 1, and both methods'
+#    constant steps are also tuned, on a problem not reported (`sweeps/aggregated_tuning.toml`).
+# 2. The same constant-step methods under an i.i.d. random order, where the identity fails.
+# 3. The linear rate of aggregated IPMD (α = 1) against N, the order and γ.
+# 4. With sampled Q (Monte Carlo): error against transitions, IPMD and aggregated IPMD.
 #
 # Every experiment is a sweep (`sweeps/aggregated_*.toml`); the large ones are committed in
-# `sweeps/aggregated_large/` and `sweeps/aggregated_garnet/` (run with GMRES) and only plotted here.
+# `sweeps/aggregated_large/`, `sweeps/aggregated_garnet/` (run with GMRES) and, for the
+# constant-step lines at 10⁴ states, `sweeps/aggregated_large_constant/` and
+# `sweeps/aggregated_garnet_constant/`, and only plotted here.
 
 # %%
 import matplotlib.pyplot as plt
@@ -34,7 +42,19 @@ LABELS = {
     ("pmd", "geometric:1,1.010101"): "PMD, α = γ^(−k) (Xiao 2022)",
     ("adaptive_pmd", "adaptive"): "PMD, adaptive (Johnson et al. 2023)",
     ("federated_npg", "constant:1"): "federated NPG, α = 1",
+    ("ipmd", "constant:6"): "IPMD, α = 6 = N·1 (constant)",
+    ("ipmd", "constant:1.8"): "IPMD, α = 1.8 = N·0.3 (constant)",
+    ("ipmd", "constant:0.6"): "IPMD, α = 0.6 = N·0.1 (constant, tuned)",
+    ("aggregated_ipmd", "constant:10"): "aggregated IPMD, α = 10 (tuned)",
+    ("aggregated_ipmd", "constant:0.3"): "aggregated IPMD, α = 0.3",
+    ("aggregated_ipmd", "constant:0.1"): "aggregated IPMD, α = 0.1",
 }
+# the constant steps chosen by aggregated_tuning.toml (checked against that sweep below)
+TUNED = {"ipmd": "constant:0.6", "aggregated_ipmd": "constant:10"}
+# the constant-step lines of §§1–2: aggregated IPMD, its fair partner IPMD with α = Nα, and the tuned steps
+CONSTANT = [("aggregated_ipmd", "constant:1"), ("ipmd", "constant:6"), ("aggregated_ipmd", "constant:10"),
+            ("ipmd", "constant:0.6")]
+RELATIVE = "relative error (f* − f(π_k)) / (f* − f(π₀))"
 # the window in which linear rates are fitted, as fractions of the initial error
 LOW, HIGH = 1e-10, 1e-2
 
@@ -65,7 +85,32 @@ def curves_of(results: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
     return merged
 
 
-SMALL_METHODS = [300] * 4 + [50] * 5
+# %% [markdown]
+# ## 0. The constant steps, chosen on a problem that is not reported
+#
+# A GARNET MDP of 200 states with seed 1 (the reported one has seed 0), γ = 0.99, cyclic order,
+# 3,000 task Q-evaluations; IPMD's constant c and aggregated IPMD's α on a grid matched in the
+# effective step (c = N·α), 2.3 decades. Chosen per method: the smallest relative error after
+# the 3,000 evaluations. These two steps are then run on every problem below, not re-tuned.
+
+# %%
+tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=300)
+tuning = tuning_runs[["method", "step", "optimum", "objective0", "error", "k_to_1e-10"]].copy()
+tuning["relative_error"] = tuning.error / (tuning.optimum - tuning.objective0)
+tuning["alpha"] = tuning.step.str.partition(":")[2].astype(float)
+tuning["effective_step"] = np.where(tuning.method == "aggregated_ipmd", 6, 1) * tuning.alpha
+at_600 = tuning_results[tuning_results.k == 600].set_index("run").error  # absent in the fast setting
+tuning["relative_error_600"] = (tuning_runs.run.map(at_600) / (tuning.optimum - tuning.objective0)).to_numpy()
+tuning = tuning.drop(columns=["optimum", "objective0", "error"]).sort_values(["method", "effective_step"])
+print(tuning.to_string(index=False, float_format="%.3g"))
+save_table(tuning, "aggregated_tuning")
+chosen = tuning.loc[tuning.groupby("method").relative_error.idxmin()].set_index("method").step.to_dict()
+print("chosen:", chosen)
+if not fast():
+    assert chosen == TUNED, f"the tuning sweep now chooses {chosen}: update TUNED and the specs"
+
+# %%
+SMALL_METHODS = [300] * 4 + [50] * 5 + [300] * 3
 results, runs, _ = experiments.notebook_sweep(
     "aggregated_methods", fast(), fast_problem={"tasks": ["thesis", "maze:side=6,tasks=6,seed=1"]},
     iterations=SMALL_METHODS)
@@ -75,8 +120,15 @@ large_results, large_runs, _ = experiments.committed_sweep(
 garnet_results, garnet_runs, _ = experiments.committed_sweep(
     "aggregated_garnet", fast(), fast_problem={"tasks": ["garnet:states=60,actions=4,branching=5,tasks=6,seed=0"]},
     iterations=[60, 60, 10, 10])
-runs = pd.concat([runs, large_runs, garnet_runs], ignore_index=True)
-curves = pd.concat([curves_of(results, runs), curves_of(large_results, runs), curves_of(garnet_results, runs)],
+constant_results, constant_runs = [], []
+for name, fast_tasks in [("aggregated_large_constant", "maze:side=8,tasks=6,seed=1,rho=uniform"),
+                         ("aggregated_garnet_constant", "garnet:states=60,actions=4,branching=5,tasks=6,seed=0")]:
+    more_results, more_runs, _ = experiments.committed_sweep(name, fast(), fast_problem={"tasks": fast_tasks},
+                                                             iterations=60)
+    constant_results.append(more_results)
+    constant_runs.append(more_runs)
+runs = pd.concat([runs, large_runs, garnet_runs, *constant_runs], ignore_index=True)
+curves = pd.concat([curves_of(frame, runs) for frame in [results, large_results, garnet_results, *constant_results]],
                    ignore_index=True)
 assert (curves.error > -1e-9).all(), "nothing beats π*"
 
@@ -86,7 +138,9 @@ assert (curves.error > -1e-9).all(), "nothing beats π*"
 # The table gives, per problem and method, the relative error after the last evaluation and the
 # linear rate per task Q-evaluation fitted where the relative error lies in [10⁻¹⁰, 10⁻²]
 # (`analysis.linear_rate`; NaN where the error never enters that window), with the
-# corresponding factor per pass of N = 6 evaluations.
+# corresponding factor per pass of N = 6 evaluations. The constant-step lines at 10⁴ states
+# come from their own committed sweeps; at 10⁵ states they were not run (an IPMD run there takes
+# 7 to 15 minutes on one core).
 
 # %%
 rows = []
@@ -101,11 +155,44 @@ print(methods.pivot(index="method", columns="problem", values="relative_error").
 save_table(methods, "aggregated_methods")
 ends = methods.set_index(["problem", "method"]).relative_error
 for name in methods.problem.unique():
-    # at equal cost, remembering the other tasks' Q beats forgetting them
+    # at equal cost, aggregated IPMD with α = 1 beats IPMD with the theorem's decaying step
     assert ends[(name, LABELS[("aggregated_ipmd", "constant:1")])] < ends[(name, LABELS[("ipmd", "theorem")])]
+# the constant-step lines side by side: relative error at the end, and the factor per pass
+print(methods[methods.method.isin([LABELS[key] for key in CONSTANT])]
+      .pivot(index="problem", columns="method", values=["relative_error", "factor_per_pass"])
+      .to_string(float_format="%.3g"))
 
 # %% [markdown]
-# ## 2. The linear rate of aggregated IPMD against N, the order and γ
+# ## 2. The constant steps under an i.i.d. random order
+#
+# The identity of §1 needs the cyclic order: under an i.i.d. random order a Q stays in the memory
+# until its task is drawn again, a random wait, so no constant step of plain IPMD reproduces
+# aggregated IPMD's weights. Three seeds per problem, the four small problems of §1, 6,000
+# evaluations; the table gives every run, the cyclic run of §1 beside it.
+
+# %%
+random_results, random_runs, _ = experiments.notebook_sweep(
+    "aggregated_random", fast(), fast_seeds=2, fast_problem={"tasks": ["thesis", "maze:side=6,tasks=6,seed=1"]},
+    iterations=300)
+random_curves = curves_of(random_results, random_runs)
+random_rows = []
+for (name, method, seed), group in random_curves.groupby(["problem", "label", "seed"], sort=False):
+    group = group.sort_values("q_evaluations")
+    rate = analysis.linear_rate(group.q_evaluations, group.relative_error, LOW, HIGH)
+    random_rows.append({"problem": name, "method": method, "seed": seed,
+                        "q_evaluations": int(group.q_evaluations.iloc[-1]),
+                        "relative_error": float(group.relative_error.iloc[-1]), "rate": rate,
+                        "factor_per_pass": float(np.exp(-6 * rate)),
+                        "cyclic_relative_error": float(ends.get((name, method), np.nan)),
+                        "cyclic_factor_per_pass": float(methods.set_index(["problem", "method"]).factor_per_pass
+                                                        .get((name, method), np.nan))})
+random_table = pd.DataFrame(random_rows)
+print(random_table.groupby(["problem", "method"])[["relative_error", "factor_per_pass", "cyclic_relative_error",
+                                                   "cyclic_factor_per_pass"]].median().to_string(float_format="%.3g"))
+save_table(random_table, "aggregated_random")
+
+# %% [markdown]
+# ## 3. The linear rate of aggregated IPMD against N, the order and γ
 #
 # The first N thesis mazes, α = 1, three seeds per random order. The rate is fitted per
 # iteration; for comparison, PMD with the same constant step, whose one iteration costs N
@@ -147,17 +234,18 @@ save_table(checks, "aggregated_checks")
 print(checks.groupby("check").passed.agg(["sum", "size"]).to_string())
 
 # %% [markdown]
-# ## 3. Sampled Q: error against transitions
+# ## 4. Sampled Q: error against transitions
 #
 # Monte Carlo Q with 8,000 transitions per estimate, thesis mazes, γ = 0.9, ten seeds: IPMD
-# with Appendix A's step against aggregated IPMD with three constant steps. The memory holds
-# estimates, so the sum is a stale sum of noisy estimates.
+# with Appendix A's step, aggregated IPMD with three constant steps α and with the tuned α = 10,
+# and IPMD with the constant steps Nα of the three (0.6 = N·0.1 is also IPMD's tuned step). The
+# memory holds estimates, so the sum is a stale sum of noisy estimates; at equal transitions
+# (every method samples 8,000 per iteration).
 
 # %%
 sampled_results, sampled_runs, _ = experiments.notebook_sweep("aggregated_sampled", fast(), iterations=30)
 sampled = sampled_results
-sampled["group"] = [LABELS[(m, s)] if m == "ipmd" else f"aggregated IPMD, α = {s.partition(':')[2]}"
-                    for m, s in zip(sampled.method, sampled.step)]
+sampled["group"] = [LABELS[(m, s)] for m, s in zip(sampled.method, sampled.step)]
 sampled["x"] = sampled.k  # seeds sample slightly different numbers of transitions: band over k
 bands = analysis.spread(sampled[["group", "seed", "x", "error"]])
 bands["transitions"] = bands.merge(sampled.groupby(["group", "x"]).transitions.median().reset_index(),
@@ -168,18 +256,35 @@ save_table(analysis.thin(bands, "group", 200), "aggregated_sampled")
 
 # %%
 panels = list(curves.problem.unique())
-problem_rows = -(-len(panels) // 3)  # one panel per problem, three to a row, then the rates' row
+problem_rows = -(-(len(panels) + 1) // 3)  # one panel per problem and the random order's, three to a row
 fig, axes = plt.subplots(problem_rows + 1, 3, figsize=(16, 4.2 * (problem_rows + 1)))
-colors = {method: f"C{i}" for i, method in enumerate(curves.label.unique())}  # one colour per method in every panel
-assert len(colors) <= 10, "more methods than colours in matplotlib's cycle"
+# one colour per method, the same in every panel (the sampled panel's groups included)
+PALETTE = [f"C{i}" for i in range(10)] + ["black", "lime", "gold", "magenta", "maroon", "navy"]
+names = list(dict.fromkeys([*curves.label.unique(), *sampled.group.unique()]))
+assert len(names) <= len(PALETTE), "more methods than colours"
+colors = dict(zip(names, PALETTE))
 for ax, name in zip(axes[:problem_rows].ravel(), panels, strict=False):
     for method, group in curves[curves.problem == name].groupby("label", sort=False):
         ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, 1e-16), label=method, lw=1,
                     color=colors[method])
-    ax.set(xlabel="task Q-evaluations", ylabel="relative error", title=name)
-for ax in axes[:problem_rows].ravel()[len(panels):]:
+    ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE, title=f"{name}, cyclic order")
+ax = axes[:problem_rows].ravel()[len(panels)]
+showcase = random_curves.problem.unique()[-1]  # the GARNET of 200 states (the last small problem)
+for method in [LABELS[key] for key in CONSTANT]:
+    cyclic = curves[(curves.problem == showcase) & (curves.label == method)]
+    ax.semilogy(cyclic.q_evaluations, np.maximum(cyclic.relative_error, 1e-16), color=colors[method], lw=1,
+                label=f"{method}, cyclic")
+    drawn = random_curves[(random_curves.problem == showcase) & (random_curves.label == method)]
+    median = drawn.groupby("q_evaluations").relative_error.median()
+    ax.semilogy(median.index, np.maximum(median.to_numpy(), 1e-16), color=colors[method], lw=1, ls="--",
+                label=f"{method}, random (median)")
+ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE, title=f"{showcase}: cyclic (solid), i.i.d. random (dashed)")
+ax.legend(fontsize=5)
+for ax in axes[:problem_rows].ravel()[len(panels) + 1:]:
     ax.axis("off")
-axes[0, 0].legend(fontsize=6)
+handles = [plt.Line2D([], [], color=colors[method], lw=1.5) for method in curves.label.unique()]
+fig.legend(handles, list(curves.label.unique()), loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, 1.0),
+           title="method (one colour in every panel); errors below 10⁻¹⁶ are drawn at 10⁻¹⁶")
 medians = rates.groupby(["order", "gamma", "n_tasks"]).factor_per_pass.median().reset_index()
 ax = axes[-1, 0]
 for (order, gamma), group in medians.groupby(["order", "gamma"]):
@@ -192,10 +297,13 @@ for (order, N), group in medians.groupby(["order", "n_tasks"]):
 ax.set( xlabel="1/(1 − γ)", ylabel="error factor per pass", title="against the horizon")
 ax.legend(fontsize=6, ncol=2)
 ax = axes[-1, 2]
+FLOOR = 1e-12  # the band's lower edge is 0 where a tenth of the seeds found π* exactly: drawn at the floor
 for group, band in bands.groupby("group", sort=False):
-    ax.loglog(band.transitions, band["median"], label=group)
-    ax.fill_between(band.transitions, band["low"], band["high"], alpha=0.2)
-ax.set(xlabel="transitions sampled", ylabel="f(π*) − f(π_k)", title="Monte Carlo Q, γ = 0.9 (median, 10–90%)")
-ax.legend(fontsize=6)
+    ax.semilogy(band.transitions, np.maximum(band["median"], FLOOR), label=group, color=colors[group], lw=1.2)
+    ax.fill_between(band.transitions, np.maximum(band["low"], FLOOR), np.maximum(band["high"], FLOOR), alpha=0.08,
+                    color=colors[group])
+ax.set(xlabel="transitions sampled", ylabel="absolute error f(π*) − f(π_k) (floor 10⁻¹²)",
+       title="thesis mazes, Monte Carlo Q, γ = 0.9 (median, 10–90%)")
+ax.legend(fontsize=5)
 fig.tight_layout()
 save_figure(fig, "aggregated")
