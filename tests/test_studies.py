@@ -17,9 +17,18 @@ AGGREGATED_PROBLEMS = ["thesis mazes", "thesis mazes, continuing", "random maze,
                        "GARNET, S = 200", "random maze, S = 10,000, ρ uniform", "GARNET, S = 10,000",
                        "random maze, S = 99,856, ρ uniform", "GARNET, S = 100,000"]
 AGGREGATED_METHODS = ["IPMD, α = 2/√(k+τ+1) (Theorem 3.6)", "IPMD, α = 1/√(⌊k/N⌋+1) (Appendix A)",
-                      "aggregated IPMD, α = 1", "aggregated IPMD, α = γ^(−k/N)", "PMD, α = 1/√(k+1)",
-                      "PMD, α = γ^(−k) (Xiao 2022)", "PMD, adaptive (Johnson et al. 2023)",
+                      "IPMD, α = 6 = N·1 (constant)", "IPMD, α = 0.6 = N·0.1 (constant, tuned)",
+                      "aggregated IPMD, α = 1", "aggregated IPMD, α = 10 (tuned)", "aggregated IPMD, α = γ^(−k/N)",
+                      "PMD, α = 1/√(k+1)", "PMD, α = γ^(−k) (Xiao 2022)", "PMD, adaptive (Johnson et al. 2023)",
                       "federated NPG, α = 1, ring", "federated NPG, α = 1, complete"]
+# the constant-step lines, cyclic against i.i.d. random order (aggregated_random.csv)
+CONSTANT_METHODS = ["aggregated IPMD, α = 1", "IPMD, α = 6 = N·1 (constant)", "aggregated IPMD, α = 10 (tuned)",
+                    "IPMD, α = 0.6 = N·0.1 (constant, tuned)"]
+SMALL_PROBLEMS = AGGREGATED_PROBLEMS[:4]
+# the tuning runs the README names: (method, step) in aggregated_tuning.csv
+TUNING = {"IPMD, α = 0.6": ("ipmd", "constant:0.6"), "IPMD, α = 6": ("ipmd", "constant:6"),
+          "aggregated IPMD, α = 10": ("aggregated_ipmd", "constant:10"),
+          "aggregated IPMD, α = 1": ("aggregated_ipmd", "constant:1")}
 
 
 def scaling() -> pd.DataFrame:
@@ -91,10 +100,40 @@ def rate_lines() -> list[str]:
     return lines
 
 
+def random_lines() -> list[str]:
+    """| method | order | cells per small problem |: the relative error after 6,000 evaluations and the
+    factor per pass, cyclic (the one run of aggregated_methods) and random (median over seeds)."""
+    table = pd.read_csv(FIGURES / "aggregated_random.csv")
+    grouped = table.groupby(["method", "problem"])
+    medians = grouped[["relative_error", "factor_per_pass"]].median()
+    cyclic = grouped[["cyclic_relative_error", "cyclic_factor_per_pass"]].first()
+    lines = []
+    for method in CONSTANT_METHODS:
+        for order, (error, factor) in [("cyclic", ("cyclic_relative_error", "cyclic_factor_per_pass")),
+                                       ("random", ("relative_error", "factor_per_pass"))]:
+            source = cyclic if order == "cyclic" else medians
+            cells = [f"{cell(source[error].get((method, p), np.nan), relative)} "
+                     f"({cell(source[factor].get((method, p), np.nan), fixed(3))})" for p in SMALL_PROBLEMS]
+            lines.append(f"| {method} | {order} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def random_worst() -> dict:
+    """The largest relative error over the random-order seeds, per (method, problem), as sci(·, 2)."""
+    table = pd.read_csv(FIGURES / "aggregated_random.csv")
+    return {key: relative(value) for key, value in table.groupby(["method", "problem"]).relative_error.max().items()}
+
+
+def tuning_values() -> dict:
+    table = pd.read_csv(FIGURES / "aggregated_tuning.csv").set_index(["method", "step"])
+    return {name: relative(table.relative_error[key]) for name, key in TUNING.items()}
+
+
 def sampled_values() -> dict:
     bands = pd.read_csv(FIGURES / "aggregated_sampled.csv")
     last = bands[bands.x == bands.groupby("group").x.transform("max")].set_index("group")
-    return {group: fixed(3)(row["median"]) for group, row in last.iterrows()}
+    return {group: fixed(3)(row["median"]) if row["median"] >= 0.01 else sci(row["median"], 2)
+            for group, row in last.iterrows()}
 
 
 def checks_passed() -> tuple[int, int]:
@@ -106,7 +145,8 @@ def rendered(title: str) -> list[str]:
     if title == SCALING:
         return slope_lines() + iteration_lines() + list(largest().values())
     passed, total = checks_passed()
-    return aggregated_lines() + rate_lines() + list(sampled_values().values()) + [whole(passed), whole(total)]
+    return (aggregated_lines() + rate_lines() + random_lines() + list(sampled_values().values())
+            + list(tuning_values().values()) + list(random_worst().values()) + [whole(passed), whole(total)])
 
 
 def test_scaling_tables_match_the_csvs():
@@ -123,7 +163,7 @@ def test_the_largest_run_matches_its_csv():
 
 def test_aggregated_tables_match_the_csvs():
     text = section(AGGREGATED)
-    for line in aggregated_lines() + rate_lines():
+    for line in aggregated_lines() + rate_lines() + random_lines():
         assert line in text, f"README §{AGGREGATED} should have {line!r}"
 
 
@@ -133,6 +173,20 @@ def test_sampled_results_and_checks_match_the_csvs():
         assert f"{group}: {value}" in text, f"README §{AGGREGATED} should say {group}: {value}"
     passed, total = checks_passed()
     assert f"{passed} of {total} pass checks" in text
+
+
+def test_the_tuning_and_its_outcome_match_the_csvs():
+    """The steps the README calls tuned are the tuning sweep's argmin per method, and its errors are
+    the CSV's; the README's claim that no IPMD step reaches 10⁻¹⁰ on the tuning problem holds."""
+    text = section(AGGREGATED)
+    table = pd.read_csv(FIGURES / "aggregated_tuning.csv")
+    best = table.loc[table.groupby("method").relative_error.idxmin()].set_index("method").step
+    assert best.to_dict() == {"ipmd": TUNING["IPMD, α = 0.6"][1],
+                              "aggregated_ipmd": TUNING["aggregated IPMD, α = 10"][1]}
+    for name, value in tuning_values().items():
+        assert f"{name}: {value}" in text, f"README §{AGGREGATED} should say {name}: {value}"
+    assert table[table.method == "ipmd"]["k_to_1e-10"].isna().all()
+    assert "no step of plain IPMD gets below 10⁻¹⁰" in text
 
 
 def test_the_exponents_are_the_slopes_of_the_medians():
@@ -153,7 +207,7 @@ STRUCTURAL = {"0", "1", "2", "3", "4", "5", "6", "10", "16", "100", "200", "0.1"
               "0.1%", "10²", "10⁴", "10⁵", "10⁶", "3.1", "3.2", "3.6", "2.1", "2.2", "600", "1,000", "6,000",
               "8,000", "1,500", "20,000", "100,000", "2023", "2024", "2022", "2007", "2012", "10⁻¹⁰", "10⁻²", "25",
               "0.8", "0.95", "0.98", "0.995", "12", "24", "48", "96", "32", "64", "8", "316", "1,024", "99,856",
-              "10,000", "1,000,000", "2τ", "2.3", "10⁻¹⁵", "10⁻¹²", "10³", "1000"}
+              "10,000", "1,000,000", "2τ", "2.3", "10⁻¹⁵", "10⁻¹²", "10³", "1000", "60", "3,000", "90", "1.8"}
 
 
 @pytest.mark.parametrize("title", [SCALING, AGGREGATED])
