@@ -284,28 +284,19 @@ def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_sta
     for done in range(rounds):
         if most + chains > limit:
             return done, most
-        for c in range(chains):
-            after, n = _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width,
-                                terminal, rho_cdf, n_states, uniform_restart, states[c], stream)
-            states[c] = after
+        for c in range(chains):  # _td_trajectory's body, written out (an inlined helper cost 40 ns here)
+            state = states[c]
+            action, nxt, target, absorbed, after = transition(
+                cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
+                uniform_restart, epsilon, state, stream)
+            sa = state * n_actions + action
+            future = 0.0 if absorbed else q[nxt * n_actions + target]
+            n = visits[sa] + 1
+            visits[sa] = n
             most = max(most, n)
+            q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
+            states[c] = after
     return rounds, most
-
-
-@kernel(inline=True)
-def _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal, rho_cdf,
-             n_states, uniform_restart, state, stream):
-    """One transition of Algorithm 2.2 from ``state`` and its update of q, in place; returns (the
-    trajectory's next state, the updated pair's visit count)."""
-    action, nxt, target, absorbed, after = transition(
-        cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
-        uniform_restart, epsilon, state, stream)
-    sa = state * n_actions + action
-    future = 0.0 if absorbed else q[nxt * n_actions + target]
-    n = visits[sa] + 1
-    visits[sa] = n
-    q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
-    return after, n
 
 
 @kernel
@@ -318,9 +309,16 @@ def _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, nex
     for done in range(transitions):
         if most >= limit:
             return state, done, most
-        state, n = _td_step(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width,
-                            terminal, rho_cdf, n_states, uniform_restart, state, rng)
+        action, nxt, target, absorbed, after = transition(
+            cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
+            uniform_restart, epsilon, state, rng)
+        sa = state * n_actions + action
+        future = 0.0 if absorbed else q[nxt * n_actions + target]
+        n = visits[sa] + 1
+        visits[sa] = n
         most = max(most, n)
+        q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
+        state = after
     return state, transitions, most
 
 

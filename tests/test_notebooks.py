@@ -17,7 +17,7 @@ EXPECTED = {
     "beyond_the_thesis": ["beyond_the_thesis.png", "beyond_pmd_vs_ipmd.csv", "beyond_orders.csv", "beyond_sweep.csv"],
     "sample_complexity": ["sample_complexity.png", "sample_complexity.csv", "sample_complexity_runs.csv"],
     "aggregated": ["aggregated.png", "aggregated_methods.csv", "aggregated_rates.csv", "aggregated_checks.csv",
-                   "aggregated_sampled.csv"],
+                   "aggregated_sampled.csv", "aggregated_tuning.csv", "aggregated_random.csv"],
     "scaling": ["scaling.png", "scaling.csv", "scaling_exponents.csv", "scaling_curves.csv"],
     "sample_scaling": ["sample_scaling.png", "sample_scaling.csv", "sample_scaling_slopes.csv",
                        "sample_scaling_bound.csv"],
