@@ -28,6 +28,7 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import NullFormatter
 
 from ipmd import bounds, experiments
 from ipmd import gridworld as gw
@@ -240,12 +241,15 @@ for ax, (name, (dimension, keep, along, transform)) in zip(axes, LINES.items()):
     twin.set_ylabel("transitions the bound needs", fontsize=8)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ticks = np.unique(transform(sub[along].to_numpy()))
+    ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks])
+    ax.xaxis.set_minor_formatter(NullFormatter())
     where = {"1/ε": "N = 2, γ = 0.9", "N": "γ = 0.9, ε = 0.1", "1/(1 − γ)": "N = 2, ε = 0.1"}[name]
     ax.set(xlabel=name, ylabel="transitions to ε (median, 95% CI)", title=f"against {name} ({where})")
     if ax is axes[0]:
         handles = ax.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
         ax.legend(handles=handles, fontsize=7, loc="upper left")
 fig.suptitle("Sample complexity on random 10×10 mazes: transitions until the best iterate is within ε of its "
-             "initial error (20 mazes per point)", fontsize=10)
+             "initial error (20 mazes per point; 12 against N)", fontsize=10)
 fig.tight_layout()
 save_figure(fig, "sample_scaling")
