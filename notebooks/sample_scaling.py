@@ -213,16 +213,33 @@ save_table(summary_checks.reset_index(), "sample_scaling_bound")
 assert checks.held.all(), checks[~checks.held]
 
 # %% [markdown]
-# What the measurement asserts: every sample-based run stays under the bound at its own
-# accuracy (above: vacuous, the bound exceeds the trivial N·ΔR/(1 − γ) in every row), and γ =
-# 0.99 reaches a target: the median replicate of every method gets within 30% of its initial
-# error (in the full setting).
+# What the measurement asserts (in the full setting; the README states each): every
+# sample-based run stays under the bound at its own accuracy (above, vacuous: the bound exceeds
+# the trivial N·ΔR/(1 − γ) in every row); γ = 0.99 reaches every target with every method; the
+# four slopes against 1/ε have overlapping intervals and are below half the bound's; every
+# method grows sublinearly in N and more slowly than the bound in 1/(1 − γ); at ε = 0.1 the
+# estimators rank MC geometric < MC truncated < TD at every setting; the actor-critic needs at
+# least five times fewer transitions than any estimator at every point both reach.
 
 # %%
 if not fast():
-    at_099 = table[(table.dimension == "gamma") & (table.gamma == 0.99) & (table.iterate == "best")
-                   & (table.target == 0.3)]
-    assert np.isfinite(at_099["median"]).all() and len(at_099) == len(METHODS), at_099
+    best = table[table.iterate == "best"]
+    at_099 = best[(best.dimension == "gamma") & (best.gamma == 0.99)]
+    assert np.isfinite(at_099["median"]).all() and len(at_099) == len(METHODS) * len(TARGETS), at_099
+    by = slopes.set_index(["against", "method"])
+    measured = [m for m in METHODS.values()]
+    assert max(by.loc[("1/ε", m), "low"] for m in measured) <= min(by.loc[("1/ε", m), "high"] for m in measured)
+    for against in LINES:
+        bound_slope = by.loc[(against, "bound (sample_complexity)"), "slope"]
+        assert all(by.loc[(against, m), "slope"] < bound_slope / 2 for m in measured), against
+    assert all(by.loc[("N", m), "slope"] < 1 for m in measured)
+    cells = best[best.target == 0.1].pivot_table(index=["dimension", "gamma", "n_tasks"], columns="method",
+                                                 values="median")
+    assert (cells[METHODS["mc"]] < cells[METHODS["mct"]]).all() and (cells[METHODS["mct"]] < cells[METHODS["td"]]).all()
+    every = best.pivot_table(index=["dimension", "gamma", "n_tasks", "target"], columns="method", values="median")
+    for name in ("mc", "mct", "td"):
+        both = np.isfinite(every[METHODS[name]]) & np.isfinite(every[METHODS["ac"]])
+        assert (every[METHODS["ac"]][both] * 5 <= every[METHODS[name]][both]).all(), name
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
