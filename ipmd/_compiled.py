@@ -19,6 +19,7 @@ import functools
 import importlib.util
 import math
 import os
+import threading
 from contextlib import contextmanager
 
 import numpy as np
@@ -70,20 +71,27 @@ def kernel(function=None, *, inline: bool = False):
 _READY = []
 
 
+_LOCK = threading.Lock()
+
+
 def compile_kernels() -> None:
-    """Import numba and turn every kernel of this module into its compiled dispatcher (once)."""
+    """Import numba and turn every kernel of this module into its compiled dispatcher (once;
+    thread-safe: a second caller waits until the first has finished)."""
     if _READY or not COMPILED:
         return
-    import numba
+    with _LOCK:
+        if _READY:
+            return
+        import numba
 
-    _register_uniforms(numba)
-    _READY.append(True)
-    namespace = globals()
-    for name, value in list(namespace.items()):
-        if isinstance(value, _Kernel):
-            options = {"inline": "always"} if value.inline else {}
-            value.compiled = numba.njit(cache=True, nogil=True, **options)(value.py_func)
-            namespace[name] = value.compiled
+        _register_uniforms(numba)
+        namespace = globals()
+        for name, value in list(namespace.items()):
+            if isinstance(value, _Kernel):
+                options = {"inline": "always"} if value.inline else {}
+                value.compiled = numba.njit(cache=True, nogil=True, **options)(value.py_func)
+                namespace[name] = value.compiled
+        _READY.append(True)
 
 
 def sequence(values, dtype=np.float64):

@@ -180,6 +180,20 @@ def replicate_seed(master_seed: int, replicate: int) -> int:
     return int(sequence.generate_state(1, np.uint64)[0])
 
 
+def _finished(runs: Path, run: str, setting: dict) -> bool:
+    """Whether ``runs`` holds a finished, usable result of ``run``: its record says ok and its
+    table exists, with the ``q_error`` column that sample-based IPMD runs have carried since
+    they record their estimates' errors (a table from an older release lacks it and is re-run)."""
+    record, table = runs / f"{run}.json", runs / f"{run}.parquet"
+    if not (record.exists() and table.exists() and json.loads(record.read_text()).get("status") == "ok"):
+        return False
+    if setting.get("q_estimator") and setting.get("method", "ipmd") in ("ipmd", "aggregated_ipmd"):
+        import pyarrow.parquet as pq
+
+        return "q_error" in pq.read_schema(table).names
+    return True
+
+
 def _run_id(setting: dict, seed: int) -> str:
     text = json.dumps({"setting": setting, "seed": seed}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -253,7 +267,7 @@ def _execute(job: dict, out: str) -> dict:
                                   "error": optimum - result.objective[index]})
             if result.samples is not None:
                 frame["transitions"] = result.samples[index]
-            if result.q_errors is not None:  # ε_k, and its running maximum over updates 0, …, k
+            if result.q_errors is not None:  # ε_k, and its running maximum over updates 1, …, k
                 frame["q_error"] = result.q_errors[updates[index] - 1]
                 frame["q_error_max"] = np.maximum.accumulate(result.q_errors)[updates[index] - 1]
             errors, initial = optimum - result.objective, optimum - result.objective0
@@ -384,9 +398,7 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
             seed = replicate_seed(spec["master_seed"], replicate)
             run = _run_id(setting, seed)
             all_runs.append(run)
-            record_path = out / "runs" / f"{run}.json"
-            if record_path.exists() and json.loads(record_path.read_text()).get("status") == "ok" \
-                    and (out / "runs" / f"{run}.parquet").exists():
+            if _finished(out / "runs", run, setting):
                 continue
             jobs_to_run.append({"setting": setting, "seed": seed, "run": run, "record": spec["record"],
                                 "targets": _as_list(spec.get("targets", []))})

@@ -489,10 +489,10 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
 
     The loop over transitions is compiled with numba (:mod:`ipmd._compiled`; ``IPMD_NO_NUMBA=1``
     runs the same code in the interpreter with the same numbers). Randomness: the first M
-    uniforms of the stream draw the chains' s₀ ∼ ρ, then each round draws six rows of M
-    (u_explore, u_action, u_policy, u_next, u_target, u_restart of :func:`td_transition`, one
-    column per chain). Memory: 24·|𝒮|·|𝒜| bytes for the table, the counts and the sums, and the
-    uniforms of a chunk, 48·max(M, 65,536) bytes.
+    uniforms of the stream draw the chains' s₀ ∼ ρ, then every transition draws six in a row
+    (u_explore, u_action, u_policy, u_next, u_target, u_restart of :func:`td_transition`), chain
+    after chain within a round. Memory: 16·|𝒮|·|𝒜| + 8·M bytes, and the step table: a callable
+    ``step_size`` is evaluated for every count up to about twice the largest reached so far.
 
     Returns (Q, transitions): Q (n_states, n_actions) and M·⌊budget/M⌋.
     """

@@ -81,6 +81,7 @@ for gamma, group_gamma in runs[runs.method.str.startswith(("MC", "TD"))].groupby
         ratios, over_trivial = [], []
         for k in at:
             i = int(np.searchsorted(rows_k, k))
+            assert rows_k[i] == k  # every k is recorded (record = "all")
             bound = bounds.repaired_from_steps(6, 6, gamma, schedule[:k], D0_start, r_min=-1.0, r_max=1.0,
                                                q_error=float(group.q_error_max.iloc[i]))[k // 6 - 1]
             ratios.append(best[i] / bound)

@@ -20,7 +20,7 @@
 # its slopes. Every sample-based IPMD run is also checked against `bounds.repaired(...,
 # q_error=ε)` at the accuracy its estimates had along the run.
 #
-# The runs are sweeps (`sweeps/samples_*.toml`, about an hour on one core together); they run
+# The runs are sweeps (`sweeps/samples_*.toml`, 46 minutes with two workers together); they run
 # outside `make figures` and their tables are committed in `sweeps/samples_*/`. `make test` runs
 # a small variant of every sweep instead.
 
@@ -233,6 +233,7 @@ if not fast():
         bound_slope = by.loc[(against, "bound (sample_complexity)"), "slope"]
         assert all(by.loc[(against, m), "slope"] < bound_slope / 2 for m in measured), against
     assert all(by.loc[("N", m), "slope"] < 1 for m in measured)
+    assert by.loc[("1/(1 − γ)", METHODS["ac"]), "slope"] < 0  # the actor-critic gets cheaper towards γ = 0.99
     cells = best[best.target == 0.1].pivot_table(index=["dimension", "gamma", "n_tasks"], columns="method",
                                                  values="median")
     assert (cells[METHODS["mc"]] < cells[METHODS["mct"]]).all() and (cells[METHODS["mct"]] < cells[METHODS["td"]]).all()

@@ -199,3 +199,18 @@ def test_a_wrong_type_is_refused_for_every_key(section, key):
     name = f"{section}.{key}" if section else key
     with pytest.raises(TypeError, match=__import__("re").escape(f"spec {name} must be {kind.__name__}")):
         experiments.load_spec(spec)
+
+
+def test_a_cached_sample_based_run_without_q_error_is_run_again(tmp_path):
+    """A finished run written before sample-based runs recorded their estimates' errors (no
+    q_error column) is not reused: the sweep runs it again and its table gains the column."""
+    import pyarrow.parquet as pq
+
+    spec = {"name": "cache", "seeds": 1, "problem": {"tasks": "thesis:n=2", "gamma": 0.9},
+            "solver": {"iterations": 3, "q_estimator": "td", "q_budget": 500}}
+    experiments.sweep(spec, tmp_path, jobs=1, progress=False)
+    (table,) = (tmp_path / "runs").glob("*.parquet")
+    old = pq.read_table(table)
+    pq.write_table(old.drop(["q_error", "q_error_max"]), table)  # as an older release wrote it
+    experiments.sweep(spec, tmp_path, jobs=1, progress=False)
+    assert {"q_error", "q_error_max"} <= set(pq.read_schema(table).names)

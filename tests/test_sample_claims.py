@@ -67,7 +67,7 @@ def bound_checks_line() -> str:
     checks = pd.read_csv(FIGURES / "sample_scaling_bound.csv")
     return (f"all {int(checks.runs.sum())} runs held; the largest ratio of the best error to the bound was "
             f"{checks.largest_ratio.max():.1e}, and the bound stayed at least "
-            f"{checks.smallest_bound_over_trivial.min():.0f}× the trivial bound")
+            f"{np.floor(checks.smallest_bound_over_trivial.min() * 10) / 10:.1f}× the trivial bound")
 
 
 def gap_line() -> str:
