@@ -485,8 +485,9 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
                    directory=None, **fast_solver):
     """For the notebooks: run ``<directory>/<name>.toml`` (by default the repository's
     ``notebooks/sweeps``) on every core, keeping finished runs in ``<figures>/.sweeps/<name>``; in
-    the fast setting with at most ``fast_seeds`` seeds, the ``fast_problem`` and ``fast_solver``
-    overrides, in ``.sweeps/<name>-fast``. Returns (results, runs, spec)."""
+    the fast setting in this process (no pool to start) with at most ``fast_seeds`` seeds, the
+    ``fast_problem`` and ``fast_solver`` overrides, in ``.sweeps/<name>-fast``. Returns (results,
+    runs, spec)."""
     from .outputs import figures_dir, record_sweep
 
     spec = load_spec(_specs_dir(directory) / f"{name}.toml")
@@ -494,7 +495,8 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
         spec = _fast_spec(spec, fast_seeds, fast_problem, fast_solver)
     record_sweep(name, spec)
     out = figures_dir() / ".sweeps" / (name + ("-fast" if fast else ""))
-    results = sweep(spec, out, jobs=-1, progress=False)
+    # The fast variants are a few short runs: serially they finish before a process pool has started.
+    results = sweep(spec, out, jobs=1 if fast else -1, progress=False)
     return results, pd.read_parquet(out / "runs.parquet"), spec
 
 

@@ -94,7 +94,7 @@ def curves_of(results: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
 # the 3,000 evaluations. These two steps are then run on every problem below, not re-tuned.
 
 # %%
-tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=300)
+tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=60)
 tuning = tuning_runs[["method", "step", "optimum", "objective0", "error", "k_to_1e-10"]].copy()
 tuning["relative_error"] = tuning.error / (tuning.optimum - tuning.objective0)
 tuning["alpha"] = tuning.step.str.partition(":")[2].astype(float)

@@ -32,6 +32,7 @@ from matplotlib.ticker import NullFormatter
 
 from ipmd import bounds, experiments
 from ipmd import gridworld as gw
+from ipmd._paths import require_repository_root
 from ipmd.outputs import fast, save_figure, save_table
 
 TARGETS = (0.3, 0.1, 0.03)
@@ -39,7 +40,7 @@ METHODS = {"mc": "MC geometric, 4 rounds", "mct": "MC truncated, 2 rounds", "td"
            "ac": "actor-critic (Alg. 2.3)"}
 COLORS = dict(zip(METHODS.values(), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
 DELTA = 0.1  # the bound's failure probability
-BOOTSTRAP = 1000
+BOOTSTRAP = 200 if fast() else 1000
 
 
 def parameters(tasks: str) -> dict:
@@ -48,9 +49,21 @@ def parameters(tasks: str) -> dict:
 
 
 def load(method: str, dimension: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    iterations = 2_000 if method == "ac" else 15
-    small = {"iterations": [iterations] * 4 if dimension == "gamma" and method != "ac" else iterations}  # zipped
-    results, runs, _ = experiments.committed_sweep(f"samples_{method}_{dimension}", fast(), fast_seeds=2, **small)
+    """A committed sweep; in the fast setting a small variant: 2 mazes, 15 iterations (2,000
+    transitions for the actor-critic), and only the first two γ or N (the zipped lists cut alike)."""
+    name = f"samples_{method}_{dimension}"
+    if not fast():
+        results, runs, _ = experiments.committed_sweep(name, False)
+    else:
+        sweeps = require_repository_root("the sample sweeps") / "notebooks" / "sweeps"
+        spec = experiments.load_spec(sweeps / f"{name}.toml")
+        small = {"iterations": 2_000 if method == "ac" else 15}
+        problem = {"gamma": spec["problem"]["gamma"][:2]} if dimension == "gamma" else \
+            {"tasks": spec["problem"]["tasks"][:2]}
+        if dimension == "gamma" and method != "ac":  # the solver lists zipped with γ
+            small = {key: value[:2] for key, value in spec["solver"].items() if isinstance(value, list)}
+            small["iterations"] = [15, 15]
+        results, runs, _ = experiments.committed_sweep(name, True, fast_seeds=2, fast_problem=problem, **small)
     assert (runs.status == "ok").all()
     assert (results.error > -1e-9).all(), "nothing beats π*"
     runs = runs.assign(method=METHODS[method], dimension=dimension,
@@ -248,14 +261,18 @@ for ax, (name, (dimension, keep, along, transform)) in zip(axes, LINES.items()):
     sub = table[(table.iterate == "best") & (table.dimension == dimension) & keep(table)]
     for method, group in sub.groupby("method", sort=False):
         group = group[np.isfinite(group["median"])].sort_values(along)  # points the median replicate reached
+        if group.empty:
+            continue
         x = transform(group[along].to_numpy())
         upper = np.where(np.isfinite(group.high), group.high - group["median"], 0.0)  # an open interval: no bar
         ax.errorbar(x, group["median"], yerr=[group["median"] - group.low, upper],
                     marker="o", ms=4, capsize=3, color=COLORS[method], label=method)
     bound = sub.drop_duplicates(["gamma", "n_tasks", "target"]).sort_values(along)
+    bound = bound[np.isfinite(bound.bound)]  # where the bound promises anything
     twin = ax.twinx()
-    twin.loglog(transform(bound[along].to_numpy()), bound.bound, "k--", lw=1,
-                label="bound (sample_complexity, right axis)")
+    if not bound.empty:
+        twin.loglog(transform(bound[along].to_numpy()), bound.bound, "k--", lw=1,
+                    label="bound (sample_complexity, right axis)")
     twin.set_ylabel("transitions the bound needs", fontsize=8)
     ax.set_xscale("log")
     ax.set_yscale("log")
