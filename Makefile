@@ -40,10 +40,10 @@ lock:
 	echo "wrote $(LOCK): $$(grep -vc '^#' $(LOCK)) packages"
 
 # The linter (pyproject.toml's [tool.ruff]), then the tests: one BLAS thread per test worker, two
-# workers on two cores, no oversubscription.
+# workers on two cores, no oversubscription; worksteal re-balances when one worker runs out of tests.
 test: $(STAMP)
 	$(VENV)/bin/ruff check --no-cache .
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -p no:cacheprovider
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider
 
 # Execute every notebook whose source, the package or the environment changed; figures, PDFs,
 # CSVs and provenance.json land in paper_figures/. Any failing assertion fails the target.

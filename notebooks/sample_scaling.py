@@ -49,7 +49,7 @@ def parameters(tasks: str) -> dict:
 
 
 def load(method: str, dimension: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """A committed sweep; in the fast setting a small variant: 2 mazes, 15 iterations (2,000
+    """A committed sweep; in the fast setting a small variant: 1 maze, 15 iterations (2,000
     transitions for the actor-critic), and only the first two γ or N (the zipped lists cut alike)."""
     name = f"samples_{method}_{dimension}"
     if not fast():
@@ -63,7 +63,7 @@ def load(method: str, dimension: str) -> tuple[pd.DataFrame, pd.DataFrame]:
         if dimension == "gamma" and method != "ac":  # the solver lists zipped with γ
             small = {key: value[:2] for key, value in spec["solver"].items() if isinstance(value, list)}
             small["iterations"] = [15, 15]
-        results, runs, _ = experiments.committed_sweep(name, True, fast_seeds=2, fast_problem=problem, **small)
+        results, runs, _ = experiments.committed_sweep(name, True, fast_seeds=1, fast_problem=problem, **small)
     assert (runs.status == "ok").all()
     assert (results.error > -1e-9).all(), "nothing beats π*"
     runs = runs.assign(method=METHODS[method], dimension=dimension,

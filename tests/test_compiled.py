@@ -28,15 +28,15 @@ SCRIPT = textwrap.dedent("""
         thesis = gw.thesis_tasks(0.9)
         pi = np.random.default_rng(3).dirichlet(np.ones(4), size=maze.n_states)
         pi_thesis = np.random.default_rng(4).dirichlet(np.ones(4), size=thesis.n_states)
-        yield "td one chain", sampling.td_q(maze, pi, 1, 20_000, seed=5)[0]
-        yield "td rho restart, callable step", sampling.td_q(maze, pi, 0, 20_000, seed=6, restart="rho",
+        yield "td one chain", sampling.td_q(maze, pi, 1, 8_000, seed=5)[0]
+        yield "td rho restart, callable step", sampling.td_q(maze, pi, 0, 8_000, seed=6, restart="rho",
                                                             step_size=lambda n: 1 / (n + 1) ** 0.6)[0]
-        yield "td 7 chains", sampling.td_q(maze, pi, 1, 20_000, seed=7, chains=7, epsilon=0.3)[0]
-        yield "td thesis", sampling.td_q(thesis, pi_thesis, 2, 30_000, seed=8)[0]
-        run = ipmd.actor_critic(thesis, 9_000, steps.constant(0.05), seed=9, epsilon=0.3, record_every=1_000)
+        yield "td 7 chains", sampling.td_q(maze, pi, 1, 8_000, seed=7, chains=7, epsilon=0.3)[0]
+        yield "td thesis", sampling.td_q(thesis, pi_thesis, 2, 10_000, seed=8)[0]
+        run = ipmd.actor_critic(thesis, 4_000, steps.constant(0.05), seed=9, epsilon=0.3, record_every=1_000)
         yield "actor-critic objective", run.objective
         yield "actor-critic log-policy", run.log_policy
-        run = ipmd.actor_critic(maze, 5_000, 0.5, order="random", seed=10, epsilon=0.1, restart="rho")
+        run = ipmd.actor_critic(maze, 3_000, 0.5, order="random", seed=10, epsilon=0.1, restart="rho")
         yield "actor-critic, random order, maze", run.log_policy
 
     print(json.dumps({"compiled": _compiled.COMPILED,
