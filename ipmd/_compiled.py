@@ -283,16 +283,10 @@ def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_sta
     """
     chains = len(states)
     limit = len(steps) - 1
-    if chains == 1:  # one trajectory, its state in a register
-        state, done, most = _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states,
-                                           next_cdf, width, terminal, rho_cdf, n_states, uniform_restart, states[0],
-                                           rounds, stream, most)
-        states[0] = state
-        return done, most
     for done in range(rounds):
         if most + chains > limit:
             return done, most
-        for c in range(chains):  # _td_trajectory's body, written out (an inlined helper cost 40 ns here)
+        for c in range(chains):
             state = states[c]
             action, nxt, target, absorbed, after = transition(
                 cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
@@ -305,29 +299,6 @@ def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_sta
             q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
             states[c] = after
     return rounds, most
-
-
-@kernel
-def _td_trajectory(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal,
-                   rho_cdf, n_states, uniform_restart, state, transitions, rng, most):
-    """Algorithm 2.2 on one trajectory from ``state`` (:func:`td_chains` with M = 1), stopping
-    before a step beyond the table could be needed; returns (state, transitions done, largest
-    visit count)."""
-    limit = len(steps) - 1
-    for done in range(transitions):
-        if most >= limit:
-            return state, done, most
-        action, nxt, target, absorbed, after = transition(
-            cdf, cdf, False, cdf, n_actions, next_states, next_cdf, width, terminal, 0, rho_cdf, n_states,
-            uniform_restart, epsilon, state, rng)
-        sa = state * n_actions + action
-        future = 0.0 if absorbed else q[nxt * n_actions + target]
-        n = visits[sa] + 1
-        visits[sa] = n
-        most = max(most, n)
-        q[sa] = q[sa] + steps[n] * (reward[sa] + gamma * future - q[sa])
-        state = after
-    return state, transitions, most
 
 
 @kernel

@@ -1,6 +1,6 @@
-"""The numbers of the README's sample-complexity section come from the CSVs that
+"""The numbers of the sample-complexity section of docs/sampling.md come from the CSVs that
 notebooks/sample_scaling.py wrote (paper_figures/sample_scaling*.csv): the tables are rendered
-here from the CSVs and must appear in the README as they are; editing a number in the README,
+here from the CSVs and must appear in the page as they are; editing a number in the page,
 or changing what the notebook computes, makes this fail."""
 
 from pathlib import Path
@@ -17,8 +17,8 @@ METHODS = ("MC geometric, 4 rounds", "MC truncated, 2 rounds", "TD (Alg. 2.2)", 
 
 
 def section() -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"### {SECTION}")
+    text = (ROOT / "docs" / "sampling.md").read_text()
+    start = text.index(f"## {SECTION}")
     end = text.find("\n## ", start + 1)
     return text[start:end if end > 0 else None]
 
@@ -82,7 +82,8 @@ def gap_line() -> str:
 
 @pytest.mark.parametrize("render", [slopes_table, transitions_table, bound_checks_line, gap_line])
 def test_readme_sample_complexity_numbers_match_the_csvs(render):
-    assert " ".join(render().split()) in " ".join(section().split()), f"README §{SECTION} should contain:\n{render()}"
+    assert " ".join(render().split()) in " ".join(section().split()), \
+        f"docs/sampling.md §{SECTION} should contain:\n{render()}"
 
 
 def test_a_changed_number_is_caught(monkeypatch):
