@@ -25,7 +25,7 @@ from contextlib import contextmanager
 import numpy as np
 
 __all__ = ["COMPILED", "compile_kernels", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition",
-           "td_chains", "actor_critic_steps"]
+           "td_chains", "actor_critic_steps", "cholesky_count"]
 
 
 def _wanted() -> bool:
@@ -353,3 +353,32 @@ def _normalise(log_pi, n_states, n_actions, log_floor):
         log_total = math.log(total)
         for a in range(n_actions):
             log_pi[start + a] = max((log_pi[start + a] - top) - log_total, log_floor)
+
+
+@kernel
+def cholesky_count(indptr, indices, order, inverse, n, budget, parent, mark):
+    """|L| (diagonal included) of the Cholesky factor of a symmetric pattern (CSC ``indptr``,
+    ``indices``) under the ordering ``order`` (new position → old index; ``inverse`` its
+    inverse), by row subtrees of the elimination tree: row i of L holds the nodes on the paths
+    from each k < i with A[i, k] ≠ 0 up the tree to i, and the tree is built as it is walked (a
+    node first reached from row i has parent i). O(|L|) work; stops once the count passes
+    ``budget``. ``parent`` and ``mark`` are scratch of length n."""
+    count = 0
+    for i in range(n):
+        parent[i] = -1
+        mark[i] = i
+        count += 1
+        old = order[i]
+        for position in range(indptr[old], indptr[old + 1]):
+            k = inverse[indices[position]]
+            if k >= i:
+                continue
+            while mark[k] != i:
+                mark[k] = i
+                count += 1
+                if parent[k] == -1:
+                    parent[k] = i
+                k = parent[k]
+        if count > budget:
+            return count
+    return count

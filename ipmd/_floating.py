@@ -96,6 +96,17 @@ def _libm():
     return libm if flushed and (tiny * 0.5)[0] != 0.0 else None
 
 
+def rescan_blas() -> None:
+    """Let the next block find the BLAS libraries loaded since the last one (a solver that
+    brings its own, as kvxopt does, is then held to one thread too)."""
+    _blas.cache_clear()
+
+
+def single_threaded_blas():
+    """A context in which every BLAS library loaded so far runs on the calling thread."""
+    return _blas().limit(limits=1, user_api="blas")
+
+
 def supported() -> bool:
     """True if :func:`flush_subnormals` takes effect on this machine."""
     return _libm() is not None

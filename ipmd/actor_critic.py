@@ -58,6 +58,7 @@ def actor_critic(
     restart: str = "uniform",
     keep_policies: bool = False,
     record_every: int | None = None,
+    solver: str = "auto",
 ) -> Run:
     """Algorithm 2.3 on one trajectory, one transition per iteration, tasks by the IPMD order.
 
@@ -93,7 +94,8 @@ def actor_critic(
     ⌈K/10⁴⌉ (:data:`MAX_RECORDS` = 10⁴): at most 10⁴ evaluations of f per run, and every
     iteration recorded up to K = 10⁴. What is recorded does not change the run: the same seed
     gives the same trajectory and policies for every ``record_every``. ``keep_policies=True``
-    keeps all π₀, …, π_K (each normalised over every state: slow).
+    keeps all π₀, …, π_K (each normalised over every state: slow). ``solver`` is the linear
+    solver of those exact evaluations (:mod:`ipmd.linsolve`), ``Run.settings["solver"]``.
 
     Randomness, all from ``seed``: the task order first, then one uniform for s₀ ∼ ρ, then six
     per transition (:func:`ipmd.sampling.td_transition`).
@@ -109,7 +111,7 @@ def actor_critic(
     S, A, N, gamma = mdp.n_states, mdp.n_actions, mdp.n_tasks, mdp.gamma
     _check_sum_is_finite(alphas, float(np.abs(mdp.R).max()) / (1 - gamma))
 
-    evaluator = Evaluator(mdp, mdp.R)
+    evaluator = Evaluator(mdp, mdp.R, solver=solver)
     model = TransitionModel(mdp, 0, restart)
     next_states, next_cdf, _, rho_cdf = model.flat
     terminal = sequence(np.concatenate([mdp.terminal(i) for i in range(N)]), np.bool_)
@@ -172,7 +174,7 @@ def actor_critic(
         policies=policies,
         samples=updates.copy(),
         settings={"order": order if isinstance(order, str) else "explicit", "step": repr(step), "restart": restart,
-                  "record_every": record_every, "compiled": COMPILED},
+                  "record_every": record_every, "compiled": COMPILED, "solver": evaluator.solver_name},
         recorded=updates,
     )
 

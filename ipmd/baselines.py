@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 from ._validate import integer, positive
 from .descent import Descent, mirror_descent, solver_arguments
-from .evaluation import expected_next, solve_values
+from .evaluation import expected_next, solve_values, solver_name
 from .mdp import MultiTaskMDP
 from .mirror import LOG_FLOOR
 from .run import Run
@@ -41,7 +41,7 @@ def _greedy_divergence(log_pi: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, progress: bool = False, *,
-                 keep_policies: bool = False) -> Run:
+                 keep_policies: bool = False, solver: str = "auto") -> Run:
     """Centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ) with the adaptive step of Johnson et al. (2023).
 
     The step of iteration k is α_k = max_s D_k(s) / c_k with c_k = c0·γ^{2(k+1)}, where
@@ -54,6 +54,7 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, 
     Departures from the paper: the argmax set takes ties within 10⁻¹² (relative); D_k is floored
     at 10⁻³⁰⁰ so that α_k stays positive once π_k is greedy (any step is then allowed). The steps
     taken are in ``Run.steps``; they grow like γ^{−2k}, so late iterations are greedy steps.
+    ``solver``: the linear solver of the exact evaluations (:mod:`ipmd.linsolve`).
     """
     pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
     c0 = positive("c0", c0)
@@ -65,7 +66,8 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, 
         return float(min(np.exp(np.log(divergence) - np.log(c0) - 2 * (k + 1) * log_gamma), 1e300))
 
     summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
-    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, choose_step=choose_step),
+    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, choose_step=choose_step,
+                                                 solver=solver),
                                 progress=progress, keep_policies=keep_policies, desc="adaptive PMD")
     return trajectory.to_run("adaptive_pmd", tasks=np.full(iterations, -1), steps=alphas,
                              q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1), tau=1, settings={"c0": c0})
@@ -88,7 +90,7 @@ def mixing_matrix(n_agents: int, graph: str = "ring") -> np.ndarray:
 
 
 def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = "ring", pi0=None,
-                  progress: bool = False) -> Run:
+                  progress: bool = False, *, solver: str = "auto") -> Run:
     """Federated NPG with Q-tracking (vanilla, unregularised FedNPG of Yang et al., 2024).
 
     Agent n knows only task n's reward and keeps its own policy πₙ and a tracked estimate Tₙ of
@@ -105,7 +107,8 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     (``Run.q_evaluations``); each agent sends log πₙ and Tₙ (2·S·A floats) to each neighbour
     (``Run.settings["floats_sent_per_round"]``). ``Run.objective`` is the mean over agents of
     f(πₙ), ``Run.policy`` agent 0's policy. Departures from the paper: no entropy regularisation
-    (τ = 0), exact Q, a fixed step, and the graph's weights as above.
+    (τ = 0), exact Q, a fixed step, and the graph's weights as above. ``solver``: the linear
+    solver of the exact evaluations (:mod:`ipmd.linsolve`), ``Run.settings["solver"]``.
     """
     pi0 = solver_arguments(mdp, iterations, pi0, "exact")
     alpha = positive("step", step)
@@ -113,7 +116,7 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     W = mixing_matrix(N, graph)
 
     def own_q_and_f(pi, task):
-        V = solve_values(mdp, pi, np.stack((mdp.R[task], mdp.reward_sum)))
+        V = solve_values(mdp, pi, np.stack((mdp.R[task], mdp.reward_sum)), solver)
         return mdp.R[task] + mdp.gamma * expected_next(mdp, V[:1])[0], float(mdp.rho @ V[1])
 
     log_pi = np.repeat(np.log(pi0)[None], N, axis=0)
@@ -136,4 +139,5 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     return Run(method="federated_npg", objective=objective, objective0=objective0, tasks=np.full(iterations, -1),
                steps=np.full(iterations, alpha), q_evaluations=N * np.arange(1, iterations + 1), policy=pis[0],
                log_policy=log_pi[0], tau=1, wall_time=wall_time,
-               settings={"graph": graph, "step": alpha, "floats_sent_per_round": 2 * S * A * neighbours * N})
+               settings={"graph": graph, "step": alpha, "floats_sent_per_round": 2 * S * A * neighbours * N,
+                         "solver": solver_name(mdp, solver)})

@@ -74,6 +74,8 @@ class Descent:
         of the remembered Qs).
     choose_step : callable ``(k, pi, log_pi, direction) -> α_k``, optional
         A step chosen at run time (adaptive PMD) instead of ``steps[k]``.
+    solver : str
+        The linear solver of the exact evaluations (:mod:`ipmd.linsolve`; ``"auto"``).
     """
 
     rewards: np.ndarray
@@ -84,6 +86,7 @@ class Descent:
     estimate: Callable | None = None
     direction: Callable | None = None
     choose_step: Callable | None = None
+    solver: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,9 @@ class Trajectory:
     q_errors : (K,) or None
         ‖Q̂_k − Q_{π_k}‖∞ of each update's estimate against the exact Q of its reward (the
         ε_k of the inexact-Q bound, docs/theorem_3_6.md §8); None for exact Q.
+    solver : str
+        The linear solver the exact evaluations used (``"lapack"``, ``"superlu"``, ``"gmres"``,
+        ``"umfpack"`` or ``"pardiso"``).
     """
 
     objective0: float
@@ -117,10 +123,13 @@ class Trajectory:
     wall_time: float
     transitions: np.ndarray
     q_errors: np.ndarray | None = None
+    solver: str = "lapack"
 
     def to_run(self, method: str, **fields) -> Run:
         """A :class:`~ipmd.run.Run` of this trajectory; ``fields`` give the rest (``tasks``,
-        ``steps``, ``q_evaluations``, ``tau``, ``settings``, ``samples``)."""
+        ``steps``, ``q_evaluations``, ``tau``, ``settings``, ``samples``). ``settings`` gains
+        ``"solver"``, the linear solver used."""
+        fields["settings"] = {**fields.get("settings", {}), "solver": self.solver}
         return Run(method=method, objective=self.objective, objective0=self.objective0, policy=self.policy,
                    log_policy=self.log_policy, wall_time=self.wall_time, policies=self.policies,
                    q_errors=self.q_errors, **fields)
@@ -135,7 +144,7 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
     factorization per iteration; :class:`~ipmd.evaluation.Evaluator`).
     """
     rewards, index, alphas, pi0 = descent.rewards, descent.reward_index, descent.steps, descent.pi0
-    evaluator = Evaluator(mdp, rewards)
+    evaluator = Evaluator(mdp, rewards, solver=descent.solver)
     K = alphas.shape[0]
     exact = descent.mirror == "exact"
     pi = pi0
@@ -170,4 +179,5 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
         if keep_policies:
             policies[k + 1] = pi
     wall_time = time.perf_counter() - start
-    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors)
+    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors,
+                      evaluator.solver_name)

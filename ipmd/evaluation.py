@@ -5,22 +5,24 @@ For a policy π the task values solve the Bellman equation (Eq. 2.2) in matrix f
     (I − γ P_π) Vⁱ_π = rⁱ_π,    P_π[s, s'] = Σₐ π(a|s) P[s, a, s'],   rⁱ_π[s] = Σₐ π(a|s) ℛⁱ(s, a),
     Qⁱ_π(s, a) = ℛⁱ(s, a) + γ Σ_s' P[s, a, s'] Vⁱ_π(s'),
 
-and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides. In the
-sparse layout (``mdp.is_sparse``) I − γ P_π is assembled as a sparse CSC matrix and factorised
-with SuperLU (``scipy.sparse.linalg.splu``); the dense layout uses LAPACK.
+and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides. The dense
+layout uses LAPACK. In the sparse layout (``mdp.is_sparse``) I − γ P_π is assembled as a CSC
+matrix on a pattern fixed per problem and solved by the solver :mod:`ipmd.linsolve` chooses for
+the problem (``solver="auto"``) or the one named by ``solver=``; the choice and the symbolic
+analysis are made once per problem (:func:`sparse_system`).
 """
 
 from __future__ import annotations
 
-import os
+import threading
+import weakref
 
 import numpy as np
 import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
-from scipy.sparse.linalg import gmres, splu
 
+from . import linsolve
 from ._deprecated import moved
-from ._floating import flush_subnormals
 from ._validate import integer, multitask_mdp
 from .mdp import MultiTaskMDP
 from .policy import check_policy
@@ -30,56 +32,96 @@ __all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "tran
 __getattr__ = moved(__name__, {"appendix_q": "ipmd.appendix_a.appendix_q"})
 
 
-SPARSE_SOLVERS = ("superlu", "pardiso", "gmres")
-
-#: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
-#: times ‖(I − γP_π)⁻¹‖ ≤ 1/(1 − γ) (in ∞-norm, up to √S between the norms).
-GMRES_RTOL = 1e-14
+#: The sparse solvers ``solver=`` names (:mod:`ipmd.linsolve`).
+SPARSE_SOLVERS = linsolve.SOLVERS
+GMRES_RTOL = linsolve.GMRES_RTOL
 
 
-def sparse_solve(system, rhs: np.ndarray) -> np.ndarray:
-    """Solve a sparse system I − γP_π for one or more right-hand sides.
-
-    SuperLU (``scipy.sparse.linalg.splu``, one factorisation for all right-hand sides) by
-    default. ``IPMD_SPARSE_SOLVER=pardiso`` uses Intel MKL PARDISO through the optional
-    ``pypardiso`` (``pip install 'ipmd[pardiso]'``): measured 2.5× faster at 10⁶ states on random
-    mazes, slower below about 10⁵ (README). ``IPMD_SPARSE_SOLVER=gmres`` uses restarted GMRES per
-    right-hand side (relative residual :data:`GMRES_RTOL`): for MDPs with random transitions
-    (GARNET), whose LU factors fill in almost completely, it is hundreds of times faster; for
-    mazes, whose P_π is nearly a permutation, it converges slowly and SuperLU is the right
-    choice. The columns on which GMRES does not converge are solved by SuperLU instead. SuperLU
-    runs with subnormal numbers flushed to zero (:mod:`ipmd._floating`)."""
-    choice = os.environ.get("IPMD_SPARSE_SOLVER", "superlu").lower()
-    if choice not in SPARSE_SOLVERS:
-        raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SPARSE_SOLVERS}, got {choice!r}")
-    rhs = np.asarray(rhs)
-    if choice == "pardiso":
-        try:
-            import pypardiso
-        except ImportError:
-            raise ValueError("IPMD_SPARSE_SOLVER=pardiso needs pypardiso: pip install 'ipmd[pardiso]'") from None
-        return np.asarray(pypardiso.spsolve(sps.csr_matrix(system), rhs))
-    if choice == "gmres":
-        matrix = sps.csr_matrix(system)
-        columns = rhs.reshape(rhs.shape[0], -1)
-        solution = np.empty(columns.shape)
-        missed = []
-        for j in range(columns.shape[1]):
-            solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=50, maxiter=200)
-            if info != 0:
-                missed.append(j)
-        if missed:  # not converged: the direct solve, slow but exact, one factorisation for all
-            solution[:, missed] = _superlu_solve(system, columns[:, missed])
-        return solution.reshape(rhs.shape)
-    return _superlu_solve(system, rhs)
+def sparse_solve(system, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
+    """Solve one sparse system I − γP_π for one or more right-hand sides with ``solver``
+    (:mod:`ipmd.linsolve`: ``"auto"``, ``"superlu"``, ``"gmres"``, ``"umfpack"``, ``"pardiso"``),
+    analysing it afresh. Exact evaluation of a problem goes through :func:`sparse_system`
+    instead, which analyses each problem's pattern once."""
+    return linsolve.solve(system, rhs, solver)
 
 
-def _superlu_solve(system, rhs: np.ndarray) -> np.ndarray:
-    """One SuperLU factorisation and solve, with subnormal numbers flushed to zero: late in a
-    run they would otherwise slow the factorisation down, 2.3× at π₂₀₀ on a 10⁵-state maze (see
-    :mod:`ipmd._floating`) and 2.6–2.7× in ``make bench``'s late-run case."""
-    with flush_subnormals():
-        return splu(sps.csc_matrix(system)).solve(rhs)
+class SparseSystem:
+    """I − γP_π of one sparse-layout problem on its fixed pattern, and the solver for it.
+
+    The pattern is the union over actions of P's pattern plus the diagonal, the same for every
+    π (entries where π(a|s) = 0 are explicit zeros), so one :class:`~ipmd.linsolve.PatternSolver`
+    serves every π: built once per problem, from I − γP of the uniform policy.
+    """
+
+    def __init__(self, mdp: MultiTaskMDP, solver: str = "auto"):
+        S, A = mdp.n_states, mdp.n_actions
+        P = mdp.P
+        self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
+        rows = np.repeat(np.arange(S * A), np.diff(P.indptr))  # s·A + a of each non-zero
+        self.nz_sa = rows
+        self.nz_p = P.data
+        # Column-major keys t·S + s of P_π's entries, and of the diagonal.
+        keys = np.concatenate((P.indices.astype(np.int64) * S + rows // A, np.arange(S, dtype=np.int64) * (S + 1)))
+        pattern, position = np.unique(keys, return_inverse=True)
+        self.nz_position = position[: rows.size]
+        self.diagonal_position = position[rows.size:]
+        self.pattern_size = pattern.size
+        self.csc_indices = (pattern % S).astype(np.int32)
+        self.csc_indptr = np.concatenate(([0], np.cumsum(np.bincount(pattern // S, minlength=S)))).astype(np.int32)
+        uniform = np.full((S, A), 1.0 / A)
+        rhs = np.einsum("sa,sa->s", uniform, mdp.reward_sum)
+        self.solver = linsolve.PatternSolver(self.matrix(uniform), rhs, solver)
+
+    @property
+    def solver_name(self) -> str:
+        """The solver chosen for this problem (:attr:`ipmd.linsolve.PatternSolver.name`)."""
+        return self.solver.name
+
+    def values(self, pi: np.ndarray) -> np.ndarray:
+        """The entries of I − γP_π on the pattern, in CSC order."""
+        weights = self.nz_p * pi.ravel()[self.nz_sa]
+        values = np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size)
+        values *= -self.gamma
+        values[self.diagonal_position] += 1.0
+        return values
+
+    def matrix(self, pi: np.ndarray) -> sps.csc_matrix:
+        """I − γP_π as CSC on the fixed pattern."""
+        S = self.n_states
+        return sps.csc_matrix((self.values(pi), self.csc_indices, self.csc_indptr), shape=(S, S))
+
+    def solve(self, pi: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """V with (I − γP_π) V = ``rhs``, (S,) or (S, M)."""
+        return self.solver.solve(self.values(pi), rhs)
+
+
+_SYSTEMS: dict = {}
+_SYSTEMS_LOCK = threading.Lock()
+
+
+def sparse_system(mdp: MultiTaskMDP, solver: str = "auto") -> SparseSystem:
+    """The :class:`SparseSystem` of a sparse-layout ``mdp`` for ``solver``, built on first use
+    and kept while ``mdp.P`` lives: problems that share P and γ (``with_rho``,
+    ``with_rewards``) share it, so every exact evaluation of a problem after the first skips
+    the choice and the analysis."""
+    requested = linsolve.requested_solver(solver)
+    key = (id(mdp.P), mdp.gamma, requested)
+    with _SYSTEMS_LOCK:
+        system = _SYSTEMS.get(key)
+        if system is None:
+            system = SparseSystem(mdp, requested)
+            _SYSTEMS[key] = system
+            weakref.finalize(mdp.P, _SYSTEMS.pop, key, None)
+    return system
+
+
+def solver_name(mdp: MultiTaskMDP, solver: str = "auto") -> str:
+    """The linear solver exact evaluation uses on ``mdp``: ``"lapack"`` in the dense layout,
+    else the choice of :mod:`ipmd.linsolve` for this problem (made now if not made yet)."""
+    if not mdp.is_sparse:
+        linsolve.requested_solver(solver)
+        return "lapack"
+    return sparse_system(mdp, solver).solver_name
 
 
 def _policy_weights(pi: np.ndarray) -> sps.csr_array:
@@ -106,18 +148,19 @@ def expected_next(mdp: MultiTaskMDP, V: np.ndarray) -> np.ndarray:
     return np.asarray(mdp.P_flat @ V.T).T.reshape(V.shape[0], S, A)
 
 
-def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray, solver: str = "auto") -> np.ndarray:
     """V solving (I − γP_π)V = r_π for each reward in ``rewards`` (M, S, A) → (M, S), with one
-    factorisation (LAPACK for dense P, SuperLU for sparse); ``pi`` is not validated."""
+    factorisation (LAPACK for dense P; for sparse P the problem's solver, :func:`sparse_system`);
+    ``pi`` is not validated."""
     r_pi = np.einsum("sa,msa->sm", pi, rewards)  # (S, M)
     if mdp.is_sparse:
-        system = sps.identity(mdp.n_states, format="csc") - mdp.gamma * transition_matrix(mdp, pi).tocsc()
-        return np.atleast_2d(sparse_solve(system, r_pi).reshape(r_pi.shape).T)
+        return np.atleast_2d(sparse_system(mdp, solver).solve(pi, r_pi).reshape(r_pi.shape).T)
+    linsolve.requested_solver(solver)
     system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
     return lu_solve(lu_factor(system, check_finite=False), r_pi, check_finite=False).T
 
 
-def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
+def evaluate(mdp: MultiTaskMDP, pi, solver: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """Exact Vⁱ_π and Qⁱ_π of every task (Eq. 2.2).
 
     Parameters
@@ -125,6 +168,9 @@ def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
     mdp : MultiTaskMDP
     pi : array_like, (n_states, n_actions)
         A policy; rows on the simplex.
+    solver : str
+        The sparse layout's linear solver, ``"auto"`` (chosen per problem) or one of
+        :data:`ipmd.linsolve.SOLVERS`; the dense layout always uses LAPACK.
 
     Returns
     -------
@@ -132,48 +178,60 @@ def evaluate(mdp: MultiTaskMDP, pi) -> tuple[np.ndarray, np.ndarray]:
     Q : (n_tasks, n_states, n_actions)
     """
     pi = check_policy(pi, mdp)
-    V = solve_values(mdp, pi, mdp.R)
+    V = solve_values(mdp, pi, mdp.R, solver)
     Q = mdp.R + mdp.gamma * expected_next(mdp, V)
     return V, Q
 
 
-def objective(mdp: MultiTaskMDP, pi) -> float:
+def objective(mdp: MultiTaskMDP, pi, solver: str = "auto") -> float:
     """f(π) = Σᵢ ρᵀ Vⁱ_π, the multi-task objective of Eq. (2.5) with ρ = ``mdp.rho``.
 
     P is shared, so Σᵢ Vⁱ_π is the value of the summed reward Σᵢ ℛⁱ: one solve, whatever N is.
     The thesis writes f with ρ* (the stationary distribution of π*) in Eq. (2.5) but its
     experiment, Appendix A, evaluates V(s₀) with s₀ the start state; ``mdp.rho`` is whichever
-    distribution the problem was built with.
+    distribution the problem was built with. ``solver`` as in :func:`evaluate`.
     """
     pi = check_policy(pi, mdp)
-    V = solve_values(mdp, pi, mdp.reward_sum[None])[0]
+    V = solve_values(mdp, pi, mdp.reward_sum[None], solver)[0]
     return float(mdp.rho @ V)
 
 
-def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000) -> np.ndarray:
+#: Above this many non-zeros per state·action of a dense-layout P (as a fraction of S), the dense
+#: layout's optimal_policy keeps to dense solves instead of converting to the sparse layout.
+_DENSE_FRACTION = 0.25
+
+
+def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str = "auto") -> np.ndarray:
     """The exact optimal deterministic policy of the multi-task objective, (n_states, n_actions).
 
     P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
-    policy of that single MDP, optimal from every state at once. Found by Howard's policy
-    iteration (in the sparse layout with SuperLU, warm-started by value iteration: each sweep is
-    one sparse product, so the few factorisations left dominate); the result is canonical: at
-    convergence each state takes the lowest-numbered action whose Q* is within
-    ``1e-10·max(1, |Q*|)`` of the best (so ties break towards action 0, whatever the path taken).
+    policy of that single MDP, optimal from every state at once. Found by value iteration, stopped
+    by a certified rule that makes its greedy policy ε-optimal, then Howard's policy iteration
+    from that policy (which usually confirms it with one exact solve). A dense-layout P with few
+    non-zeros (the GridWorlds) is converted to the sparse layout first: the same policy, without
+    the dense S×S solves. The result is canonical: at convergence each state takes the
+    lowest-numbered action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break
+    towards action 0, whatever the path taken). ``solver`` as in :func:`evaluate`.
     """
     multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
+    linsolve.requested_solver(solver)
+    if not mdp.is_sparse and np.count_nonzero(mdp.P) <= _DENSE_FRACTION * mdp.P.size:
+        mdp = mdp.sparse()
     reward = mdp.reward_sum
     n_states = mdp.n_states
     states = np.arange(n_states)
-    actions = _value_iteration_start(mdp, reward) if mdp.is_sparse else np.zeros(n_states, dtype=np.intp)
-    identity = sps.identity(n_states, format="csc") if mdp.is_sparse else np.eye(n_states)
+    actions = _value_iteration_start(mdp, reward)
+    if mdp.is_sparse:
+        system = sparse_system(mdp, solver)
     for _ in range(max_iterations):
         if mdp.is_sparse:
-            P_pi = mdp.P[states * mdp.n_actions + actions]  # rows of the chosen actions, (S, S)
-            v = sparse_solve(identity - mdp.gamma * sps.csc_matrix(P_pi), reward[states, actions])
+            pi = np.zeros((n_states, mdp.n_actions))
+            pi[states, actions] = 1.0
+            v = system.solve(pi, reward[states, actions])
         else:
             P_pi = mdp.P[states, actions]  # (S, S)
-            v = np.linalg.solve(identity - mdp.gamma * P_pi, reward[states, actions])
+            v = np.linalg.solve(np.eye(n_states) - mdp.gamma * P_pi, reward[states, actions])
         q = reward + mdp.gamma * expected_next(mdp, v)
         tolerance = 1e-10 * max(1.0, float(np.abs(q).max()))
         current = q[states, actions]
@@ -193,8 +251,8 @@ def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: flo
     """Greedy actions of value iteration stopped by the certified rule
     ‖V_{n+1} − V_n‖∞ ≤ ε(1−γ)/(2γ), which makes the greedy policy ε-optimal (Puterman 1994,
     Theorem 6.3.1), with ε = ``tolerance``·(1 + max|r|/(1−γ)). A warm start for policy iteration
-    in the sparse layout: each sweep is one sparse product, and policy iteration from an
-    ε-optimal policy needs few of its SuperLU factorisations (one to confirm it, usually)."""
+    (each sweep is one product with P), and policy iteration from an ε-optimal policy needs few
+    exact solves (one to confirm it, usually)."""
     gamma = mdp.gamma
     scale = 1.0 + float(np.abs(reward).max()) / (1 - gamma)
     threshold = tolerance * scale * (1 - gamma) / (2 * gamma)
@@ -210,9 +268,10 @@ def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: flo
     return np.argmax(q, axis=1).astype(np.intp)
 
 
-def optimal_objective(mdp: MultiTaskMDP) -> float:
-    """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``."""
-    return objective(mdp, optimal_policy(mdp))
+def optimal_objective(mdp: MultiTaskMDP, solver: str = "auto") -> float:
+    """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``; ``solver`` as
+    in :func:`evaluate`."""
+    return objective(mdp, optimal_policy(mdp, solver=solver), solver)
 
 
 class Evaluator:
@@ -225,12 +284,13 @@ class Evaluator:
 
     Dense layout: LAPACK ``dgesv``; P_π is assembled from the non-zeros of P when few (the
     GridWorlds have one next state per (s, a)), by a dense product otherwise (``sparse`` forces
-    either). Sparse layout: I − γP_π is a CSC matrix with a sparsity pattern fixed once (the
-    union over actions of P's pattern, and the diagonal); each iteration only refills its values
-    and factorises it with SuperLU.
+    either). Sparse layout: I − γP_π on the problem's fixed pattern (:class:`SparseSystem`),
+    whose solver was chosen and whose pattern was analysed once (:mod:`ipmd.linsolve`); each
+    iteration refills the values and factorises (or iterates) numerically only.
+    ``solver_name`` is the solver used (``"lapack"`` in the dense layout).
     """
 
-    def __init__(self, mdp: MultiTaskMDP, rewards: np.ndarray, sparse: bool | None = None):
+    def __init__(self, mdp: MultiTaskMDP, rewards: np.ndarray, sparse: bool | None = None, solver: str = "auto"):
         S, A = mdp.n_states, mdp.n_actions
         self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
         self.rho = mdp.rho
@@ -238,8 +298,14 @@ class Evaluator:
         self.rewards = np.ascontiguousarray(rewards)  # (M, S, A): the rewards whose V and Q are asked for
         self.layout_sparse = mdp.is_sparse
         if self.layout_sparse:
-            self._init_sparse(mdp)
+            self.system = sparse_system(mdp, solver)
+            self.solver_name = self.system.solver_name
+            self.P_flat = mdp.P
+            self.sparse = False  # the dense layout's non-zero assembly; here P_flat @ v does it
+            self.rhs = np.empty((S, 2), order="F")
             return
+        linsolve.requested_solver(solver)
+        self.solver_name = "lapack"
         flat = mdp.P.reshape(S * A, S)
         self.P_flat = np.ascontiguousarray(flat)
         s, a, t = np.nonzero(mdp.P)
@@ -252,24 +318,6 @@ class Evaluator:
         self.diagonal = np.arange(S) * (S + 1)
         self.rhs = np.empty((S, 2), order="F")
         self._dgesv = lapack.dgesv
-
-    def _init_sparse(self, mdp: MultiTaskMDP) -> None:
-        S, A = self.n_states, self.n_actions
-        P = mdp.P
-        self.P_flat = P
-        self.sparse = False  # the dense layout's non-zero assembly; here P_flat @ v does it
-        rows = np.repeat(np.arange(S * A), np.diff(P.indptr))  # s·A + a of each non-zero
-        self.nz_sa = rows
-        self.nz_p = P.data
-        # Column-major keys t·S + s of P_π's entries, and of the diagonal.
-        keys = np.concatenate((P.indices.astype(np.int64) * S + rows // A, np.arange(S, dtype=np.int64) * (S + 1)))
-        pattern, position = np.unique(keys, return_inverse=True)
-        self.nz_position = position[: rows.size]
-        self.diagonal_position = position[rows.size:]
-        self.pattern_size = pattern.size
-        self.csc_indices = (pattern % S).astype(np.int32)
-        self.csc_indptr = np.concatenate(([0], np.cumsum(np.bincount(pattern // S, minlength=S)))).astype(np.int32)
-        self.rhs = np.empty((S, 2), order="F")
 
     #: Probabilities below this are read as 0 when P_π is assembled. Their effect on V is below
     #: 1e-140 relative (far under float64's 1e-16), but left in they fill the LU factors with
@@ -287,12 +335,7 @@ class Evaluator:
 
     def system_matrix(self, pi: np.ndarray) -> sps.csc_matrix:
         """I − γP_π as CSC on the fixed pattern (sparse layout)."""
-        weights = self.nz_p * pi.ravel()[self.nz_sa]
-        values = np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size)
-        values *= -self.gamma
-        values[self.diagonal_position] += 1.0
-        S = self.n_states
-        return sps.csc_matrix((values, self.csc_indices, self.csc_indptr), shape=(S, S))
+        return self.system.matrix(pi)
 
     def solve(self, pi: np.ndarray, reward_index: int) -> tuple[float, np.ndarray]:
         """f(π) and V_π for the reward ``rewards[reward_index]``, from one factorization."""
@@ -300,7 +343,7 @@ class Evaluator:
         rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
         rhs[:, 1] = np.einsum("sa,sa->s", pi, self.rewards[reward_index])
         if self.layout_sparse:
-            values = sparse_solve(self.system_matrix(pi), rhs)
+            values = self.system.solve(pi, rhs)
             return float(self.rho @ values[:, 0]), values[:, 1].copy()
         system = self.transition_matrix(pi)
         system *= -self.gamma

@@ -30,6 +30,7 @@ def ipmd(
     q_estimator=None,
     q_budget: int | None = None,
     estimator_options: dict | None = None,
+    solver: str = "auto",
 ) -> Run:
     """Incremental Policy Mirror Descent, Algorithm 3.1, with exact or sampled Q.
 
@@ -74,6 +75,10 @@ def ipmd(
         Transitions each Q estimate may sample (required with ``q_estimator``).
     estimator_options : dict, optional
         Keyword options for the estimator (``horizon``, ``epsilon``, ``step_size``, …).
+    solver : str
+        The linear solver of the exact evaluations in the sparse layout: ``"auto"`` (chosen per
+        problem, :mod:`ipmd.linsolve`), ``"superlu"``, ``"gmres"``, ``"umfpack"`` or
+        ``"pardiso"``; recorded, as chosen, in ``Run.settings["solver"]``.
 
     Returns
     -------
@@ -99,7 +104,8 @@ def ipmd(
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
     estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
-    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, mirror, estimate=estimate),
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, mirror, estimate=estimate,
+                                                 solver=solver),
                                 progress=progress, keep_policies=keep_policies, desc="IPMD")
     return trajectory.to_run(
         "ipmd",
@@ -128,6 +134,7 @@ def aggregated_ipmd(
     estimator_options: dict | None = None,
     initial_pass: bool = False,
     progress: bool = False,
+    solver: str = "auto",
 ) -> Run:
     """Incremental *aggregated* policy mirror descent: Algorithm 3.1 with a memory of every task's Q.
 
@@ -182,7 +189,8 @@ def aggregated_ipmd(
             total = memory.sum(axis=0)
         return total
 
-    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, estimate=estimate, direction=direction),
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, estimate=estimate, direction=direction,
+                                                 solver=solver),
                                 progress=progress, keep_policies=keep_policies, desc="aggregated IPMD")
     extra = N if initial_pass else 0
     samples = None
@@ -250,6 +258,7 @@ def pmd(
     progress: bool = False,
     *,
     keep_policies: bool = False,
+    solver: str = "auto",
 ) -> Run:
     """Centralised policy mirror descent: Algorithm 2.1 on the summed Q (§3.1, first display),
 
@@ -270,7 +279,7 @@ def pmd(
     pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     alphas = _steps.resolve(step, iterations)
     summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
-    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, mirror),
+    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, mirror, solver=solver),
                                 progress=progress, keep_policies=keep_policies, desc="PMD")
     return trajectory.to_run(
         "pmd",

@@ -82,18 +82,18 @@ def test_blas_runs_on_the_calling_thread_inside_the_block():
 
 @pytest.mark.skipif(not _floating.supported(), reason="FTZ/DAZ not available here")
 def test_sparse_solve_factorises_with_the_flags_set(monkeypatch):
-    import ipmd.evaluation as evaluation
+    import ipmd.linsolve as linsolve
 
     monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
     flushed = []
 
-    def recording_splu(matrix):
+    def recording_splu(matrix, **options):
         flushed.append((np.array([TINY]) * 0.5)[0] == 0.0)
-        return splu(matrix)
+        return splu(matrix, **options)
 
-    monkeypatch.setattr(evaluation, "splu", recording_splu)
-    evaluation.sparse_solve(chain_matrix(), np.ones(3))
-    assert flushed == [True]
+    monkeypatch.setattr(linsolve, "splu", recording_splu)
+    linsolve.solve(chain_matrix(), np.ones(3), "superlu")
+    assert flushed == [True, True]  # the analysis (the ordering) and the solve
 
 
 def test_sparse_solve_with_the_flush_matches_lapack(monkeypatch):
@@ -105,6 +105,6 @@ def test_sparse_solve_with_the_flush_matches_lapack(monkeypatch):
     system = (sps.identity(n) - 0.9 * P).tocsc()
     rhs = rng.normal(size=(n, 2))
     expected = np.linalg.solve(system.toarray(), rhs)  # LAPACK, no flush
-    assert np.allclose(sparse_solve(system, rhs), expected, rtol=0, atol=1e-12)
-    solution = sparse_solve(chain_matrix(), np.ones(3))
+    assert np.allclose(sparse_solve(system, rhs, "superlu"), expected, rtol=0, atol=1e-12)
+    solution = sparse_solve(chain_matrix(), np.ones(3), "superlu")
     assert np.array_equal(solution, np.ones(3))  # 1 + 10⁻¹⁶⁰ rounds to 1

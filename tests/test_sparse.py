@@ -165,9 +165,9 @@ def test_gmres_agrees_with_superlu(monkeypatch, make):
 
 
 def test_gmres_falls_back_to_superlu_where_it_does_not_converge(monkeypatch):
-    from ipmd import evaluation
+    from ipmd import linsolve
 
-    monkeypatch.setattr(evaluation, "gmres", lambda *args, **kwargs: (np.zeros(args[1].shape), 7))  # never converges
+    monkeypatch.setattr(linsolve, "gmres", lambda *args, **kwargs: (np.zeros(args[1].shape), 7))  # never converges
     mdp = generators.garnet(50, 2, 3, 2, seed=0)
     monkeypatch.setenv("IPMD_SPARSE_SOLVER", "gmres")
     V = ipmd.evaluate(mdp, ipmd.uniform_policy(mdp))[0]
