@@ -16,6 +16,9 @@ import sys
 
 __all__ = ["main"]
 
+#: ``--solver``'s choices: :data:`ipmd.linsolve.SOLVERS` (not imported here, to keep the start quick).
+LINEAR_SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
+
 
 class UsageError(Exception):
     """A bad argument: reported in one line, exit status 2."""
@@ -181,7 +184,7 @@ def _run(args) -> int:
     mdp = parse_tasks(args.tasks, args.gamma)
     step = parse_step(args.step, mdp.n_tasks, args.tau)
     if args.method == "pmd":
-        run = ipmd.pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress)
+        run = ipmd.pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress, solver=args.solver)
     else:
         order = args.order
         if "," in order:
@@ -191,15 +194,17 @@ def _run(args) -> int:
                 raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, "
                                  f"got {args.order!r}") from None
         run = ipmd.ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
-                        progress=args.progress, tau=args.tau if args.order in ("bounded", "block") else None)
-    optimum = None if args.no_optimum else ipmd.optimal_objective(mdp)
+                        progress=args.progress, tau=args.tau if args.order in ("bounded", "block") else None,
+                        solver=args.solver)
+    optimum = None if args.no_optimum else ipmd.optimal_objective(mdp, solver=args.solver)
     frame = run.to_frame(optimum=optimum)
     if args.out:
         with atomic_path(args.out) as temporary:  # a failed write leaves the old file intact
             frame.to_csv(temporary, index=False, float_format="%.12g")
     against = "" if optimum is None else f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, "
     print(f"{run.method}: f(π_0) = {run.objective0:.6f}, f(π_{run.iterations}) = {run.objective[-1]:.6f}, "
-          f"{against}τ = {run.tau}, {run.wall_time:.3f} s" + (f"; wrote {args.out}" if args.out else ""))
+          f"{against}τ = {run.tau}, {run.wall_time:.3f} s, solver {run.settings['solver']}"
+          + (f"; wrote {args.out}" if args.out else ""))
     return 0
 
 
@@ -272,6 +277,9 @@ def _parser() -> _Parser:
                           "for --step theorem (default N)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact")
+    run.add_argument("--solver", choices=LINEAR_SOLVERS, default="auto",
+                     help="the linear solver of the exact evaluations in the sparse layout: auto (chosen per problem; "
+                          "default), superlu, gmres, umfpack (ipmd[umfpack]) or pardiso (ipmd[pardiso])")
     run.add_argument("--out", default=None, help="CSV file for the per-iteration table")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.add_argument("--no-optimum", action="store_true",

@@ -65,8 +65,13 @@ __all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "DIRECT_FROM", "PatternS
 SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
 
 #: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
-#: times ‖(I − γP_π)⁻¹‖ ≤ 1/(1 − γ) (in ∞-norm, up to √S between the norms).
-GMRES_RTOL = 1e-14
+#: times ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ) (‖r‖∞ ≤ ‖r‖₂). Not smaller: GMRES stagnates at a relative
+#: residual of about 10⁻¹⁴ in float64 (1.9·10⁻¹⁴ measured on a 20,000-state GARNET).
+GMRES_RTOL = 1e-13
+
+#: Restart length and restart cycles of a GMRES solve; a column not converged after them is
+#: solved by SuperLU.
+GMRES_RESTART, GMRES_CYCLES = 50, 20
 
 #: GMRES iterations the automatic choice allows on the uniform policy's system (one restart
 #: cycle). Measured: 26 on a 2,000-state GARNET (|A| = 4, branching 5, γ = 0.99); hundreds on the
@@ -305,7 +310,8 @@ class _GMRES:
         solution = np.empty(columns.shape)
         missed = []
         for j in range(columns.shape[1]):
-            solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=50, maxiter=200)
+            solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=GMRES_RESTART,
+                                         maxiter=GMRES_CYCLES)
             if info != 0:
                 missed.append(j)
         if missed:  # not converged: the direct solve, slow but exact, one factorisation for all

@@ -13,6 +13,7 @@ differ only in their reward ℛⁱ. Axis order throughout the package:
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -52,8 +53,18 @@ def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
     return array
 
 
+#: The read-only CSR matrices :func:`_as_sparse_transitions` returned, by id: a problem built from
+#: another's P (``with_rho``, ``with_rewards``) keeps the same object, so exact evaluation's
+#: per-problem solver and analysis (:func:`ipmd.evaluation.sparse_system`) are shared.
+_VALIDATED: dict[int, weakref.ref] = {}
+
+
 def _as_sparse_transitions(P, n_states: int, n_actions: int) -> sps.csr_array:
-    """Validate a sparse (S·A, S) transition matrix without densifying it; a read-only CSR copy."""
+    """Validate a sparse (S·A, S) transition matrix without densifying it; a read-only CSR copy
+    (or ``P`` itself, if it is such a copy already)."""
+    known = _VALIDATED.get(id(P))
+    if known is not None and known() is P and P.shape == (n_states * n_actions, n_states):
+        return P
     if P.dtype.kind not in "iuf":
         raise TypeError(f"P must hold real numbers, got dtype {P.dtype}")
     expected = (n_states * n_actions, n_states)
@@ -79,6 +90,8 @@ def _as_sparse_transitions(P, n_states: int, n_actions: int) -> sps.csr_array:
     flat.eliminate_zeros()
     for array in (flat.data, flat.indices, flat.indptr):
         array.setflags(write=False)
+    key = id(flat)
+    _VALIDATED[key] = weakref.ref(flat, lambda _, key=key: _VALIDATED.pop(key, None))
     return flat
 
 
