@@ -149,40 +149,65 @@ def sampling_benchmarks(repeat: int = 5) -> None:
 
 
 def sparse_benchmarks(sides=(100, 316)) -> None:
-    """Sparse layout: per exact IPMD iteration on random mazes (6 tasks), against a bare SuperLU
-    factorisation plus 2-RHS solve of the same I − γP_π (target ≤ 1.3); ``objective`` at
-    N = 600 against one solve (target ≤ 1.5). ``IPMD_BENCH_LARGE=1`` adds side 1000 (10⁶ states)."""
+    """Sparse layout, random mazes (6 tasks): an exact IPMD iteration with each solver (the
+    automatic choice first; its analysis done once per run, before the loop) against a bare
+    SciPy SuperLU factorisation (its default: COLAMD, partial pivoting) plus 2-RHS solve of the
+    same I − γP_π, measured in turns (targets: ≤ 1.15 at 10⁴, ≤ 0.8 at 10⁵, ≤ 0.5 at 10⁶; values
+    within 10⁻¹⁰ of SuperLU's); ``optimal_policy`` in the dense and sparse layouts and against
+    pymdptoolbox's value iteration; ``objective`` at N = 600 against one solve (target ≤ 1.5).
+    ``IPMD_BENCH_LARGE=1`` adds side 1000 (10⁶ states)."""
     import os
 
     import scipy.sparse as sps
     from scipy.sparse.linalg import splu
 
-    from ipmd.evaluation import Evaluator
+    from ipmd import linsolve
+    from ipmd.evaluation import Evaluator, solver_name
 
     if os.environ.get("IPMD_BENCH_LARGE"):
         sides = (*sides, 1000)
-    print("sparse layout (random mazes, 6 tasks, |A| = 4, γ = 0.99)")
+    targets = {100: 1.15, 316: 0.8, 1000: 0.5}
+    solvers = ["auto"] + [name for name in ("superlu", "umfpack", "pardiso") if linsolve.installed(name)]
+    print(f"sparse layout (random mazes, 6 tasks, |A| = 4, γ = 0.99): an exact IPMD iteration against SciPy's "
+          f"SuperLU factor + 2-RHS solve; solvers installed: {', '.join(solvers[1:])}")
     for side in sides:
         mdp = gridworld.random_mazes(side, 6, density=0.05, seed=1)
         S = mdp.n_states
         pi = ipmd.uniform_policy(mdp)
-        evaluator = Evaluator(mdp, mdp.R)
-        system = evaluator.system_matrix(pi)
+        system = Evaluator(mdp, mdp.R).system_matrix(pi)
         rhs = np.random.default_rng(0).random((S, 2))
-        repeat = 5 if S <= 10**5 else 2
-        bare = best_of(lambda system=system, rhs=rhs: splu(system).solve(rhs), number=1, repeat=repeat)
-        iterations = 3 if S <= 10**5 else 2
-        runs = [ipmd.ipmd(mdp, iterations, steps.theorem(6)) for _ in range(repeat)]
-        per_iteration = min(run.wall_time for run in runs) / iterations  # the loop: K factorisations
-        print(f"  S = {S:>9,}: SuperLU factor + 2-RHS solve {bare * 1e3:9.1f} ms, IPMD iteration "
-              f"{per_iteration * 1e3:9.1f} ms, ratio {per_iteration / bare:5.2f}   (target ≤ 1.3)")
+        reference = splu(system).solve(rhs)
+        repeat, iterations = (3, 3) if S <= 10**5 else (2, 2)
+        bare, per_iteration = [], {name: [] for name in solvers}
+        for _ in range(repeat):  # in turns, so that a slow spell of the machine hits every column
+            started = time.perf_counter()
+            splu(system).solve(rhs)
+            bare.append(time.perf_counter() - started)
+            for name in solvers:
+                per_iteration[name].append(ipmd.ipmd(mdp, iterations, steps.theorem(6), solver=name).wall_time
+                                           / iterations)
+        bare_best = min(bare)
+        chosen = solver_name(mdp)
+        print(f"  S = {S:>9,}: SuperLU (SciPy's default) {bare_best * 1e3:9.1f} ms; auto chose {chosen}")
+        for name in solvers:
+            seconds = min(per_iteration[name])
+            target = f"   (target ≤ {targets[side]})" if name == "auto" and side in targets else ""
+            error = ""
+            if name != "auto":
+                values = linsolve.PatternSolver(system, rhs[:, 0], name).solve(system.data, rhs)
+                error = f", max |Δ| against SuperLU {np.abs(values - reference).max():.1e}"
+            print(f"    {name:<8} IPMD iteration {seconds * 1e3:9.1f} ms, ratio {seconds / bare_best:5.2f}"
+                  f"{error}{target}")
     maze = gridworld.random_mazes(40, 6, density=0.05, seed=1)
+    dense = maze.dense()
     ours = best_of(lambda: ipmd.optimal_policy(maze), number=1, repeat=5)
+    ours_dense = best_of(lambda: ipmd.optimal_policy(dense), number=1, repeat=5)
+    print(f"  optimal_policy, 40×40 maze: sparse layout {ours * 1e3:7.1f} ms, dense layout {ours_dense * 1e3:7.1f} ms, "
+          f"ratio {ours_dense / ours:5.2f}   (target ≤ 1)")
     try:
         import mdptoolbox.mdp as toolbox
     except ImportError:
-        print(f"  optimal_policy, 40×40 maze (sparse)   : {ours * 1e3:7.1f} ms; pymdptoolbox not installed "
-              f"(pip install pymdptoolbox) for the comparison")
+        print("  pymdptoolbox not installed (pip install pymdptoolbox) for the comparison")
     else:
         S, A = maze.n_states, maze.n_actions
         blocks = [sps.csr_matrix(maze.P_flat[np.arange(S) * A + a]) for a in range(A)]
@@ -192,8 +217,8 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
             solver.run()
 
         seconds = best_of(theirs, number=1, repeat=3)
-        print(f"  optimal_policy, 40×40 maze (sparse)   : {ours * 1e3:7.1f} ms against pymdptoolbox ValueIteration "
-              f"(ε = 1e-10) {seconds * 1e3:7.1f} ms: {seconds / ours:5.1f}× faster   (target > 1)")
+        print(f"  pymdptoolbox ValueIteration (ε = 1e-10) {seconds * 1e3:7.1f} ms: the sparse layout "
+              f"{seconds / ours:5.1f}×, the dense layout {seconds / ours_dense:5.1f}× faster   (target > 1)")
     mdp = gridworld.random_mazes(30, 600, density=0.05, seed=2).dense()
     pi = ipmd.uniform_policy(mdp)
     one = best_of(lambda: ipmd.evaluation.solve_values(mdp, pi, mdp.reward_sum[None]), number=20)
@@ -210,7 +235,8 @@ def late_run_benchmark(side: int = 316) -> None:
     from scipy.sparse.linalg import splu
 
     from ipmd import _floating
-    from ipmd.evaluation import Evaluator, _superlu_solve  # the package's flushed SuperLU solve
+    from ipmd.evaluation import Evaluator
+    from ipmd.linsolve import PatternSolver
 
     mdp = gridworld.random_mazes(side, 6, seed=1, gamma=0.9, rho="uniform")
     late = ipmd.ipmd(mdp, 10, steps.constant(5.0)).policy
@@ -222,45 +248,38 @@ def late_run_benchmark(side: int = 316) -> None:
     for name, pi in (("π₀ (uniform)", ipmd.uniform_policy(mdp)), ("late π", late)):
         system = evaluator.system_matrix(pi)
         bare = best_of(lambda system=system: splu(system).solve(rhs), number=1, repeat=3)
-        flush = best_of(lambda system=system: _superlu_solve(system, rhs), number=1, repeat=3)
-        print(f"  {name:<13}: SuperLU {bare * 1e3:7.1f} ms, subnormals flushed {flush * 1e3:7.1f} ms: "
+        ours = PatternSolver(system, rhs[:, 0], "superlu")  # no pivoting, ordered once, subnormals flushed
+        flush = best_of(lambda system=system, ours=ours: ours.solve(system.data, rhs), number=1, repeat=3)
+        print(f"  {name:<13}: SciPy's SuperLU {bare * 1e3:7.1f} ms, the package's SuperLU {flush * 1e3:7.1f} ms: "
               f"{bare / flush:4.2f}× faster   (target > 1 late in a run)")
     if not _floating.supported():
         print("  (flush-to-zero is not available on this machine: both columns are the bare SuperLU)")
-    per_iteration = min(ipmd.ipmd(mdp, 3, steps.theorem(6), pi0=late).wall_time for _ in range(3)) / 3
-    print(f"  IPMD iteration from the late π: {per_iteration * 1e3:7.1f} ms, ratio to the flushed factorisation "
-          f"{per_iteration / flush:5.2f}   (target ≤ 1.3)")
+    per_iteration = min(ipmd.ipmd(mdp, 3, steps.theorem(6), pi0=late, solver="superlu").wall_time
+                        for _ in range(3)) / 3
+    print(f"  IPMD iteration from the late π (SuperLU): {per_iteration * 1e3:7.1f} ms, ratio to the package's "
+          f"factorisation {per_iteration / flush:5.2f}   (target ≤ 1.3)")
 
 
 def garnet_benchmarks(sizes=(1_000, 2_000)) -> None:
-    """GARNET MDPs (4 actions, branching 5, 6 tasks): an exact IPMD iteration with GMRES
-    (IPMD_SPARSE_SOLVER=gmres) against the same with SuperLU, whose LU factors fill in almost
-    completely on random transitions (target: GMRES faster)."""
-    import os
-
+    """GARNET MDPs (4 actions, branching 5, 6 tasks): an exact IPMD iteration with the automatic
+    choice (GMRES: it converges within the probe) against the same with SuperLU, whose LU factors
+    fill in almost completely on random transitions (target: auto faster)."""
     from ipmd import generators
+    from ipmd.evaluation import solver_name
 
-    print("GARNET (|A| = 4, branching 5, 6 tasks, γ = 0.99): exact IPMD iteration, SuperLU vs GMRES")
-    before = os.environ.get("IPMD_SPARSE_SOLVER")
-    try:
-        for n in sizes:
-            mdp = generators.garnet(n, 4, 5, 6, seed=0)
-            seconds = {}
-            for solver in ("superlu", "gmres"):
-                os.environ["IPMD_SPARSE_SOLVER"] = solver
-                seconds[solver] = min(ipmd.ipmd(mdp, 3, steps.theorem(6)).wall_time for _ in range(3)) / 3
-            print(f"  S = {n:>7,}: SuperLU {seconds['superlu'] * 1e3:9.1f} ms, GMRES {seconds['gmres'] * 1e3:8.1f} ms "
-                  f"per iteration: {seconds['superlu'] / seconds['gmres']:6.1f}× faster   (target > 1)")
-    finally:
-        if before is None:
-            os.environ.pop("IPMD_SPARSE_SOLVER", None)
-        else:
-            os.environ["IPMD_SPARSE_SOLVER"] = before
+    print("GARNET (|A| = 4, branching 5, 6 tasks, γ = 0.99): exact IPMD iteration, auto against SuperLU")
+    for n in sizes:
+        mdp = generators.garnet(n, 4, 5, 6, seed=0)
+        seconds = {solver: min(ipmd.ipmd(mdp, 3, steps.theorem(6), solver=solver).wall_time for _ in range(3)) / 3
+                   for solver in ("superlu", "auto")}
+        print(f"  S = {n:>7,}: SuperLU {seconds['superlu'] * 1e3:9.1f} ms, auto ({solver_name(mdp)}) "
+              f"{seconds['auto'] * 1e3:8.1f} ms per iteration: {seconds['superlu'] / seconds['auto']:6.1f}× faster"
+              f"   (target > 1)")
 
 
-if __name__ == "__main__":
-    main()
-    sampling_benchmarks()
-    sparse_benchmarks()
-    late_run_benchmark()
-    garnet_benchmarks()
+SECTIONS = {"core": lambda: main(), "sampling": lambda: sampling_benchmarks(), "sparse": lambda: sparse_benchmarks(),
+            "late": lambda: late_run_benchmark(), "garnet": lambda: garnet_benchmarks()}
+
+if __name__ == "__main__":  # every section, or those named: python benchmarks/bench_core.py sparse garnet
+    for section in sys.argv[1:] or SECTIONS:
+        SECTIONS[section]()

@@ -216,8 +216,8 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str 
     multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
     linsolve.requested_solver(solver)
-    if not mdp.is_sparse and np.count_nonzero(mdp.P) <= _DENSE_FRACTION * mdp.P.size:
-        mdp = mdp.sparse()
+    if not mdp.is_sparse:
+        mdp = _sparse_twin(mdp) or mdp
     reward = mdp.reward_sum
     n_states = mdp.n_states
     states = np.arange(n_states)
@@ -245,6 +245,26 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str 
     pi = np.zeros((n_states, mdp.n_actions))
     pi[states, canonical] = 1.0
     return pi
+
+
+_TWINS: dict = {}
+
+
+def _sparse_twin(mdp: MultiTaskMDP) -> MultiTaskMDP | None:
+    """``mdp.sparse()`` if the dense ``mdp.P`` has at most :data:`_DENSE_FRACTION` non-zeros,
+    else None; kept while ``mdp.P`` lives (and with it the twin's solver and analysis)."""
+    key = (id(mdp.P), mdp.gamma)
+    with _SYSTEMS_LOCK:
+        twin = _TWINS.get(key)
+        if twin is None or twin[0]() is not mdp.P:
+            few = np.count_nonzero(mdp.P) <= _DENSE_FRACTION * mdp.P.size
+            twin = (weakref.ref(mdp.P), mdp.sparse() if few else None)
+            _TWINS[key] = twin
+            weakref.finalize(mdp.P, _TWINS.pop, key, None)
+    sparse = twin[1]
+    if sparse is None or sparse.R is mdp.R:
+        return sparse
+    return sparse.with_rewards(mdp.R)
 
 
 def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
