@@ -28,10 +28,16 @@ same j in every setting: common random numbers across settings), recorded as the
 Every finished run is written atomically to ``DIR/runs/<run>.parquet`` and ``<run>.json``; the
 tables ``results.parquet`` (one row per run and recorded k) and ``runs.parquet`` (one row per
 run) are assembled from those files, with ``manifest.json``. Re-running skips finished runs.
+
+The optimum f* = f(π*) of each distinct problem (its ``tasks`` after the ``{seed}`` substitution,
+and ``gamma``) is computed once per sweep and kept in ``DIR/problems/<key>.json``, shared by every
+seed and solver setting of that problem and by a resumed sweep; a worker keeps its last few built
+problems in memory, and scans the BLAS libraries once (each run then pins them to one thread).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -42,6 +48,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -208,10 +215,90 @@ def _problem(tasks: str, gamma: float):
         raise ValueError(str(error).replace("ipmd run: ", "")) from None
 
 
+@functools.lru_cache(maxsize=2)
+def _built_problem(tasks: str, gamma: float):
+    """:func:`_problem`, kept for the next runs of this worker: the settings and seeds of one
+    problem follow each other in a sweep, and problems are immutable. Two at most, since a large
+    one holds hundreds of megabytes."""
+    return _problem(tasks, gamma)
+
+
+def _problem_key(problem: dict) -> str:
+    """The name of a problem's cache file: a hash of its ``tasks`` (after the ``{seed}``
+    substitution) and ``gamma``, which determine it."""
+    return hashlib.sha256(json.dumps(problem, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _compute_optimum(mdp) -> float:
+    """f* = f(π*) of ``mdp``, the one computation that the problem cache saves (π* by policy
+    iteration: 25 s a run at 10⁵ states)."""
+    import ipmd
+
+    return float(ipmd.optimal_objective(mdp))
+
+
+def _cached_optimum(path: Path, problem: dict) -> float | None:
+    """The f* that ``path`` holds for ``problem``, or None if the file is missing, unreadable,
+    for another problem or inconsistent (its decimal and hexadecimal values disagree)."""
+    try:
+        record = json.loads(path.read_text())
+        value = float.fromhex(record["optimum_hex"])
+        consistent = float(record["optimum"]).hex() == value.hex()
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return None
+    return value if consistent and record.get("problem") == problem else None
+
+
+def _optimum(mdp, problem: dict, out: Path) -> float:
+    """f* of the sweep's ``problem`` (``{"tasks": …, "gamma": …}``, built as ``mdp``): read from
+    ``out/problems/<key>.json``, or computed and written there atomically. A file that cannot
+    be read back to the same problem and a consistent value is recomputed and replaced. Two
+    workers that compute the same f* at once write the same bytes, each atomically."""
+    path = out / "problems" / f"{_problem_key(problem)}.json"
+    value = _cached_optimum(path, problem)
+    if value is None:
+        value = _compute_optimum(mdp)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps({"problem": problem, "optimum": value, "optimum_hex": value.hex()},
+                                           indent=1))
+    return value
+
+
+class _OneBlasThread:
+    """BLAS on one thread for each run of this process, and how many threads that left.
+
+    threadpoolctl finds the loaded BLAS and OpenMP libraries by scanning the process's shared
+    objects (2–4 ms); the scan is done once per worker process and again only when modules were
+    imported since (a library loaded late, such as a sparse solver's, is then found). Limiting
+    and reading the found libraries costs microseconds, and the limit is lifted after each run,
+    so a serial sweep leaves the caller's threads as they were."""
+
+    def __init__(self):
+        self._controller, self._modules, self._pid = None, -1, None
+
+    def _current(self):
+        from threadpoolctl import ThreadpoolController
+
+        if self._controller is None or self._modules != len(sys.modules) or self._pid != os.getpid():
+            import scipy.linalg  # noqa: F401  (the libraries a run uses, loaded before the scan)
+            import scipy.sparse.linalg  # noqa: F401
+
+            self._controller, self._modules, self._pid = ThreadpoolController(), len(sys.modules), os.getpid()
+        return self._controller
+
+    @contextmanager
+    def limit(self):
+        """Within: BLAS on one thread; yields the largest thread count of any found library."""
+        controller = self._current()
+        with controller.limit(limits=1):
+            yield max((lib.get("num_threads", 1) for lib in controller.info()), default=1)
+
+
+_BLAS = _OneBlasThread()
+
+
 def _execute(job: dict, out: str) -> dict:
     """Run one (setting, seed) in this process with BLAS on one thread; write its files."""
-    from threadpoolctl import threadpool_info, threadpool_limits
-
     import ipmd
 
     from . import baselines
@@ -220,10 +307,11 @@ def _execute(job: dict, out: str) -> dict:
     setting, seed, run, record = job["setting"], job["seed"], job["run"], job["record"]
     started = time.perf_counter()
     row = {"run": run, **setting, "seed": seed, "worker": job.get("worker") or f"{socket.gethostname()}:{os.getpid()}"}
-    with threadpool_limits(limits=1):
-        row["blas_threads"] = max((lib.get("num_threads", 1) for lib in threadpool_info()), default=1)
+    with _BLAS.limit() as blas_threads:
+        row["blas_threads"] = blas_threads
         try:
-            mdp = _problem(setting["tasks"].replace("{seed}", str(seed)), setting["gamma"])
+            problem = {"tasks": setting["tasks"].replace("{seed}", str(seed)), "gamma": setting["gamma"]}
+            mdp = _built_problem(problem["tasks"], problem["gamma"])
             try:
                 step = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
                     parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
@@ -258,18 +346,18 @@ def _execute(job: dict, out: str) -> dict:
                     result = ipmd.actor_critic(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
                                                critic_step=setting.get("critic_step"),
                                                epsilon=setting.get("epsilon", 0.0), **options)
-            optimum = ipmd.optimal_objective(mdp)
+            optimum = _optimum(mdp, problem, Path(out))
             from .analysis import iterations_to_error, log_spaced
 
             updates = result.updates  # the k of each recorded f: every k, or the actor-critic's record_every grid
             index = np.arange(updates.size) if record == "all" else log_spaced(updates.size)
-            frame = pd.DataFrame({"run": run, "k": updates[index], "objective": result.objective[index],
-                                  "error": optimum - result.objective[index]})
+            columns = {"k": updates[index], "objective": result.objective[index],
+                       "error": optimum - result.objective[index]}
             if result.samples is not None:
-                frame["transitions"] = result.samples[index]
+                columns["transitions"] = result.samples[index]
             if result.q_errors is not None:  # ε_k, and its running maximum over updates 1, …, k
-                frame["q_error"] = result.q_errors[updates[index] - 1]
-                frame["q_error_max"] = np.maximum.accumulate(result.q_errors)[updates[index] - 1]
+                columns["q_error"] = result.q_errors[updates[index] - 1]
+                columns["q_error_max"] = np.maximum.accumulate(result.q_errors)[updates[index] - 1]
             errors, initial = optimum - result.objective, optimum - result.objective0
             for target in job.get("targets", []):  # the first k from which the error stays ≤ target·e₀
                 k = iterations_to_error(errors, target * initial) if initial > 0 else 0
@@ -287,16 +375,28 @@ def _execute(job: dict, out: str) -> dict:
                        optimum=float(optimum), error=float(errors[-1]),
                        solver_time=float(result.wall_time), wall_time=time.perf_counter() - started)
         except Exception as error:  # recorded, and the sweep goes on
-            frame = pd.DataFrame({"run": pd.Series(dtype=str), "k": pd.Series(dtype=np.int64),
-                                  "objective": pd.Series(dtype=float), "error": pd.Series(dtype=float)})
+            columns = {"k": np.empty(0, np.int64), "objective": np.empty(0), "error": np.empty(0)}
             row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective0=np.nan,
                        objective=np.nan, optimum=np.nan, error=np.nan, wall_time=time.perf_counter() - started)
     row["versions"] = _versions_text()
     runs = Path(out) / "runs"
-    with atomic_path(runs / f"{run}.parquet") as temporary:
-        frame.to_parquet(temporary, index=False)
+    _write_run_table(runs / f"{run}.parquet", run, columns)
     atomic_write_text(runs / f"{run}.json", json.dumps(row, default=float))  # last: the run is finished
     return row
+
+
+def _write_run_table(path: Path, run: str, columns: dict) -> None:
+    """Write one run's recorded rows (``run``, then ``columns``: name → (J,) array) atomically,
+    with pyarrow directly: a quarter of the CPU of building a DataFrame and writing it with
+    pandas (0.5 ms against 2 ms). The column types are those pandas wrote (int64, float64; the
+    run as a string), so tables written by either read back to the same frame."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    size = len(columns["k"])
+    table = pa.table({"run": pa.array([run] * size, pa.string()), **columns})
+    with atomic_path(path) as temporary:
+        pq.write_table(table, temporary)
 
 
 def _constant(text: str) -> float:
@@ -310,6 +410,7 @@ def _constant(text: str) -> float:
     raise ValueError(f"federated_npg takes a constant step, constant:ALPHA, got step {text!r}")
 
 
+@functools.lru_cache(maxsize=1)
 def _versions_text() -> str:
     import scipy
 
@@ -390,6 +491,7 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
     if manifest_path.exists():
         _compatible(json.loads(manifest_path.read_text())["spec"], spec)
     (out / "runs").mkdir(parents=True, exist_ok=True)
+    (out / "problems").mkdir(exist_ok=True)
     atomic_write_text(manifest_path, json.dumps(_manifest(spec, engine), indent=1, default=str))
     settings = expand(spec)
     jobs_to_run, all_runs = [], []
@@ -449,18 +551,14 @@ def _dask_execute(job: dict, out: str) -> dict:
 
 
 def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
-    rows = [json.loads((out / "runs" / f"{run}.json").read_text()) for run in all_runs
-            if (out / "runs" / f"{run}.json").exists()]
-    runs = pd.DataFrame(rows)
-    frames = []
-    for row in rows:
-        if row["status"] != "ok":
+    rows = []
+    for run in all_runs:
+        try:
+            rows.append(json.loads((out / "runs" / f"{run}.json").read_text()))
+        except FileNotFoundError:
             continue
-        frame = pd.read_parquet(out / "runs" / f"{row['run']}.parquet")
-        settings = {key: value for key, value in row.items()  # the setting and seed, not the run's outcomes
-                    if key not in _OUTCOMES and not key.startswith("k_to_")}
-        frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
-    results = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    runs = pd.DataFrame(rows)
+    results = _results_table(out / "runs", [row for row in rows if row["status"] == "ok"])
     with atomic_path(out / "results.parquet") as temporary:
         results.to_parquet(temporary, index=False)
     with atomic_path(out / "runs.parquet") as temporary:
@@ -470,6 +568,65 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
         raise RuntimeError(f"sweep {name}: {len(failed)} of {len(runs)} runs failed, e.g. run {failed.run.iloc[0]}: "
                            f"{failed.status.iloc[0]} (see runs.parquet)")
     return results
+
+
+def _scalar_kind(value):
+    """The class of a JSON value that decides the dtype pandas gives a column filled with it:
+    an int is int64 if it fits, uint64 above 2⁶³ − 1 (most replicate seeds) and object beyond."""
+    if type(value) is int:
+        return "int64" if -2**63 <= value < 2**63 else ("uint64" if 0 <= value < 2**64 else "object")
+    return type(value).__name__
+
+
+def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
+    """results.parquet from the finished runs' ``rows`` (their JSON records) and their tables:
+    each table's rows with the run's setting and seed, in the order of ``rows``.
+
+    It is the frame that concatenating, run by run, each table with its setting assigned as
+    columns gives (same columns in the same order, dtypes and rows; a column that some runs lack
+    is missing there, and int64 and uint64 seeds together make float64), computed with one
+    concatenation per kind of run instead: runs whose tables have the same columns and types
+    and whose settings have the same keys and value kinds go together, their tables are joined
+    in Arrow and converted once. 40 runs: 0.05 s, against 0.4–1 s run by run."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not rows:
+        return pd.DataFrame()
+    groups, order, columns = {}, [], {}  # columns: the union of the runs' columns in order of appearance
+    for row in rows:
+        with pq.ParquetFile(runs / f"{row['run']}.parquet") as file:  # a third of read_table's CPU
+            table = file.read(use_threads=False).replace_schema_metadata(None)
+        if pa.large_string() in table.schema.types:  # as pandas wrote the run's name
+            table = table.cast(pa.schema([(field.name, pa.string() if field.type == pa.large_string() else field.type)
+                                          for field in table.schema]))
+        settings = {key: value for key, value in row.items()  # the setting and seed, not the run's outcomes
+                    if key not in _OUTCOMES and not key.startswith("k_to_")}
+        signature = (tuple((field.name, str(field.type)) for field in table.schema),
+                     tuple((key, _scalar_kind(value)) for key, value in settings.items()))
+        group = groups.setdefault(signature, {"tables": [], "settings": []})
+        order.append((signature, len(group["tables"])))
+        group["tables"].append(table)
+        group["settings"].append(settings)
+        for column in ("run", *settings, *[c for c in table.column_names if c != "run"]):
+            columns.setdefault(column, None)
+    frames, spans, start = [], {}, 0  # spans[signature][i]: the rows of the group's i-th run in the concatenation
+    for signature, group in groups.items():
+        sizes = np.array([table.num_rows for table in group["tables"]])
+        data = pa.concat_tables(group["tables"]).to_pandas()
+        settings = pd.DataFrame(group["settings"]).take(np.repeat(np.arange(sizes.size), sizes))
+        settings.index = data.index
+        frames.append(pd.concat([data[["run"]], settings, data.drop(columns="run")], axis=1))
+        ends = start + np.cumsum(sizes)
+        spans[signature] = np.stack([ends - sizes, ends], axis=1)
+        start += int(sizes.sum())
+    if len(frames) == 1:
+        results = frames[0]
+    else:  # concatenated group by group, then put back in the order of the runs
+        results = pd.concat(frames, ignore_index=True)
+        in_order = np.concatenate([np.arange(*spans[signature][i]) for signature, i in order])
+        results = results.take(in_order).reset_index(drop=True)
+    return results[list(columns)]
 
 
 def _specs_dir(directory) -> Path:
