@@ -200,28 +200,35 @@ def objective(mdp: MultiTaskMDP, pi, solver: str = "auto") -> float:
 #: layout's optimal_policy keeps to dense solves instead of converting to the sparse layout.
 _DENSE_FRACTION = 0.25
 
+#: Below this many states the dense layout's optimal_policy keeps to LAPACK (a 100-state solve
+#: costs microseconds; converting and analysing would cost milliseconds).
+_DENSE_STATES = 500
+
 
 def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str = "auto") -> np.ndarray:
     """The exact optimal deterministic policy of the multi-task objective, (n_states, n_actions).
 
     P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
-    policy of that single MDP, optimal from every state at once. Found by value iteration, stopped
-    by a certified rule that makes its greedy policy ε-optimal, then Howard's policy iteration
-    from that policy (which usually confirms it with one exact solve). A dense-layout P with few
-    non-zeros (the GridWorlds) is converted to the sparse layout first: the same policy, without
-    the dense S×S solves. The result is canonical: at convergence each state takes the
+    policy of that single MDP, optimal from every state at once. Found by Howard's policy
+    iteration; in the sparse layout it starts from value iteration stopped by a certified rule
+    that makes its greedy policy ε-optimal (policy iteration then usually confirms it with one
+    exact solve). A dense-layout P with few non-zeros (the GridWorlds) and at least 500 states
+    is converted to the sparse layout first: the same policy, without the dense S×S solves.
+    The result is canonical: at convergence each state takes the
     lowest-numbered action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break
     towards action 0, whatever the path taken). ``solver`` as in :func:`evaluate`.
     """
     multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
     linsolve.requested_solver(solver)
-    if not mdp.is_sparse:
+    if not mdp.is_sparse and mdp.n_states >= _DENSE_STATES:
         mdp = _sparse_twin(mdp) or mdp
     reward = mdp.reward_sum
     n_states = mdp.n_states
     states = np.arange(n_states)
-    actions = _value_iteration_start(mdp, reward)
+    # Value iteration first in the sparse layout (a sweep is one sparse product, a solve costs far
+    # more); a small dense problem goes straight to policy iteration (a solve costs microseconds).
+    actions = _value_iteration_start(mdp, reward) if mdp.is_sparse else np.zeros(n_states, dtype=np.intp)
     if mdp.is_sparse:
         system = sparse_system(mdp, solver)
     for _ in range(max_iterations):
