@@ -32,8 +32,10 @@ by :class:`PatternSolver`, and each solve does only the numeric work:
 ``solver="auto"`` (the default everywhere) decides once per problem, from the matrix of the
 uniform policy (so the choice does not depend on which π is evaluated first):
 
-1. restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that system; if it converges,
-   the problem is GMRES's (every GARNET of the tests and benchmarks; no maze);
+1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than GMRES's
+   interpreted iterations), restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
+   system; if it converges, the problem is GMRES's (every GARNET of the tests and benchmarks
+   from that size; no maze);
 2. otherwise a direct solver: PARDISO if installed, else UMFPACK if installed, else SuperLU,
    each from :data:`DIRECT_FROM` non-zeros of the matrix (SuperLU below, where all three cost
    about the same and SuperLU's start-up is the smallest);
@@ -58,7 +60,7 @@ from scipy.sparse.linalg import gmres, splu
 from ._floating import flush_subnormals, rescan_blas, single_threaded_blas
 from ._validate import check_memory, memory_limit
 
-__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "DIRECT_FROM", "PatternSolver", "installed",
+__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
            "requested_solver", "solve"]
 
 #: The names ``solver=`` accepts.
@@ -77,6 +79,10 @@ GMRES_RESTART, GMRES_CYCLES = 50, 20
 #: cycle). Measured: 26 on a 2,000-state GARNET (|A| = 4, branching 5, γ = 0.99); hundreds on the
 #: random mazes, which do not converge within it.
 PROBE_ITERATIONS = 40
+
+#: Non-zeros of I − γP_π from which "auto" tries GMRES. Below, SuperLU: on a 6×6 maze (36 states)
+#: GMRES converges within the probe, but each of its solves costs several times a factorisation.
+GMRES_FROM = 10_000
 
 #: Non-zeros of I − γP_π from which "auto" prefers PARDISO or UMFPACK to SuperLU, when installed.
 DIRECT_FROM = 200_000
@@ -167,6 +173,8 @@ def solve(matrix, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
 
 def _choose(matrix, rhs: np.ndarray) -> tuple[str, str]:
     """The automatic rule of the module docstring, on ``matrix`` and ``rhs``."""
+    if matrix.nnz < GMRES_FROM:
+        return "superlu", f"below {GMRES_FROM:,} non-zeros"
     _, info = gmres(matrix, rhs, rtol=GMRES_RTOL, atol=0.0, restart=PROBE_ITERATIONS, maxiter=1)
     if info == 0:
         return "gmres", f"GMRES converged within {PROBE_ITERATIONS} iterations on the uniform policy"

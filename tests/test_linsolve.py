@@ -21,7 +21,7 @@ def no_override(monkeypatch):
 
 def problems():
     return {"maze": gw.random_mazes(12, 3, density=0.05, seed=4),
-            "garnet": generators.garnet(300, 3, 4, 3, seed=2),
+            "garnet": generators.garnet(1000, 3, 4, 3, seed=2),  # above linsolve.GMRES_FROM non-zeros
             "thesis": gw.thesis_tasks().sparse()}
 
 
@@ -67,6 +67,11 @@ def test_every_solver_agrees_with_scipys_superlu(name, solver):
     np.testing.assert_allclose(run.objective, dense.objective, rtol=0, atol=1e-10)
     assert run.settings["solver"] == (evaluation.solver_name(mdp) if solver == "auto" else solver)
     assert dense.settings["solver"] == "lapack"
+
+
+def test_small_problems_go_to_superlu_without_a_probe():
+    assert evaluation.solver_name(generators.garnet(300, 3, 4, 3, seed=2)) == "superlu"
+    assert evaluation.solver_name(gw.random_mazes(6, 3, seed=2)) == "superlu"
 
 
 def test_the_choice_is_recorded_by_every_method():
@@ -178,7 +183,7 @@ def test_a_problem_too_large_for_memory_is_refused_up_front(monkeypatch):
     if not linsolve.installed("umfpack"):
         pytest.skip("the estimate needs kvxopt's AMD ordering")
     monkeypatch.setenv("IPMD_MEMORY_LIMIT", str(200_000))  # 200 kB
-    mdp = gw.random_mazes(30, 2, seed=11)  # GMRES does not converge on a maze: a direct solver
+    mdp = gw.random_mazes(50, 2, seed=11)  # above GMRES_FROM; GMRES does not converge on a maze: a direct solver
     with pytest.raises(ValueError, match=r"GMRES did not converge .* estimated [\d,]+ entries in L \+ U .* more "
                                          r"than this machine's"):
         ipmd.ipmd(mdp, 2, 0.5)
@@ -198,9 +203,9 @@ def test_gmres_columns_that_do_not_converge_are_solved_directly(monkeypatch):
 def test_the_cli_takes_and_reports_the_solver(capsys):
     from ipmd.cli import main
 
-    assert main(["run", "--tasks", "garnet:states=200,actions=3,branching=4,tasks=2", "--iterations", "3"]) == 0
+    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2", "--iterations", "3"]) == 0
     assert "solver gmres" in capsys.readouterr().out
-    assert main(["run", "--tasks", "garnet:states=200,actions=3,branching=4,tasks=2", "--iterations", "3",
+    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2", "--iterations", "3",
                  "--solver", "superlu"]) == 0
     assert "solver superlu" in capsys.readouterr().out
     assert main(["run", "--tasks", "thesis:n=2", "--iterations", "2"]) == 0
