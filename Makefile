@@ -62,6 +62,7 @@ lab: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
+	$(PY) benchmarks/bench_sweep.py
 
 # Appendix A's own code (Tk, SLSQP): outside CI, needs Xvfb (apt-get install xvfb).
 appendix: $(STAMP)
