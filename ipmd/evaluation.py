@@ -221,9 +221,9 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str 
     multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
     linsolve.requested_solver(solver)
-    if not mdp.is_sparse and mdp.n_states >= _DENSE_STATES:
-        mdp = _sparse_twin(mdp) or mdp
     reward = mdp.reward_sum
+    if not mdp.is_sparse and mdp.n_states >= _DENSE_STATES:
+        mdp = _sparse_twin(mdp) or mdp  # the same P and γ: only reward, P and γ are used below
     n_states = mdp.n_states
     states = np.arange(n_states)
     # Value iteration first in the sparse layout (a sweep is one sparse product, a solve costs far
@@ -259,7 +259,8 @@ _TWINS: dict = {}
 
 def _sparse_twin(mdp: MultiTaskMDP) -> MultiTaskMDP | None:
     """``mdp.sparse()`` if the dense ``mdp.P`` has at most :data:`_DENSE_FRACTION` non-zeros,
-    else None; kept while ``mdp.P`` lives (and with it the twin's solver and analysis)."""
+    else None; kept while ``mdp.P`` lives (and with it the twin's solver and analysis). Its R
+    and ρ are those of the first problem seen with this P: use its P and γ only."""
     key = (id(mdp.P), mdp.gamma)
     with _SYSTEMS_LOCK:
         twin = _TWINS.get(key)
@@ -268,10 +269,7 @@ def _sparse_twin(mdp: MultiTaskMDP) -> MultiTaskMDP | None:
             twin = (weakref.ref(mdp.P), mdp.sparse() if few else None)
             _TWINS[key] = twin
             weakref.finalize(mdp.P, _TWINS.pop, key, None)
-    sparse = twin[1]
-    if sparse is None or sparse.R is mdp.R:
-        return sparse
-    return sparse.with_rewards(mdp.R)
+    return twin[1]
 
 
 def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:

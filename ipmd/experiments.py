@@ -19,6 +19,9 @@ A spec (a TOML file or the equivalent dict)::
     order = ["cyclic", "random", "shuffled"]
     step = "thesis"       # the CLI's step syntax
     iterations = 3000
+    solver = "auto"       # optional: the linear solver of the exact evaluations (ipmd.linsolve);
+                          # runs.parquet records the one used (solver_used), manifest.json the
+                          # ones each problem used (solvers)
 
 Any value given as a list is swept; the settings are the Cartesian product of the lists. The
 seed of replicate j is drawn from ``numpy.random.SeedSequence(master_seed)`` spawned at j (the
@@ -65,7 +68,7 @@ SPEC_KEYS = {
     "problem": {"tasks": str, "gamma": float},
     "solver": {"method": str, "order": str, "step": str, "iterations": int, "tau": int, "q_estimator": str,
                "q_budget": int, "horizon": int, "epsilon": float, "critic_step": float, "mirror": str,
-               "c0": float, "graph": str},
+               "c0": float, "graph": str, "solver": str},
 }
 REQUIRED = {"": ("name", "seeds"), "problem": ("tasks",), "solver": ("iterations",)}
 DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", "order": "cyclic", "step": "theorem"}
@@ -74,7 +77,7 @@ METHODS = ("ipmd", "pmd", "actor_critic", "aggregated_ipmd", "adaptive_pmd", "fe
 
 #: The columns of runs.parquet that say how a run went, not what it was: left out of results.parquet.
 _OUTCOMES = ("run", "status", "objective0", "objective", "optimum", "error", "wall_time", "worker", "versions",
-             "blas_threads", "solver_time")
+             "blas_threads", "solver_time", "solver_used")
 
 
 def load_spec(spec) -> dict:
@@ -131,6 +134,11 @@ def load_spec(spec) -> dict:
     for iterations in _as_list(out["solver"]["iterations"]):
         if iterations < 1:
             raise ValueError(f"spec solver.iterations must be >= 1, got {iterations}")
+    from .linsolve import SOLVERS
+
+    for linear in _as_list(out["solver"].get("solver", [])):
+        if linear not in SOLVERS:
+            raise ValueError(f"spec solver.solver must be one of {SOLVERS}, got {linear!r}")
     return out
 
 
@@ -318,15 +326,17 @@ def _execute(job: dict, out: str) -> dict:
             except UsageError as error:
                 raise ValueError(str(error).replace("ipmd run: ", "")) from None
             method = setting["method"]
+            linear = setting.get("solver", "auto")  # the linear solver of the exact evaluations
             if method == "pmd":
-                result = ipmd.pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"))
+                result = ipmd.pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"),
+                                  solver=linear)
             elif method == "adaptive_pmd":
-                result = baselines.adaptive_pmd(mdp, setting["iterations"], c0=setting.get("c0", 1.0))
+                result = baselines.adaptive_pmd(mdp, setting["iterations"], c0=setting.get("c0", 1.0), solver=linear)
             elif method == "federated_npg":
                 result = baselines.federated_npg(mdp, setting["iterations"], _constant(setting["step"]),
-                                                 graph=setting.get("graph", "ring"))
+                                                 graph=setting.get("graph", "ring"), solver=linear)
             else:
-                options = {}
+                options = {"solver": linear}
                 if setting["order"] in ("bounded", "block"):
                     options["tau"] = setting.get("tau", mdp.n_tasks)
                 if method in ("ipmd", "aggregated_ipmd"):
@@ -346,6 +356,7 @@ def _execute(job: dict, out: str) -> dict:
                     result = ipmd.actor_critic(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
                                                critic_step=setting.get("critic_step"),
                                                epsilon=setting.get("epsilon", 0.0), **options)
+            row["solver_used"] = result.settings["solver"]
             optimum = _optimum(mdp, problem, Path(out))
             from .analysis import iterations_to_error, log_spaced
 
@@ -558,6 +569,7 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
         except FileNotFoundError:
             continue
     runs = pd.DataFrame(rows)
+    _record_solvers(out / "manifest.json", rows)
     results = _results_table(out / "runs", [row for row in rows if row["status"] == "ok"])
     with atomic_path(out / "results.parquet") as temporary:
         results.to_parquet(temporary, index=False)
@@ -568,6 +580,20 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
         raise RuntimeError(f"sweep {name}: {len(failed)} of {len(runs)} runs failed, e.g. run {failed.run.iloc[0]}: "
                            f"{failed.status.iloc[0]} (see runs.parquet)")
     return results
+
+
+def _record_solvers(manifest: Path, rows: list[dict]) -> None:
+    """Add to the manifest the linear solver each problem's runs used (``Run.settings["solver"]``,
+    the automatic choice unless the spec names one): ``"solvers"``, problem → sorted names."""
+    used: dict[str, set] = {}
+    for row in rows:
+        if "solver_used" in row:
+            used.setdefault(f"{row['tasks']} (gamma = {row['gamma']})", set()).add(row["solver_used"])
+    if not used or not manifest.exists():
+        return
+    record = json.loads(manifest.read_text())
+    record["solvers"] = {problem: sorted(names) for problem, names in sorted(used.items())}
+    atomic_write_text(manifest, json.dumps(record, indent=1, default=str))
 
 
 def _scalar_kind(value):

@@ -141,7 +141,6 @@ class PatternSolver:
     def __init__(self, matrix, rhs: np.ndarray, solver: str = "auto"):
         matrix = sps.csc_matrix(matrix)
         matrix.sort_indices()
-        self.indices, self.indptr, self.n = matrix.indices, matrix.indptr, matrix.shape[0]
         name = requested_solver(solver)
         if name == "auto":
             name, self.reason = _choose(matrix, rhs)
@@ -151,10 +150,6 @@ class PatternSolver:
                 check_factor_memory(matrix, name)
         self.name = name
         self._backend = _BACKENDS[name](matrix)
-
-    def matrix(self, values: np.ndarray) -> sps.csc_matrix:
-        """The CSC matrix with ``values`` on this pattern."""
-        return sps.csc_matrix((values, self.indices, self.indptr), shape=(self.n, self.n))
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """x with A x = ``rhs`` for the matrix A of ``values`` (in the pattern's CSC order);
@@ -240,6 +235,16 @@ def check_factor_memory(matrix, name: str, context: str = "") -> None:
 
 # -- the solvers --------------------------------------------------------------------------------
 
+class _Pattern:
+    """A CSC sparsity pattern, and the matrix of given values on it."""
+
+    def __init__(self, matrix):
+        self.indices, self.indptr, self.shape = matrix.indices, matrix.indptr, matrix.shape
+
+    def matrix(self, values: np.ndarray) -> sps.csc_matrix:
+        return sps.csc_matrix((values, self.indices, self.indptr), shape=self.shape)
+
+
 class _SuperLU:
     """SuperLU without pivoting, its ordering computed once (minimum degree on A + Aᵀ)."""
 
@@ -248,19 +253,17 @@ class _SuperLU:
     def __init__(self, matrix):
         with flush_subnormals():
             first = splu(matrix, permc_spec="MMD_AT_PLUS_A", **self.OPTIONS)
-        n = matrix.shape[0]
         self.order = np.argsort(first.perm_c)  # new position j holds old index order[j]
         # Where each entry of the permuted matrix comes from in the pattern's CSC data.
-        source = sps.csc_matrix((np.arange(matrix.nnz, dtype=np.float64), matrix.indices, matrix.indptr),
-                                shape=(n, n))[self.order][:, self.order].tocsc()
+        source = _Pattern(matrix).matrix(np.arange(matrix.nnz, dtype=np.float64))[self.order][:, self.order].tocsc()
         source.sort_indices()
         self.gather = source.data.astype(np.int64)
-        self.indices, self.indptr, self.n = source.indices, source.indptr, n
+        self.permuted = _Pattern(source)
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        permuted = sps.csc_matrix((values[self.gather], self.indices, self.indptr), shape=(self.n, self.n))
         with flush_subnormals():
-            y = splu(permuted, permc_spec="NATURAL", **self.OPTIONS).solve(rhs[self.order])
+            lu = splu(self.permuted.matrix(values[self.gather]), permc_spec="NATURAL", **self.OPTIONS)
+            y = lu.solve(rhs[self.order])
         x = np.empty_like(y)
         x[self.order] = y
         return x
@@ -289,31 +292,27 @@ class _UMFPACK:
         return np.array(b).reshape(rhs.shape)
 
 
-class _PARDISO:
-    """MKL PARDISO through pypardiso (analysis, factorisation and solve at each call)."""
-
-    def __init__(self, matrix):
-        self.indices, self.indptr, self.n = matrix.indices, matrix.indptr, matrix.shape[0]
+class _PARDISO(_Pattern):
+    """MKL PARDISO through pypardiso (analysis, factorisation and solve at each call; pypardiso
+    takes CSC as the transpose's CSR)."""
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         import pypardiso
 
-        matrix = sps.csr_matrix(sps.csc_matrix((values, self.indices, self.indptr), shape=(self.n, self.n)))
         with single_threaded_blas():
-            return np.asarray(pypardiso.spsolve(matrix, rhs)).reshape(rhs.shape)
+            return np.asarray(pypardiso.spsolve(self.matrix(values), rhs)).reshape(rhs.shape)
 
 
-class _GMRES:
+class _GMRES(_Pattern):
     """Restarted GMRES per right-hand side; SuperLU (analysed on first need) where it does not
     converge."""
 
     def __init__(self, matrix):
-        self.indices, self.indptr, self.n = matrix.indices, matrix.indptr, matrix.shape[0]
+        super().__init__(matrix)
         self.fallback = None
-        self.fallbacks = 0  # columns solved by SuperLU instead
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        matrix = sps.csr_matrix(sps.csc_matrix((values, self.indices, self.indptr), shape=(self.n, self.n)))
+        matrix = self.matrix(values)
         columns = rhs.reshape(rhs.shape[0], -1)
         solution = np.empty(columns.shape)
         missed = []
@@ -324,8 +323,7 @@ class _GMRES:
                 missed.append(j)
         if missed:  # not converged: the direct solve, slow but exact, one factorisation for all
             if self.fallback is None:
-                self.fallback = _SuperLU(sps.csc_matrix((values, self.indices, self.indptr), shape=(self.n, self.n)))
-            self.fallbacks += len(missed)
+                self.fallback = _SuperLU(matrix)
             solution[:, missed] = self.fallback.solve(values, columns[:, missed])
         return solution.reshape(rhs.shape)
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import scipy.sparse as sps
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
@@ -40,6 +41,14 @@ def mdps(draw, max_tasks=4, max_states=7, max_actions=4):
         gamma=draw(st.floats(0.05, 0.99)),
         sparsity=draw(st.sampled_from([0.0, 0.7])),
     )
+
+
+def random_system(rng, n: int, density: float, gamma: float) -> sps.csc_matrix:
+    """I − γP for a random row-stochastic sparse P (with a small diagonal, so no row is empty):
+    strictly diagonally dominant by rows, as every I − γP_π of an MDP."""
+    P = sps.random(n, n, density=density, random_state=rng, format="csr") + sps.identity(n) * 1e-3
+    P = sps.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P
+    return (sps.identity(n) - gamma * P).tocsc()
 
 
 def random_policy(mdp, seed, floor=0.0):

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 import scipy.sparse as sps
+from conftest import random_system
 from scipy.sparse.linalg import splu
 
 from ipmd import _floating
@@ -99,11 +100,8 @@ def test_sparse_solve_factorises_with_the_flags_set(monkeypatch):
 def test_sparse_solve_with_the_flush_matches_lapack(monkeypatch):
     monkeypatch.delenv("IPMD_SPARSE_SOLVER", raising=False)
     rng = np.random.default_rng(0)
-    n = 200
-    P = sps.random(n, n, density=0.03, random_state=rng, format="csr") + sps.identity(n) * 1e-3
-    P = sps.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P
-    system = (sps.identity(n) - 0.9 * P).tocsc()
-    rhs = rng.normal(size=(n, 2))
+    system = random_system(rng, 200, 0.03, 0.9)
+    rhs = rng.normal(size=(200, 2))
     expected = np.linalg.solve(system.toarray(), rhs)  # LAPACK, no flush
     assert np.allclose(sparse_solve(system, rhs, "superlu"), expected, rtol=0, atol=1e-12)
     solution = sparse_solve(chain_matrix(), np.ones(3), "superlu")

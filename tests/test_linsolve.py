@@ -4,6 +4,7 @@ agreement of every solver with SciPy's default SuperLU, and the up-front memory 
 import numpy as np
 import pytest
 import scipy.sparse as sps
+from conftest import random_system
 from scipy.sparse.linalg import splu
 
 import ipmd
@@ -149,11 +150,8 @@ def test_superlu_without_pivoting_matches_partial_pivoting():
     """Row diagonal dominance makes pivoting unnecessary; on a random I − γP the no-pivot,
     ordered-once solve gives SciPy's default answer."""
     rng = np.random.default_rng(3)
-    n = 300
-    P = sps.random(n, n, density=0.02, random_state=rng, format="csr") + sps.identity(n) * 1e-3
-    P = sps.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P
-    system = (sps.identity(n) - 0.95 * P).tocsc()
-    rhs = rng.normal(size=(n, 3))
+    system = random_system(rng, 300, 0.02, 0.95)
+    rhs = rng.normal(size=(300, 3))
     ours = linsolve.solve(system, rhs, "superlu")
     np.testing.assert_allclose(ours, splu(system).solve(rhs), rtol=0, atol=1e-12)
     np.testing.assert_allclose(system @ ours, rhs, rtol=0, atol=1e-12)
@@ -212,3 +210,24 @@ def test_the_cli_takes_and_reports_the_solver(capsys):
     assert "solver lapack" in capsys.readouterr().out
     assert main(["run", "--solver", "lu"]) == 2
     assert "invalid choice: 'lu'" in capsys.readouterr().err
+
+
+def test_a_sweep_takes_the_solver_and_records_the_choice(tmp_path):
+    import json
+
+    import pandas as pd
+
+    from ipmd import experiments
+
+    spec = {"name": "solvers", "seeds": 1, "problem": {"tasks": "garnet:states=1000,actions=3,branching=4,tasks=2"},
+            "solver": {"iterations": 4, "solver": ["auto", "superlu"]}}
+    results = experiments.sweep(spec, tmp_path / "out", progress=False)
+    runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
+    assert dict(zip(runs.solver, runs.solver_used)) == {"auto": "gmres", "superlu": "superlu"}
+    assert "solver_used" not in results and sorted(results.solver.unique()) == ["auto", "superlu"]
+    final = results.groupby("solver").objective.last()
+    assert abs(final["auto"] - final["superlu"]) < 1e-10
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert list(manifest["solvers"].values()) == [["gmres", "superlu"]]
+    with pytest.raises(ValueError, match="spec solver.solver must be one of"):
+        experiments.load_spec({**spec, "solver": {"iterations": 4, "solver": "lu"}})
