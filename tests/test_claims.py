@@ -34,9 +34,17 @@ def fixed(digits: int):
     return lambda value: f"{value:.{digits}f}".replace("-", "−")
 
 
+def documented(title: str):
+    """The page holding the section ``## title``: the README or a page of docs/."""
+    for page in (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))):
+        if f"\n## {title}" in page.read_text():
+            return page
+    raise AssertionError(f"no README or docs/ page has a section {title!r}")
+
+
 def section(title: str) -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"## {title}")
+    text = documented(title).read_text()
+    start = text.index(f"\n## {title}") + 1
     end = text.find("\n## ", start + 1)
     return text[start:end if end > 0 else None]
 
@@ -163,11 +171,15 @@ def test_no_untested_number_in_the_theory_sections():
 
 def test_a_changed_number_is_caught(tmp_path, monkeypatch):
     """The test itself can fail: alter one README number and the matching claim no longer holds."""
-    readme = (ROOT / "README.md").read_text()
+    page = documented(THEORY)
+    readme = page.read_text()
     target = sci(theory_claims()["thesis_printed"])
     assert target in readme
     altered = readme.replace(target, target.replace(target[0], str((int(target[0]) + 1) % 10), 1))
-    (tmp_path / "README.md").write_text(altered)
+    (tmp_path / "docs").mkdir()
+    for other in (ROOT / "README.md", *(ROOT / "docs").glob("*.md")):  # the pages, one of them altered
+        copy = tmp_path / other.relative_to(ROOT)
+        copy.write_text(altered if other == page else other.read_text())
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     with pytest.raises(AssertionError):
         test_readme_number_matches_its_csv(0)
