@@ -10,7 +10,7 @@ LOCK   := requirements.lock
 # Jupyter refuses to run as root without --allow-root (CI and containers run as root).
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 
-.PHONY: test bench figures figures-fast lab lock appendix clean
+.PHONY: test bench figures figures-fast lab lock appendix clean docs docs-serve
 
 # The venv's Jupyter set-up: the python3 kernel registered with this venv's interpreter (so that
 # `jupytext --execute` finds the kernel the sources expect), notebooks/*.py opening as notebooks
@@ -39,10 +39,12 @@ lock:
 	mv $(LOCK).tmp $(LOCK); \
 	echo "wrote $(LOCK): $$(grep -vc '^#' $(LOCK)) packages"
 
-# The linter (pyproject.toml's [tool.ruff]), then the tests: one BLAS thread per test worker, two
-# workers on two cores, no oversubscription; worksteal re-balances when one worker runs out of tests.
+# The linter (pyproject.toml's [tool.ruff]), the layer contracts ([tool.importlinter]), then the
+# tests: one BLAS thread per test worker, two workers on two cores, no oversubscription; worksteal
+# re-balances when one worker runs out of tests.
 test: $(STAMP)
 	$(VENV)/bin/ruff check --no-cache .
+	$(VENV)/bin/lint-imports --no-cache
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider
 
 # Execute every notebook whose source, the package or the environment changed; figures, PDFs,
