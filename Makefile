@@ -66,6 +66,18 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
 	$(PY) benchmarks/bench_sweep.py
 
+# The documentation site into build/docs/, offline and strict: every warning an error (-W, all of
+# them reported: --keep-going), every cross-reference resolved (-n), always from scratch (-E, a
+# fresh output directory: an incremental build would not repeat the warnings of unchanged pages).
+# docs-serve serves it on 127.0.0.1 (DOCS_PORT, default 8000).
+DOCS_PORT ?= 8000
+docs: $(STAMP)
+	rm -rf build/docs build/docs-doctrees
+	$(PY) -m sphinx -W --keep-going -n -q -E -d build/docs-doctrees -b html docs build/docs
+
+docs-serve: $(STAMP)
+	$(PY) -m http.server --bind 127.0.0.1 --directory build/docs $(DOCS_PORT)
+
 # Appendix A's own code (Tk, SLSQP): outside CI, needs Xvfb (apt-get install xvfb).
 appendix: $(STAMP)
 	cd reference/appendix_a && xvfb-run -a ../../$(PY) run_appendix.py 100 appendix_run.csv
