@@ -30,9 +30,11 @@ import base64
 import contextlib
 import html
 import importlib
+import inspect
 import io
 import os
 import sys
+import tempfile
 import types
 from pathlib import Path
 
@@ -63,11 +65,14 @@ re-executes every notebook into `paper_figures/`, and
 
 
 def write_if_changed(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` unless it already holds exactly that."""
+    """Write ``text`` to ``path`` unless it already holds exactly that, atomically."""
     if path.exists() and path.read_text(encoding="utf-8") == text:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text, encoding="utf-8")
+    # Atomically: make docs and tests/test_docs.py may build at the same time from one source tree.
+    with tempfile.NamedTemporaryFile("w", encoding="utf-8", dir=path.parent, suffix=".tmp", delete=False) as file:
+        file.write(text)
+    os.replace(file.name, path)
 
 
 # --- the notebooks ------------------------------------------------------------------------------
@@ -267,12 +272,24 @@ def adapt_docstring(app, what, name, obj, options, lines: list[str]) -> None:
             lines[index] = _escape_bars(line)
 
 
+def drop_type_docstrings(app, what, name, obj, options, lines: list[str]) -> None:
+    """A constant without a doc comment of its own gets its type's docstring from autodoc (a sympy
+    expression: sympy's ``Add``, with its own cross-references); drop that, keep the page's text."""
+    if what not in ("data", "attribute") or not lines or isinstance(obj, type):
+        return
+    inherited = inspect.getdoc(type(obj))
+    first = next((line.strip() for line in lines if line.strip()), "")
+    if inherited and first == inherited.strip().splitlines()[0].strip():
+        lines.clear()
+
+
 def keep_exported(app, what, name, obj, skip, options):
     """Document every name of a module's ``__all__``, with or without a docstring of its own (a
     constant, a lazily built sympy expression); elsewhere autodoc's default stands."""
     if skip and what == "module":
-        module = sys.modules.get(app.env.temp_data.get("autodoc:module") or "")
-        if name in getattr(module, "__all__", ()):
+        current = getattr(app.env, "current_document", None)  # Sphinx ≥ 8.2; temp_data before
+        module_name = getattr(current, "autodoc_module", None) or app.env.temp_data.get("autodoc:module")
+        if name in getattr(sys.modules.get(module_name or ""), "__all__", ()):
             return False
     return None
 
@@ -363,6 +380,7 @@ def resolve_short_names(app: Sphinx, env, node, contnode):
 
 def setup(app: Sphinx) -> dict:
     app.connect("builder-inited", generate)
+    app.connect("autodoc-process-docstring", drop_type_docstrings, priority=300)
     app.connect("autodoc-process-docstring", adapt_docstring, priority=400)  # before numpydoc's (500)
     app.connect("autodoc-skip-member", keep_exported)
     app.connect("missing-reference", resolve_short_names)
