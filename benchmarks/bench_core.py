@@ -162,7 +162,7 @@ def sparse_benchmarks(sides=(100, 316)) -> None:
     from scipy.sparse.linalg import splu
 
     from ipmd import linsolve
-    from ipmd.evaluation import Evaluator, solver_name
+    from ipmd.evaluation.exact import Evaluator, solver_name
 
     if os.environ.get("IPMD_BENCH_LARGE"):
         sides = (*sides, 1000)
@@ -232,11 +232,11 @@ def late_run_benchmark(side: int = 316) -> None:
     factors of I − γP_π fill with subnormal numbers: a bare factorisation against one with them
     flushed to zero (ipmd._floating, target: flushed faster), and an exact IPMD iteration from
     that policy against the flushed factorisation (target ≤ 1.3)."""
+    from ipmd.linsolve import PatternSolver
     from scipy.sparse.linalg import splu
 
-    from ipmd import _floating
-    from ipmd.evaluation import Evaluator
-    from ipmd.linsolve import PatternSolver
+    from ipmd._core import floating as _floating
+    from ipmd.evaluation.exact import Evaluator
 
     mdp = gridworld.random_mazes(side, 6, seed=1, gamma=0.9, rho="uniform")
     late = ipmd.ipmd(mdp, 10, steps.constant(5.0)).policy
@@ -265,7 +265,7 @@ def garnet_benchmarks(sizes=(1_000, 2_000)) -> None:
     choice (GMRES: it converges within the probe) against the same with SuperLU, whose LU factors
     fill in almost completely on random transitions (target: auto faster)."""
     from ipmd import generators
-    from ipmd.evaluation import solver_name
+    from ipmd.evaluation.exact import solver_name
 
     print("GARNET (|A| = 4, branching 5, 6 tasks, γ = 0.99): exact IPMD iteration, auto against SuperLU")
     for n in sizes:

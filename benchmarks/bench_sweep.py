@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 import ipmd
-from ipmd import experiments, gridworld, steps
+from ipmd import gridworld, steps
+from ipmd.experiments import sweeps as experiments
 
 ITERATIONS = 50
 

@@ -5,23 +5,42 @@ Solving Multi-Task Reinforcement Learning": multi-task MDPs, exact and sample-ba
 (Algorithm 3.1), centralised PMD (Algorithm 2.1), the thesis' GridWorlds (Chapter 4), and the
 bound of Theorem 3.6 as code.
 
-``import ipmd`` loads numpy, scipy and pandas but not sympy, matplotlib or nbclient: the
-submodules that need them (``bounds``, ``theory``, ``outputs``, ``notebooks``, …) are imported on
-first access, ``ipmd.bounds`` or ``from ipmd import bounds``, and ``bounds`` builds its sympy
+The package is built in layers, one folder each, every layer importing only those below it
+(the contracts of ``[tool.importlinter]`` in ``pyproject.toml``, checked by ``make test``)::
+
+    ipmd.cli           the command line
+    ipmd.experiments   sweeps, the notebook runner, the notebooks' outputs, analysis of runs
+    ipmd.theory        Theorem 3.6 and its repair (bounds), the lemma checks, violation search
+    ipmd.solvers       IPMD, PMD, aggregated IPMD, baselines, actor-critic, the descent loop, Run
+    ipmd.sampling      the simulator and the Q estimators of Algorithms 2.2 and 2.3
+    ipmd.evaluation    exact V, Q and π*, the linear solvers, policies and the mirror step
+    ipmd.problems      MultiTaskMDP, GridWorlds, GARNETs, Appendix A's code, spec strings
+    ipmd.schedules     step sizes and task orders
+    ipmd._core         argument checks, atomic files, paths, floating point, compiled kernels
+
+The modules keep their short public names: ``ipmd.bounds`` is ``ipmd.theory.bounds``,
+``ipmd.gridworld`` is ``ipmd.problems.gridworld`` (the same module object; :data:`MODULES`
+lists them), so ``import ipmd.bounds`` and ``from ipmd.gridworld import thesis_tasks`` work.
+
+``import ipmd`` loads numpy, scipy and pandas but not sympy, matplotlib or nbclient: the modules
+that need them (``bounds``, ``theory``, ``outputs``, ``notebooks``, …) are imported on first
+access, ``ipmd.bounds`` or ``from ipmd import bounds``, and ``bounds`` builds its sympy
 expressions only when one is used.
 """
 
 import importlib
+import importlib.abc
+import importlib.util
+import sys
 
-from . import gridworld, orders, sampling, steps
-from .actor_critic import actor_critic
-from .appendix_a import slsqp_mirror_step
-from .evaluation import evaluate, objective, optimal_objective, optimal_policy
-from .mdp import PROBABILITY_ATOL, MultiTaskMDP
-from .mirror import log_mirror_step, mirror_step
-from .policy import bregman_kl, check_policy, uniform_policy
-from .run import Run
-from .solvers import aggregated_ipmd, ipmd, pmd
+from . import sampling
+from ._core.version import __version__
+from .evaluation import bregman_kl, check_policy, evaluate, objective, optimal_objective, optimal_policy, uniform_policy
+from .evaluation.mirror import log_mirror_step, mirror_step
+from .problems import PROBABILITY_ATOL, MultiTaskMDP, gridworld
+from .problems.appendix_a import slsqp_mirror_step
+from .schedules import orders, steps
+from .solvers import Run, actor_critic, aggregated_ipmd, ipmd, pmd
 
 __all__ = [
     "MultiTaskMDP",
@@ -49,20 +68,53 @@ __all__ = [
     "slsqp_mirror_step",
     "steps",
     "uniform_policy",
+    "__version__",
 ]
 
-__version__ = "0.1.0"
+#: The short public names of modules whose home is a layer's folder: ``ipmd.<short>`` is the
+#: module ``ipmd.<home>``, the same object.
+MODULES = {
+    "mdp": "problems.mdp", "gridworld": "problems.gridworld", "generators": "problems.generators",
+    "appendix_a": "problems.appendix_a", "specs": "problems.specs",
+    "steps": "schedules.steps", "orders": "schedules.orders",
+    "policy": "evaluation.policy", "linsolve": "evaluation.linsolve", "mirror": "evaluation.mirror",
+    "descent": "solvers.descent", "baselines": "solvers.baselines", "run": "solvers.run",
+    "bounds": "theory.bounds",
+    "analysis": "experiments.analysis", "notebooks": "experiments.notebooks", "outputs": "experiments.outputs",
+}
 
-#: Submodules imported on first access (module ``__getattr__``, PEP 562).
-_LAZY_SUBMODULES = ("analysis", "baselines", "bounds", "cli", "experiments", "generators", "notebooks", "outputs",
-                    "theory", "figures", "plotting")  # the last two: deprecated names of notebooks and outputs
+#: The layers (and the command line), imported on first access like the modules above.
+_LAYERS = ("cli", "evaluation", "experiments", "problems", "sampling", "schedules", "solvers", "theory")
+
+
+class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Finds ``ipmd.<short>`` of :data:`MODULES` and hands back the module of its home, imported
+    if need be: one module under two names, never two copies."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        parent, _, short = fullname.rpartition(".")
+        if parent == __name__ and short in MODULES:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        module = importlib.import_module(f"{__name__}.{MODULES[spec.name.rpartition('.')[2]]}")
+        spec.loader_state = module.__spec__  # the import system is about to replace it with ``spec``
+        return module
+
+    def exec_module(self, module):
+        module.__spec__ = module.__spec__.loader_state  # the module's own spec back
+
+
+if not any(isinstance(finder, _ShortNames) for finder in sys.meta_path):
+    sys.meta_path.append(_ShortNames())
 
 
 def __getattr__(name: str):
-    if name in _LAZY_SUBMODULES:
+    if name in MODULES or name in _LAYERS:
         return importlib.import_module(f".{name}", __name__)  # also binds ipmd.<name>
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY_SUBMODULES))
+    return sorted(set(globals()) | set(MODULES) | set(_LAYERS))

@@ -29,88 +29,19 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def parse_step(text: str, n_tasks: int, tau):
-    """The step schedule a command line or sweep spec names (``theorem``, ``thesis[:M]``,
-    ``constant:ALPHA``, ``geometric:ALPHA0,RATIO``); UsageError for anything else."""
-    from . import steps
+def _problem_and_step(args):
+    """The problem of ``--tasks`` and the schedule of ``--step`` (:mod:`ipmd.problems.specs`)."""
+    from .problems.specs import SpecError, parse_step, parse_task_spec
 
-    name, _, value = text.partition(":")
     try:
-        if name == "theorem" and not value:
-            return steps.theorem(tau if tau is not None else n_tasks)
-        if name == "thesis":  # thesis:M for 1/√(⌊k/M⌋+1); M = 1 is PMD's 1/√(k+1)
-            return steps.thesis_code(int(value) if value else n_tasks)
-        if name == "constant":
-            return steps.constant(float(value))
-        if name == "geometric" and value.count(",") == 1:
-            alpha0, ratio = value.split(",")
-            return steps.geometric(float(alpha0), float(ratio))
-    except ValueError as error:
-        raise UsageError(f"ipmd run: --step {text}: {error}") from None
-    raise UsageError(
-        f"ipmd run: --step must be theorem, thesis[:M], constant:ALPHA or geometric:ALPHA0,RATIO, got {text!r}"
-    )
-
-
-_FAMILIES = {
-    # family: (keyword of the CLI → argument of the generator, with its type)
-    "maze": {"side": ("side", int), "tasks": ("n_tasks", int), "density": ("density", float), "seed": ("seed", int),
-             "slip": ("slip", float), "continuing": ("continuing", int), "rho": ("rho", str)},
-    "garnet": {"states": ("n_states", int), "actions": ("n_actions", int), "branching": ("branching", int),
-               "tasks": ("n_tasks", int), "seed": ("seed", int)},
-}
-
-
-def _family(text: str, gamma: float):
-    from . import generators, gridworld
-
-    family, _, spec = text.partition(":")
-    keys = _FAMILIES[family]
-    arguments = {}
-    for item in filter(None, spec.split(",")):
-        key, equals, value = item.partition("=")
-        if not equals or key not in keys:
-            raise UsageError(f"ipmd run: --tasks {family}: expected KEY=VALUE with KEY in {', '.join(keys)}, "
-                             f"got {item!r}")
-        name, kind = keys[key]
-        try:
-            arguments[name] = kind(value)
-        except ValueError:
-            raise UsageError(f"ipmd run: --tasks {family}: {key} must be {kind.__name__}, got {value!r}") from None
-    if family == "maze":
-        missing = {"side", "n_tasks"} - set(arguments)
-        if missing:
-            raise UsageError("ipmd run: --tasks maze needs side= and tasks=, e.g. maze:side=1000,tasks=6,seed=1")
-        return gridworld.random_mazes(gamma=gamma, **arguments)
-    missing = {"n_states", "n_actions", "branching", "n_tasks"} - set(arguments)
-    if missing:
-        raise UsageError("ipmd run: --tasks garnet needs states=, actions=, branching= and tasks=, "
-                         "e.g. garnet:states=10000,actions=4,branching=5,tasks=10")
-    return generators.garnet(gamma=gamma, **arguments)
-
-
-def parse_tasks(name: str, gamma: float):
-    """The MultiTaskMDP a command line or sweep spec names: a built-in task set (``thesis``, …)
-    or a generated family (``maze:side=…``, ``garnet:states=…``); UsageError for anything else."""
-    from . import gridworld
-
-    if name.partition(":")[0] in _FAMILIES:
-        return _family(name, gamma)
-    base, _, count = name.partition(":n=")
-    if count and base in ("thesis", "thesis-continuing"):  # the first n of the six mazes
-        if not count.isdigit() or not 1 <= int(count) <= len(gridworld.HELL_COORD):
-            raise UsageError(f"ipmd run: --tasks {base}:n=N needs N in 1..{len(gridworld.HELL_COORD)}, got {count!r}")
-        return gridworld.multitask(10, gridworld.HELL_COORD[: int(count)], gamma=gamma,
-                                   continuing=base == "thesis-continuing")
-    makers = {
-        "thesis": lambda: gridworld.thesis_tasks(gamma),
-        "thesis-continuing": lambda: gridworld.thesis_tasks(gamma, continuing=True),
-        "union": lambda: gridworld.thesis_union(gamma),
-    }
-    if name not in makers:
-        raise UsageError(f"ipmd run: --tasks must be one of {', '.join(makers)}, maze:KEY=VALUE,… or "
-                         f"garnet:KEY=VALUE,…, got {name!r}")
-    return makers[name]()
+        spec = parse_task_spec(args.tasks)
+    except SpecError as error:
+        raise UsageError(f"ipmd run: --{error}") from None
+    mdp = spec.build(args.gamma)
+    try:
+        return mdp, parse_step(args.step, mdp.n_tasks, args.tau)
+    except SpecError as error:
+        raise UsageError(f"ipmd run: --{error}") from None
 
 
 def _check_flags(command: str, args, **flags) -> None:
@@ -125,8 +56,7 @@ def _check_flags(command: str, args, **flags) -> None:
 
 
 def _bound(args) -> int:
-    from . import bounds
-
+    from .theory import bounds
     _check_flags("bound", args,
                  N=(args.N, lambda v: 1 <= v <= 2**53, "an integer in [1, 2**53]"),
                  tau=(args.tau, lambda v: args.N <= v <= 2**53, f"an integer >= --N = {args.N}"),
@@ -165,9 +95,9 @@ def _bound(args) -> int:
 
 
 def _run(args) -> int:
-    import ipmd
-
-    from ._io import atomic_path, check_output_file
+    from ._core.io import atomic_path, check_output_file
+    from .evaluation.exact import optimal_objective
+    from .solvers.methods import ipmd, pmd
 
     _check_flags("run", args,
                  gamma=(args.gamma, lambda v: 0 < v < 1, "in the open interval (0, 1)"),
@@ -181,10 +111,9 @@ def _run(args) -> int:
                          + ("the window of Assumption 1" if args.order == "bounded" else "the block length"))
     if args.iterations < 1:
         raise UsageError(f"ipmd run: --iterations must be >= 1, got {args.iterations}")
-    mdp = parse_tasks(args.tasks, args.gamma)
-    step = parse_step(args.step, mdp.n_tasks, args.tau)
+    mdp, step = _problem_and_step(args)
     if args.method == "pmd":
-        run = ipmd.pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress, solver=args.solver)
+        run = pmd(mdp, args.iterations, step, mirror=args.mirror, progress=args.progress, solver=args.solver)
     else:
         order = args.order
         if "," in order:
@@ -193,10 +122,10 @@ def _run(args) -> int:
             except ValueError:
                 raise UsageError(f"ipmd run: --order must be a name or comma-separated task indices, "
                                  f"got {args.order!r}") from None
-        run = ipmd.ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
+        run = ipmd(mdp, args.iterations, step, order=order, seed=args.seed, mirror=args.mirror,
                         progress=args.progress, tau=args.tau if args.order in ("bounded", "block") else None,
                         solver=args.solver)
-    optimum = None if args.no_optimum else ipmd.optimal_objective(mdp, solver=args.solver)
+    optimum = None if args.no_optimum else optimal_objective(mdp, solver=args.solver)
     frame = run.to_frame(optimum=optimum)
     if args.out:
         with atomic_path(args.out) as temporary:  # a failed write leaves the old file intact
@@ -209,10 +138,9 @@ def _run(args) -> int:
 
 
 def _sweep(args) -> int:
-    from . import experiments
-
+    from .experiments.sweeps import sweep
     try:
-        results = experiments.sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
+        results = sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
                                     progress=not args.quiet)
     except RuntimeError as error:  # some runs failed: recorded in runs.parquet
         print(f"ipmd sweep: {error}", file=sys.stderr)
@@ -225,9 +153,9 @@ def _sweep(args) -> int:
 def _figures(args) -> int:
     from pathlib import Path
 
-    from . import notebooks as runner
-    from ._io import check_output_dir
-    from ._paths import require_repository_root
+    from ._core.io import check_output_dir
+    from ._core.paths import require_repository_root
+    from .experiments import notebooks as runner
 
     # Defaults come from the repository root, whatever the working directory; a fast build never
     # writes into the committed paper_figures/ unless --output names it.

@@ -28,10 +28,11 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import analysis, experiments, theory
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.problems.specs import parse_task_spec
 
 LABELS = {
     ("ipmd", "theorem"): "IPMD, α = 2/√(k+τ+1) (Theorem 3.6)",
@@ -65,11 +66,12 @@ def label(run) -> str:
 
 
 def problem(tasks: str) -> str:
-    if tasks.startswith("maze:"):
-        side = int(dict(item.split("=") for item in tasks[5:].split(","))["side"])
-        return f"random maze, S = {side * side:,}" + (", ρ uniform" if "rho=uniform" in tasks else "")
-    if tasks.startswith("garnet:"):
-        return f"GARNET, S = {int(dict(item.split('=') for item in tasks[7:].split(','))['states']):,}"
+    spec = parse_task_spec(tasks)
+    if spec.family == "maze":
+        side = spec.parameters["side"]
+        return f"random maze, S = {side * side:,}" + (", ρ uniform" if spec.parameters.get("rho") == "uniform" else "")
+    if spec.family == "garnet":
+        return f"GARNET, S = {spec.parameters['states']:,}"
     return {"thesis": "thesis mazes", "thesis-continuing": "thesis mazes, continuing"}.get(tasks, tasks)
 
 
@@ -208,7 +210,7 @@ for run in rate_runs.itertuples():
     errors = rate_results[rate_results.run == run.run].sort_values("k").error.to_numpy()
     initial = run.optimum - run.objective0
     errors = np.concatenate(([initial], errors))
-    N = int(run.tasks.split("=")[1])
+    N = parse_task_spec(run.tasks).parameters["n"]
     rate = analysis.linear_rate(np.arange(errors.size), errors / initial, LOW, HIGH)
     rate_rows.append({"n_tasks": N, "gamma": run.gamma, "order": run.order, "seed": run.seed, "rate": rate,
                       "factor_per_pass": np.exp(-N * rate)})

@@ -13,11 +13,12 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.problems.specs import parse_task_spec
 
 mdp = gw.thesis_tasks(0.99)
 N = mdp.n_tasks
@@ -82,7 +83,7 @@ for run in runs.itertuples():
     errors = results[results.run == run.run].sort_values("k").error.to_numpy()
     initial = run.optimum - run.objective0
     target = 0.01 * initial
-    sweep_rows.append({"gamma": run.gamma, "n_tasks": int(run.tasks.split("=")[1]), "f_star": run.optimum,
+    sweep_rows.append({"gamma": run.gamma, "n_tasks": parse_task_spec(run.tasks).parameters["n"], "f_star": run.optimum,
                        "initial_error": initial, "target": target,
                        "iterations": analysis.iterations_to_error(errors, target), "final_error": errors[-1],
                        "cap": CAP})

@@ -28,12 +28,13 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from ipmd.outputs import fast, save_figure, save_table
 from matplotlib.ticker import NullFormatter
 
 from ipmd import bounds, experiments
 from ipmd import gridworld as gw
-from ipmd._paths import require_repository_root
-from ipmd.outputs import fast, save_figure, save_table
+from ipmd._core.paths import require_repository_root
+from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.3, 0.1, 0.03)
 METHODS = {"mc": "MC geometric, 4 rounds", "mct": "MC truncated, 2 rounds", "td": "TD (Alg. 2.2)",
@@ -44,8 +45,8 @@ BOOTSTRAP = 200 if fast() else 1000
 
 
 def parameters(tasks: str) -> dict:
-    """side, tasks, … of a `maze:KEY=VALUE,…` problem string."""
-    return dict(item.split("=") for item in tasks.partition(":")[2].split(","))
+    """side, tasks, … of a `maze:KEY=VALUE,…` problem string, typed."""
+    return parse_task_spec(tasks).parameters
 
 
 def load(method: str, dimension: str) -> tuple[pd.DataFrame, pd.DataFrame]:

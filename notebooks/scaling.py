@@ -28,9 +28,10 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from ipmd.outputs import fast, save_figure, save_table
 
 from ipmd import bounds, experiments
-from ipmd.outputs import fast, save_figure, save_table
+from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.01, 0.001)
 FORMS = ("theorem_3_6", "corrected", "repaired")  # as printed, the proof mended, the proven repair
@@ -42,8 +43,8 @@ def maze(side: int, tasks: int | str, seed: str = "{seed}") -> str:
 
 
 def parameters(tasks: str) -> dict:
-    """side, tasks, … of a `maze:KEY=VALUE,…` problem string."""
-    return dict(item.split("=") for item in tasks.partition(":")[2].split(","))
+    """side, tasks, … of a `maze:KEY=VALUE,…` problem string, typed."""
+    return parse_task_spec(tasks).parameters
 
 
 def load(name: str, dimension: str, **small) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import ipmd
-from ipmd import _compiled, sampling, steps
 from ipmd import gridworld as gw
+from ipmd import sampling, steps
+from ipmd._core import compiled as _compiled
 
 # Runs in this process (compiled) and in a child with IPMD_NO_NUMBA=1 (interpreted); each case
 # prints its numbers as hex floats, so the comparison is bit for bit.
@@ -20,7 +21,8 @@ SCRIPT = textwrap.dedent("""
     import json, sys
     import numpy as np
     import ipmd
-    from ipmd import _compiled, sampling, steps
+    from ipmd import sampling, steps
+    from ipmd._core import compiled as _compiled
     from ipmd import gridworld as gw
 
     def cases():

@@ -168,7 +168,7 @@ def test_mdp_argument_type():
 def test_solver_fast_path_matches_evaluate(mdp, seed):
     """The solvers' one-factorization evaluator (dense and sparse assembly of P_π) agrees with
     evaluate() on f(π), Vⁱ and Qⁱ."""
-    from ipmd.evaluation import Evaluator
+    from ipmd.evaluation.exact import Evaluator
 
     pi = random_policy(mdp, seed)
     V, Q = ipmd.evaluate(mdp, pi)

@@ -10,8 +10,8 @@ import scipy.sparse as sps
 from conftest import random_system
 from scipy.sparse.linalg import splu
 
-from ipmd import _floating
-from ipmd.evaluation import sparse_solve
+from ipmd._core import floating as _floating
+from ipmd.evaluation.exact import sparse_solve
 
 TINY = np.finfo(np.float64).tiny  # the smallest normal number, 2.2e-308
 

@@ -153,7 +153,7 @@ def test_provenance_is_written_by_a_build(tmp_path):
 
     import numpy as np
 
-    from ipmd._io import sha256
+    from ipmd._core.io import sha256
 
     notebooks = _tiny(tmp_path)
     (notebooks / "bad.py").write_text("# %%\nassert False, 'broken'\n")

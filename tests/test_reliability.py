@@ -454,11 +454,17 @@ def test_ctrl_c_during_figures_shuts_the_kernel_down(tmp_path):
     (notebooks / "slow.py").write_text("# %%\nimport time\nfor _ in range(600):\n    time.sleep(0.1)\n")
     process = _ipmd("figures", "--notebooks", str(notebooks), "--output", str(tmp_path / "out"), "--fast", "--quiet")
     parent = psutil.Process(process.pid)
+    def is_kernel(child) -> bool:  # a child may exit (or be a zombie) between listing and reading it
+        try:
+            return "ipykernel" in " ".join(child.cmdline())
+        except psutil.Error:
+            return False
+
     deadline = time.time() + 90
     kernels = []
     while time.time() < deadline and not kernels:
         time.sleep(0.5)
-        kernels = [c for c in parent.children(recursive=True) if "ipykernel" in " ".join(c.cmdline())]
+        kernels = [child for child in parent.children(recursive=True) if is_kernel(child)]
     assert kernels, "the kernel never started"
     time.sleep(2)
     process.send_signal(signal.SIGINT)

@@ -259,7 +259,7 @@ def test_proof_final_and_corrected_are_false_under_assumption_1():
 # --- the violation search ------------------------------------------------------------------
 
 def test_batched_runner_equals_ipmd():
-    from ipmd._search import _batched_errors, _problem, _Setting
+    from ipmd.theory.search import _batched_errors, _problem, _Setting
 
     setting = _Setting(3, 2, 2, "cyclic", 2, ("repaired",), True, (0.1, 0.99))
     box = np.array(setting.box())

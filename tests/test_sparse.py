@@ -82,7 +82,7 @@ def test_sparse_validation_faults(fault, message):
 def test_dense_only_checks_refuse_above_their_limit(monkeypatch):
     mdp = gw.random_mazes(8, 2, seed=0)
     run = ipmd.ipmd(mdp, 3, 0.5, keep_policies=True)
-    monkeypatch.setattr(theory, "DENSE_LIMIT", 10)
+    monkeypatch.setattr(theory.checks, "DENSE_LIMIT", 10)
     with pytest.raises(ValueError, match="refused above 10 states"):
         theory.lemma_3_3(theory.trajectory(mdp, run))
     with pytest.raises(ValueError, match="needs the dense layout"):

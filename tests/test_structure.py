@@ -1,10 +1,10 @@
-"""The codebase's own rules: runs that save and load, settings beside every table, old names that
-still work (and warn), and no private name imported from another module."""
+"""The codebase's own rules: runs that save and load, settings beside every table, deprecated names
+retired after their release, and no private name imported from another module."""
 
 import ast
+import importlib
 import json
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -64,34 +64,27 @@ def test_load_refuses_what_save_did_not_write(tmp_path):
         ipmd.ipmd(two_tasks(), 2, 1.0).save(tmp_path / "dir.npz")
 
 
-def test_objective_has_one_meaning_and_the_old_name_warns():
+def test_objective_has_one_meaning():
     run = ipmd.ipmd(two_tasks(), 7, 1.0)
     assert run.objective.shape == (7,) and run.objective_with_start.shape == (8,)
     assert run.objective_with_start[0] == run.objective0
     np.testing.assert_array_equal(run.objective_with_start[1:], run.objective)
-    with pytest.warns(DeprecationWarning, match="use Run.objective_with_start"):
-        np.testing.assert_array_equal(run.objectives, run.objective_with_start)
 
 
-def test_moved_names_still_work_and_warn():
+def test_the_deprecated_names_are_retired():
+    """The names deprecated for one release are gone; their replacements stay."""
     import ipmd.appendix_a as appendix_a
-    import ipmd.notebooks as notebooks
-    import ipmd.outputs as outputs
 
-    with pytest.warns(DeprecationWarning, match="ipmd.appendix_a.slsqp_mirror_step"):
-        assert ipmd.mirror.slsqp_mirror_step is appendix_a.slsqp_mirror_step
-    with pytest.warns(DeprecationWarning, match="ipmd.appendix_a.appendix_q"):
-        assert ipmd.evaluation.appendix_q is appendix_a.appendix_q
-    with pytest.warns(DeprecationWarning, match="ipmd.appendix_a.THESIS_COLORS"):
-        assert ipmd.outputs.THESIS_COLORS is appendix_a.THESIS_COLORS
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        import ipmd.figures as figures
-        import ipmd.plotting as plotting
-    assert figures.build is notebooks.build and plotting.save_table is outputs.save_table
-    assert ipmd.slsqp_mirror_step is appendix_a.slsqp_mirror_step  # the package-level name is not deprecated
-    with pytest.raises(AttributeError, match="has no attribute 'nope'"):
-        _ = ipmd.mirror.nope
+    assert not hasattr(Run, "objectives")
+    for module, name in [(ipmd.mirror, "slsqp_mirror_step"), (ipmd.evaluation.exact, "appendix_q"),
+                         (ipmd.outputs, "THESIS_COLORS")]:
+        with pytest.raises(AttributeError, match=f"has no attribute '{name}'"):
+            getattr(module, name)
+    for old in ("ipmd.figures", "ipmd.plotting"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(old)
+    assert ipmd.slsqp_mirror_step is appendix_a.slsqp_mirror_step
+    assert appendix_a.THESIS_COLORS["line"]
 
 
 def test_every_table_gets_its_settings_beside_it(tmp_path, monkeypatch):
@@ -132,7 +125,7 @@ def _private_imports(path: Path):
 
 
 def test_no_module_imports_a_private_name_from_another():
-    found = [f"{path.name}:{line}: {what}" for path in sorted(PACKAGE.glob("*.py"))
+    found = [f"{path.relative_to(PACKAGE)}:{line}: {what}" for path in sorted(PACKAGE.rglob("*.py"))
              for line, what in _private_imports(path)]
     assert found == []
 

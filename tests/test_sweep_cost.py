@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 import ipmd
-from ipmd import experiments
+from ipmd.experiments import sweeps as experiments
 
 TWO_PROBLEMS = {
     "name": "cost", "seeds": 3, "master_seed": 3,

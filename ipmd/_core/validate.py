@@ -1,0 +1,98 @@
+"""Argument checks shared across the package: each names the argument it refuses."""
+
+from __future__ import annotations
+
+import os
+from numbers import Integral, Real
+
+import numpy as np
+
+__all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "memory_limit",
+           "check_memory", "format_bytes"]
+
+
+def is_integer(value) -> bool:
+    """True for Python and numpy integers, False for bools (which Python counts as integers)."""
+    return isinstance(value, (Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_real(value) -> bool:
+    """True for Python and numpy reals (integers included), False for bools."""
+    return isinstance(value, (Real, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
+    """``value`` as an int, refusing bools, floats and strings (TypeError) and values out of
+    [minimum, maximum] (ValueError)."""
+    if not is_integer(value):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be <= {maximum}, got {value}")
+    return value
+
+
+def real(name: str, value, minimum: float | None = None, maximum: float | None = None, *,
+         open_minimum: bool = False, open_maximum: bool = False) -> float:
+    """``value`` as a finite float (TypeError for non-numbers, ValueError for NaN, inf or out of
+    range)."""
+    if not is_real(value):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ValueError(f"{name} is too large for a float, got {value!r}") from None
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if minimum is not None and (value <= minimum if open_minimum else value < minimum):
+        raise ValueError(f"{name} must be {'>' if open_minimum else '>='} {minimum:g}, got {value:g}")
+    if maximum is not None and (value >= maximum if open_maximum else value > maximum):
+        raise ValueError(f"{name} must be {'<' if open_maximum else '<='} {maximum:g}, got {value:g}")
+    return value
+
+
+def positive(name: str, value) -> float:
+    """``value`` as a finite float > 0 (TypeError for non-numbers, ValueError otherwise)."""
+    if not is_real(value):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def boolean(name: str, value) -> bool:
+    """``value`` as a bool, refusing anything but ``bool`` and ``numpy.bool_`` (TypeError)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+def memory_limit() -> int:
+    """Bytes of physical memory on this machine (``IPMD_MEMORY_LIMIT`` overrides)."""
+    override = os.environ.get("IPMD_MEMORY_LIMIT")
+    if override:
+        return int(override)
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 16 * 2**30
+
+
+def format_bytes(n: float) -> str:
+    """1.5 GiB, 72.8 TiB, …"""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if n < 1024 or unit == "EiB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def check_memory(what: str, nbytes: float) -> None:
+    """Refuse, before allocating, a request that needs more than this machine's memory."""
+    limit = memory_limit()
+    if nbytes > limit:
+        raise ValueError(f"{what} would need {format_bytes(nbytes)}, more than this machine's "
+                         f"{format_bytes(limit)} of memory")

@@ -1,0 +1,388 @@
+"""Exact policy evaluation and the exact multi-task optimum.
+
+For a policy π the task values solve the Bellman equation (Eq. 2.2) in matrix form,
+
+    (I − γ P_π) Vⁱ_π = rⁱ_π,    P_π[s, s'] = Σₐ π(a|s) P[s, a, s'],   rⁱ_π[s] = Σₐ π(a|s) ℛⁱ(s, a),
+    Qⁱ_π(s, a) = ℛⁱ(s, a) + γ Σ_s' P[s, a, s'] Vⁱ_π(s'),
+
+and all N tasks share the matrix I − γ P_π: one LU factorization, N right-hand sides. The dense
+layout uses LAPACK. In the sparse layout (``mdp.is_sparse``) I − γ P_π is assembled as a CSC
+matrix on a pattern fixed per problem and solved by the solver :mod:`ipmd.linsolve` chooses for
+the problem (``solver="auto"``) or the one named by ``solver=``; the choice and the symbolic
+analysis are made once per problem (:func:`sparse_system`).
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+
+import numpy as np
+import scipy.sparse as sps
+from scipy.linalg import lapack, lu_factor, lu_solve
+
+from .._core.validate import integer
+from ..problems.mdp import MultiTaskMDP, multitask_mdp
+from . import linsolve
+from .policy import check_policy
+
+__all__ = ["evaluate", "objective", "optimal_policy", "optimal_objective", "transition_matrix", "solve_values",
+           "solver_name"]
+
+
+
+#: The sparse solvers ``solver=`` names (:mod:`ipmd.linsolve`).
+SPARSE_SOLVERS = linsolve.SOLVERS
+GMRES_RTOL = linsolve.GMRES_RTOL
+
+
+def sparse_solve(system, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
+    """Solve one sparse system I − γP_π for one or more right-hand sides with ``solver``
+    (:mod:`ipmd.linsolve`: ``"auto"``, ``"superlu"``, ``"gmres"``, ``"umfpack"``, ``"pardiso"``),
+    analysing it afresh. Exact evaluation of a problem goes through :func:`sparse_system`
+    instead, which analyses each problem's pattern once."""
+    return linsolve.solve(system, rhs, solver)
+
+
+class SparseSystem:
+    """I − γP_π of one sparse-layout problem on its fixed pattern, and the solver for it.
+
+    The pattern is the union over actions of P's pattern plus the diagonal, the same for every
+    π (entries where π(a|s) = 0 are explicit zeros), so one :class:`~ipmd.linsolve.PatternSolver`
+    serves every π: built once per problem, from I − γP of the uniform policy.
+    """
+
+    def __init__(self, mdp: MultiTaskMDP, solver: str = "auto"):
+        S, A = mdp.n_states, mdp.n_actions
+        P = mdp.P
+        self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
+        rows = np.repeat(np.arange(S * A), np.diff(P.indptr))  # s·A + a of each non-zero
+        self.nz_sa = rows
+        self.nz_p = P.data
+        # Column-major keys t·S + s of P_π's entries, and of the diagonal.
+        keys = np.concatenate((P.indices.astype(np.int64) * S + rows // A, np.arange(S, dtype=np.int64) * (S + 1)))
+        pattern, position = np.unique(keys, return_inverse=True)
+        self.nz_position = position[: rows.size]
+        self.diagonal_position = position[rows.size:]
+        self.pattern_size = pattern.size
+        self.csc_indices = (pattern % S).astype(np.int32)
+        self.csc_indptr = np.concatenate(([0], np.cumsum(np.bincount(pattern // S, minlength=S)))).astype(np.int32)
+        uniform = np.full((S, A), 1.0 / A)
+        rhs = np.einsum("sa,sa->s", uniform, mdp.reward_sum)
+        self.solver = linsolve.PatternSolver(self.matrix(uniform), rhs, solver)
+
+    @property
+    def solver_name(self) -> str:
+        """The solver chosen for this problem (:attr:`ipmd.linsolve.PatternSolver.name`)."""
+        return self.solver.name
+
+    def values(self, pi: np.ndarray) -> np.ndarray:
+        """The entries of I − γP_π on the pattern, in CSC order."""
+        weights = self.nz_p * pi.ravel()[self.nz_sa]
+        values = np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size)
+        values *= -self.gamma
+        values[self.diagonal_position] += 1.0
+        return values
+
+    def matrix(self, pi: np.ndarray) -> sps.csc_matrix:
+        """I − γP_π as CSC on the fixed pattern."""
+        S = self.n_states
+        return sps.csc_matrix((self.values(pi), self.csc_indices, self.csc_indptr), shape=(S, S))
+
+    def solve(self, pi: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """V with (I − γP_π) V = ``rhs``, (S,) or (S, M)."""
+        return self.solver.solve(self.values(pi), rhs)
+
+
+_SYSTEMS: dict = {}
+_SYSTEMS_LOCK = threading.Lock()
+
+
+def sparse_system(mdp: MultiTaskMDP, solver: str = "auto") -> SparseSystem:
+    """The :class:`SparseSystem` of a sparse-layout ``mdp`` for ``solver``, built on first use
+    and kept while ``mdp.P`` lives: problems that share P and γ (``with_rho``,
+    ``with_rewards``) share it, so every exact evaluation of a problem after the first skips
+    the choice and the analysis."""
+    requested = linsolve.requested_solver(solver)
+    key = (id(mdp.P), mdp.gamma, requested)
+    with _SYSTEMS_LOCK:
+        system = _SYSTEMS.get(key)
+        if system is None:
+            system = SparseSystem(mdp, requested)
+            _SYSTEMS[key] = system
+            weakref.finalize(mdp.P, _SYSTEMS.pop, key, None)
+    return system
+
+
+def solver_name(mdp: MultiTaskMDP, solver: str = "auto") -> str:
+    """The linear solver exact evaluation uses on ``mdp``: ``"lapack"`` in the dense layout,
+    else the choice of :mod:`ipmd.linsolve` for this problem (made now if not made yet)."""
+    if not mdp.is_sparse:
+        linsolve.requested_solver(solver)
+        return "lapack"
+    return sparse_system(mdp, solver).solver_name
+
+
+def _policy_weights(pi: np.ndarray) -> sps.csr_array:
+    """W (S, S·A) with W[s, s·A + a] = π(a|s), so that P_π = W @ P_flat."""
+    S, A = pi.shape
+    return sps.csr_array((np.ascontiguousarray(pi).ravel(), np.arange(S * A), np.arange(0, S * A + 1, A)),
+                         shape=(S, S * A))
+
+
+def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray):
+    """P_π[s, s'] = Σₐ π(a|s) P[s, a, s'], (n_states, n_states): dense for a dense MDP, CSR for a
+    sparse one; ``pi`` is not validated."""
+    if mdp.is_sparse:
+        return (_policy_weights(pi) @ mdp.P).tocsr()
+    return np.einsum("sa,sat->st", pi, mdp.P)
+
+
+def expected_next(mdp: MultiTaskMDP, V: np.ndarray) -> np.ndarray:
+    """Σ_s' P[s, a, s'] V(s') for V of shape (S,) → (S, A), or (N, S) → (N, S, A)."""
+    S, A = mdp.n_states, mdp.n_actions
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim == 1:
+        return np.asarray(mdp.P_flat @ V).reshape(S, A)
+    return np.asarray(mdp.P_flat @ V.T).T.reshape(V.shape[0], S, A)
+
+
+def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray, solver: str = "auto") -> np.ndarray:
+    """V solving (I − γP_π)V = r_π for each reward in ``rewards`` (M, S, A) → (M, S), with one
+    factorisation (LAPACK for dense P; for sparse P the problem's solver, :func:`sparse_system`);
+    ``pi`` is not validated."""
+    r_pi = np.einsum("sa,msa->sm", pi, rewards)  # (S, M)
+    if mdp.is_sparse:
+        return np.atleast_2d(sparse_system(mdp, solver).solve(pi, r_pi).reshape(r_pi.shape).T)
+    linsolve.requested_solver(solver)
+    system = np.eye(mdp.n_states) - mdp.gamma * transition_matrix(mdp, pi)
+    return lu_solve(lu_factor(system, check_finite=False), r_pi, check_finite=False).T
+
+
+def evaluate(mdp: MultiTaskMDP, pi, solver: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """Exact Vⁱ_π and Qⁱ_π of every task (Eq. 2.2).
+
+    Parameters
+    ----------
+    mdp : MultiTaskMDP
+    pi : array_like, (n_states, n_actions)
+        A policy; rows on the simplex.
+    solver : str
+        The sparse layout's linear solver, ``"auto"`` (chosen per problem) or one of
+        :data:`ipmd.linsolve.SOLVERS`; the dense layout always uses LAPACK.
+
+    Returns
+    -------
+    V : (n_tasks, n_states)
+    Q : (n_tasks, n_states, n_actions)
+    """
+    pi = check_policy(pi, mdp)
+    V = solve_values(mdp, pi, mdp.R, solver)
+    Q = mdp.R + mdp.gamma * expected_next(mdp, V)
+    return V, Q
+
+
+def objective(mdp: MultiTaskMDP, pi, solver: str = "auto") -> float:
+    """f(π) = Σᵢ ρᵀ Vⁱ_π, the multi-task objective of Eq. (2.5) with ρ = ``mdp.rho``.
+
+    P is shared, so Σᵢ Vⁱ_π is the value of the summed reward Σᵢ ℛⁱ: one solve, whatever N is.
+    The thesis writes f with ρ* (the stationary distribution of π*) in Eq. (2.5) but its
+    experiment, Appendix A, evaluates V(s₀) with s₀ the start state; ``mdp.rho`` is whichever
+    distribution the problem was built with. ``solver`` as in :func:`evaluate`.
+    """
+    pi = check_policy(pi, mdp)
+    V = solve_values(mdp, pi, mdp.reward_sum[None], solver)[0]
+    return float(mdp.rho @ V)
+
+
+#: Above this many non-zeros per state·action of a dense-layout P (as a fraction of S), the dense
+#: layout's optimal_policy keeps to dense solves instead of converting to the sparse layout.
+_DENSE_FRACTION = 0.25
+
+#: Below this many states the dense layout's optimal_policy keeps to LAPACK (a 100-state solve
+#: costs microseconds; converting and analysing would cost milliseconds).
+_DENSE_STATES = 500
+
+
+def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str = "auto") -> np.ndarray:
+    """The exact optimal deterministic policy of the multi-task objective, (n_states, n_actions).
+
+    P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
+    policy of that single MDP, optimal from every state at once. Found by Howard's policy
+    iteration; in the sparse layout it starts from value iteration stopped by a certified rule
+    that makes its greedy policy ε-optimal (policy iteration then usually confirms it with one
+    exact solve). A dense-layout P with few non-zeros (the GridWorlds) and at least 500 states
+    is converted to the sparse layout first: the same policy, without the dense S×S solves.
+    The result is canonical: at convergence each state takes the
+    lowest-numbered action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break
+    towards action 0, whatever the path taken). ``solver`` as in :func:`evaluate`.
+    """
+    multitask_mdp(mdp)
+    max_iterations = integer("max_iterations", max_iterations, minimum=1)
+    linsolve.requested_solver(solver)
+    reward = mdp.reward_sum
+    if not mdp.is_sparse and mdp.n_states >= _DENSE_STATES:
+        mdp = _sparse_twin(mdp) or mdp  # the same P and γ: only reward, P and γ are used below
+    n_states = mdp.n_states
+    states = np.arange(n_states)
+    # Value iteration first in the sparse layout (a sweep is one sparse product, a solve costs far
+    # more); a small dense problem goes straight to policy iteration (a solve costs microseconds).
+    actions = _value_iteration_start(mdp, reward) if mdp.is_sparse else np.zeros(n_states, dtype=np.intp)
+    if mdp.is_sparse:
+        system = sparse_system(mdp, solver)
+    for _ in range(max_iterations):
+        if mdp.is_sparse:
+            pi = np.zeros((n_states, mdp.n_actions))
+            pi[states, actions] = 1.0
+            v = system.solve(pi, reward[states, actions])
+        else:
+            P_pi = mdp.P[states, actions]  # (S, S)
+            v = np.linalg.solve(np.eye(n_states) - mdp.gamma * P_pi, reward[states, actions])
+        q = reward + mdp.gamma * expected_next(mdp, v)
+        tolerance = 1e-10 * max(1.0, float(np.abs(q).max()))
+        current = q[states, actions]
+        improvable = q.max(axis=1) > current + tolerance
+        if not improvable.any():
+            break
+        actions = np.where(improvable, q.argmax(axis=1), actions)
+    else:  # pragma: no cover - policy iteration terminates in finitely many steps
+        raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
+    canonical = np.argmax(q >= q.max(axis=1, keepdims=True) - tolerance, axis=1)
+    pi = np.zeros((n_states, mdp.n_actions))
+    pi[states, canonical] = 1.0
+    return pi
+
+
+_TWINS: dict = {}
+
+
+def _sparse_twin(mdp: MultiTaskMDP) -> MultiTaskMDP | None:
+    """``mdp.sparse()`` if the dense ``mdp.P`` has at most :data:`_DENSE_FRACTION` non-zeros,
+    else None; kept while ``mdp.P`` lives (and with it the twin's solver and analysis). Its R
+    and ρ are those of the first problem seen with this P: use its P and γ only."""
+    key = (id(mdp.P), mdp.gamma)
+    with _SYSTEMS_LOCK:
+        twin = _TWINS.get(key)
+        if twin is None or twin[0]() is not mdp.P:
+            few = np.count_nonzero(mdp.P) <= _DENSE_FRACTION * mdp.P.size
+            twin = (weakref.ref(mdp.P), mdp.sparse() if few else None)
+            _TWINS[key] = twin
+            weakref.finalize(mdp.P, _TWINS.pop, key, None)
+    return twin[1]
+
+
+def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
+    """Greedy actions of value iteration stopped by the certified rule
+    ‖V_{n+1} − V_n‖∞ ≤ ε(1−γ)/(2γ), which makes the greedy policy ε-optimal (Puterman 1994,
+    Theorem 6.3.1), with ε = ``tolerance``·(1 + max|r|/(1−γ)). A warm start for policy iteration
+    (each sweep is one product with P), and policy iteration from an ε-optimal policy needs few
+    exact solves (one to confirm it, usually)."""
+    gamma = mdp.gamma
+    scale = 1.0 + float(np.abs(reward).max()) / (1 - gamma)
+    threshold = tolerance * scale * (1 - gamma) / (2 * gamma)
+    v = np.zeros(mdp.n_states)
+    q = reward
+    for _ in range(1_000_000):
+        q = reward + gamma * expected_next(mdp, v)
+        new = q.max(axis=1)
+        done = np.max(np.abs(new - v)) <= threshold
+        v = new
+        if done:
+            break
+    return np.argmax(q, axis=1).astype(np.intp)
+
+
+def optimal_objective(mdp: MultiTaskMDP, solver: str = "auto") -> float:
+    """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``; ``solver`` as
+    in :func:`evaluate`."""
+    return objective(mdp, optimal_policy(mdp, solver=solver), solver)
+
+
+class Evaluator:
+    """The solvers' per-iteration linear algebra, with everything constant hoisted out.
+
+    One call to :meth:`solve` builds I − γP_π, factorizes it once and solves for two right-hand
+    sides: the summed reward (giving f(π) = ρᵀ Σᵢ Vⁱ_π) and the reward of the task whose Q the
+    *next* iteration needs. So the factorization that evaluates f(π_{k+1}) also yields Q_{k+1}:
+    one factorization per iteration.
+
+    Dense layout: LAPACK ``dgesv``; P_π is assembled from the non-zeros of P when few (the
+    GridWorlds have one next state per (s, a)), by a dense product otherwise (``sparse`` forces
+    either). Sparse layout: I − γP_π on the problem's fixed pattern (:class:`SparseSystem`),
+    whose solver was chosen and whose pattern was analysed once (:mod:`ipmd.linsolve`); each
+    iteration refills the values and factorises (or iterates) numerically only.
+    ``solver_name`` is the solver used (``"lapack"`` in the dense layout).
+    """
+
+    def __init__(self, mdp: MultiTaskMDP, rewards: np.ndarray, sparse: bool | None = None, solver: str = "auto"):
+        S, A = mdp.n_states, mdp.n_actions
+        self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
+        self.rho = mdp.rho
+        self.reward_sum = np.ascontiguousarray(mdp.reward_sum)
+        self.rewards = np.ascontiguousarray(rewards)  # (M, S, A): the rewards whose V and Q are asked for
+        self.layout_sparse = mdp.is_sparse
+        if self.layout_sparse:
+            self.system = sparse_system(mdp, solver)
+            self.solver_name = self.system.solver_name
+            self.P_flat = mdp.P
+            self.sparse = False  # the dense layout's non-zero assembly; here P_flat @ v does it
+            self.rhs = np.empty((S, 2), order="F")
+            return
+        linsolve.requested_solver(solver)
+        self.solver_name = "lapack"
+        flat = mdp.P.reshape(S * A, S)
+        self.P_flat = np.ascontiguousarray(flat)
+        s, a, t = np.nonzero(mdp.P)
+        self.sparse = s.size <= 0.25 * mdp.P.size if sparse is None else bool(sparse)
+        if self.sparse:
+            self.nz_sa = s * A + a  # index into pi.ravel() and into Q.ravel()
+            self.nz_st = s * S + t  # index into P_π.ravel()
+            self.nz_next = t
+            self.nz_p = mdp.P[s, a, t]
+        self.diagonal = np.arange(S) * (S + 1)
+        self.rhs = np.empty((S, 2), order="F")
+        self._dgesv = lapack.dgesv
+
+    #: Probabilities below this are read as 0 when P_π is assembled. Their effect on V is below
+    #: 1e-140 relative (far under float64's 1e-16), but left in they fill the LU factors with
+    #: subnormal numbers late in long runs, which slows ``dgesv`` by ~25%.
+    FLUSH = 1e-150
+
+    def transition_matrix(self, pi: np.ndarray) -> np.ndarray:
+        S = self.n_states
+        if self.sparse:
+            weights = self.nz_p * pi.ravel()[self.nz_sa]
+            weights[weights < self.FLUSH] = 0.0
+            return np.bincount(self.nz_st, weights=weights, minlength=S * S).reshape(S, S)
+        pi = np.where(pi < self.FLUSH, 0.0, pi)
+        return np.matmul(pi[:, None, :], self.P_flat.reshape(S, self.n_actions, S))[:, 0, :]
+
+    def system_matrix(self, pi: np.ndarray) -> sps.csc_matrix:
+        """I − γP_π as CSC on the fixed pattern (sparse layout)."""
+        return self.system.matrix(pi)
+
+    def solve(self, pi: np.ndarray, reward_index: int) -> tuple[float, np.ndarray]:
+        """f(π) and V_π for the reward ``rewards[reward_index]``, from one factorization."""
+        rhs = self.rhs
+        rhs[:, 0] = np.einsum("sa,sa->s", pi, self.reward_sum)
+        rhs[:, 1] = np.einsum("sa,sa->s", pi, self.rewards[reward_index])
+        if self.layout_sparse:
+            values = self.system.solve(pi, rhs)
+            return float(self.rho @ values[:, 0]), values[:, 1].copy()
+        system = self.transition_matrix(pi)
+        system *= -self.gamma
+        system.ravel()[self.diagonal] += 1.0
+        _, _, values, info = self._dgesv(system, rhs, overwrite_a=True, overwrite_b=False)
+        if info != 0:  # pragma: no cover - I − γP_π is an M-matrix, never singular
+            raise np.linalg.LinAlgError(f"dgesv failed with info={info}")
+        return float(self.rho @ values[:, 0]), values[:, 1]
+
+    def q(self, reward_index: int, v: np.ndarray) -> np.ndarray:
+        """Q(s, a) = r(s, a) + γ Σ_s' P[s, a, s'] V(s') for r = ``rewards[reward_index]`` and its
+        V from :meth:`solve`, (n_states, n_actions)."""
+        S, A = self.n_states, self.n_actions
+        if self.sparse:
+            expected = np.bincount(self.nz_sa, weights=self.nz_p * v[self.nz_next], minlength=S * A)
+        else:
+            expected = self.P_flat @ v
+        return self.rewards[reward_index] + self.gamma * expected.reshape(S, A)

@@ -1,0 +1,331 @@
+"""The sparse linear solvers of exact evaluation, chosen per problem, with the analysis done once.
+
+Every exact evaluation in the sparse layout solves (I − γP_π) V = r_π, and within a problem the
+sparsity pattern of I − γP_π never changes: it is the union over actions of P's pattern plus the
+diagonal, whatever π is (``ipmd.evaluation`` assembles every matrix on that one pattern, with
+explicit zeros where π(a|s) = 0). So what depends only on the pattern is done once per problem,
+by :class:`PatternSolver`, and each solve does only the numeric work:
+
+``"superlu"`` (SciPy's SuperLU, bundled)
+    I − γP_π is strictly diagonally dominant by rows (|1 − γP_ss| − γΣ_{t≠s} P_st ≥ 1 − γ > 0),
+    and so is any symmetric permutation of it; Gaussian elimination without pivoting is then
+    stable, with growth factor at most 2 (Higham, *Accuracy and Stability of Numerical
+    Algorithms*, 2nd ed., Theorem 9.9, applied to the transpose). So SuperLU runs in its
+    symmetric mode with no pivoting (``diag_pivot_thresh=0``), and the fill-reducing ordering,
+    minimum degree on the pattern of A + Aᵀ, is computed once; every later factorisation takes
+    the pre-permuted matrix in its natural order. Against SciPy's default (COLAMD with partial
+    pivoting) the factors hold about half the entries on the random mazes (7.5 against 13.0×
+    nnz at 10⁴ states, 15.7 against 29.1× at 10⁶), and the pivots no longer move with π.
+``"umfpack"`` (UMFPACK through ``kvxopt``, ``pip install 'ipmd[umfpack]'``)
+    Symbolic analysis once (``umfpack.symbolic``), numeric factorisation per solve. kvxopt is
+    GPL-3.0 and ipmd is MIT, so it is an optional extra (which the lock installs, so the tests
+    and figures use it), not a core dependency.
+``"pardiso"`` (Intel MKL PARDISO through ``pypardiso``, ``pip install 'ipmd[pardiso]'``)
+    The fastest measured (``make bench``), but MKL is a 229 MB download and 1.2 GB on disk, too
+    much for a default. pypardiso analyses at every call.
+``"gmres"`` (SciPy's restarted GMRES)
+    Per right-hand side, to a relative residual of :data:`GMRES_RTOL`; columns on which it does
+    not converge are solved by SuperLU instead. For random transitions (GARNET), whose LU
+    factors fill in almost completely, it is tens to hundreds of times faster than any LU; for
+    mazes, whose P_π is nearly a permutation, it converges slowly.
+
+``solver="auto"`` (the default everywhere) decides once per problem, from the matrix of the
+uniform policy (so the choice does not depend on which π is evaluated first):
+
+1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than GMRES's
+   interpreted iterations), restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
+   system; if it converges, the problem is GMRES's (every GARNET of the tests and benchmarks
+   from that size; no maze);
+2. otherwise a direct solver: PARDISO if installed, else UMFPACK if installed, else SuperLU,
+   each from :data:`DIRECT_FROM` non-zeros of the matrix (SuperLU below, where all three cost
+   about the same and SuperLU's start-up is the smallest);
+3. before the first factorisation the size of the LU factors is estimated (a symbolic Cholesky
+   count of A + Aᵀ under an approximate minimum degree ordering, when ``kvxopt`` is installed),
+   and a problem whose factors would not fit in memory is refused with the estimate.
+
+``solver=`` on every exact function, ``--solver`` on the command line and ``solver`` in a sweep
+spec name one instead; the environment variable ``IPMD_SPARSE_SOLVER`` overrides ``"auto"``
+(not an explicit choice). The choice made is ``Run.settings["solver"]``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import scipy.sparse as sps
+from scipy.sparse.linalg import gmres, splu
+
+from .._core.floating import flush_subnormals, rescan_blas, single_threaded_blas
+from .._core.validate import check_memory, memory_limit
+
+__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
+           "requested_solver", "solve"]
+
+#: The names ``solver=`` accepts.
+SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
+
+#: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
+#: times ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ) (‖r‖∞ ≤ ‖r‖₂). Not smaller: GMRES stagnates at a relative
+#: residual of about 10⁻¹⁴ in float64 (1.9·10⁻¹⁴ measured on a 20,000-state GARNET).
+GMRES_RTOL = 1e-13
+
+#: Restart length and restart cycles of a GMRES solve; a column not converged after them is
+#: solved by SuperLU.
+GMRES_RESTART, GMRES_CYCLES = 50, 20
+
+#: GMRES iterations the automatic choice allows on the uniform policy's system (one restart
+#: cycle). Measured: 26 on a 2,000-state GARNET (|A| = 4, branching 5, γ = 0.99); hundreds on the
+#: random mazes, which do not converge within it.
+PROBE_ITERATIONS = 40
+
+#: Non-zeros of I − γP_π from which "auto" tries GMRES. Below, SuperLU: on a 6×6 maze (36 states)
+#: GMRES converges within the probe, but each of its solves costs several times a factorisation.
+GMRES_FROM = 10_000
+
+#: Non-zeros of I − γP_π from which "auto" prefers PARDISO or UMFPACK to SuperLU, when installed.
+DIRECT_FROM = 200_000
+
+_PACKAGES = {"umfpack": ("kvxopt", "ipmd[umfpack]"), "pardiso": ("pypardiso", "ipmd[pardiso]")}
+
+
+def installed(name: str) -> bool:
+    """Whether the solver ``name`` can run here (SuperLU and GMRES always can)."""
+    package = _PACKAGES.get(name)
+    return package is None or importlib.util.find_spec(package[0]) is not None
+
+
+def requested_solver(solver) -> str:
+    """``solver`` checked: one of :data:`SOLVERS`, and installed; ``"auto"`` is replaced by
+    ``IPMD_SPARSE_SOLVER`` when that is set."""
+    if not isinstance(solver, str):
+        raise TypeError(f"solver must be a str, one of {SOLVERS}, got {type(solver).__name__}")
+    name = solver.lower()
+    if name not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if name == "auto":
+        override = os.environ.get("IPMD_SPARSE_SOLVER", "").strip().lower()
+        if override:
+            if override not in SOLVERS:
+                raise ValueError(f"IPMD_SPARSE_SOLVER must be one of {SOLVERS}, got {override!r}")
+            name = override
+            solver = f"IPMD_SPARSE_SOLVER={override}"
+    if not installed(name):
+        package, extra = _PACKAGES[name]
+        raise ValueError(f"{solver} needs {package}: pip install '{extra}'")
+    return name
+
+
+class PatternSolver:
+    """Solves (I − γP_π) x = b for every matrix on one CSC pattern, with the analysis done once.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse CSC matrix, (n, n)
+        A matrix on the pattern (canonically I − γP of the uniform policy, every entry of the
+        pattern non-zero): it is analysed, and the automatic choice probes it.
+    rhs : (n,) array
+        A right-hand side for the automatic choice's probe.
+    solver : str
+        One of :data:`SOLVERS`.
+
+    Attributes
+    ----------
+    name : str
+        The solver used: ``"superlu"``, ``"gmres"``, ``"umfpack"`` or ``"pardiso"``.
+    reason : str
+        Why, in a few words (for ``"auto"``, the rule that decided).
+    """
+
+    def __init__(self, matrix, rhs: np.ndarray, solver: str = "auto"):
+        matrix = sps.csc_matrix(matrix)
+        matrix.sort_indices()
+        name = requested_solver(solver)
+        if name == "auto":
+            name, self.reason = _choose(matrix, rhs)
+        else:
+            self.reason = "requested" if solver.lower() != "auto" else "IPMD_SPARSE_SOLVER"
+            if name in ("superlu", "umfpack"):
+                check_factor_memory(matrix, name)
+        self.name = name
+        self._backend = _BACKENDS[name](matrix)
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """x with A x = ``rhs`` for the matrix A of ``values`` (in the pattern's CSC order);
+        ``rhs`` is (n,) or (n, m)."""
+        return self._backend.solve(values, np.asarray(rhs, dtype=np.float64))
+
+
+def solve(matrix, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
+    """One solve of a sparse system I − γP_π with the solver ``solver`` (no analysis kept)."""
+    rhs = np.asarray(rhs, dtype=np.float64)
+    matrix = sps.csc_matrix(matrix)
+    matrix.sort_indices()
+    probe = rhs if rhs.ndim == 1 else rhs[:, 0]
+    return PatternSolver(matrix, probe, solver).solve(matrix.data, rhs)
+
+
+def _choose(matrix, rhs: np.ndarray) -> tuple[str, str]:
+    """The automatic rule of the module docstring, on ``matrix`` and ``rhs``."""
+    if matrix.nnz < GMRES_FROM:
+        return "superlu", f"below {GMRES_FROM:,} non-zeros"
+    _, info = gmres(matrix, rhs, rtol=GMRES_RTOL, atol=0.0, restart=PROBE_ITERATIONS, maxiter=1)
+    if info == 0:
+        return "gmres", f"GMRES converged within {PROBE_ITERATIONS} iterations on the uniform policy"
+    slow = f"GMRES did not converge within {PROBE_ITERATIONS} iterations"
+    if matrix.nnz >= DIRECT_FROM:
+        for name in ("pardiso", "umfpack"):
+            if installed(name):
+                check_factor_memory(matrix, name, slow)
+                return name, f"{slow}; {name}, the fastest direct solver installed, from {DIRECT_FROM:,} non-zeros"
+    check_factor_memory(matrix, "superlu", slow)
+    return "superlu", slow + ("" if matrix.nnz >= DIRECT_FROM else f"; below {DIRECT_FROM:,} non-zeros")
+
+
+# -- the memory estimate ------------------------------------------------------------------------
+
+#: Bytes per entry of the LU factors: a float64 value and an int32 index.
+_BYTES_PER_ENTRY = 12
+
+
+def factor_entries(matrix, budget: int | None = None) -> int | None:
+    """Entries of L + U for I − γP_π = LU without pivoting under an approximate minimum degree
+    ordering of A + Aᵀ: 2|L| − n, with |L| the symbolic Cholesky count of A + Aᵀ (row
+    subtrees of the elimination tree, O(|L|) work). Stops counting above ``budget`` entries of L
+    (and returns the count so far, above the budget). None when no ordering is available (the
+    approximate minimum degree ordering comes with ``kvxopt``)."""
+    if not installed("umfpack"):
+        return None
+    from kvxopt import amd, spmatrix
+
+    from .._core.compiled import cholesky_count, sequence
+
+    pattern = sps.csc_matrix(matrix, dtype=bool)
+    symmetric = (pattern + pattern.T).tocsc()
+    symmetric.sort_indices()
+    n = symmetric.shape[0]
+    coo = symmetric.tocoo()
+    lower = coo.row >= coo.col
+    order = np.array(amd.order(spmatrix(1.0, coo.row[lower].tolist(), coo.col[lower].tolist(), (n, n)), "L"),
+                     dtype=np.int64).ravel()
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[order] = np.arange(n)
+    limit = np.iinfo(np.int64).max if budget is None else int(budget)
+    count = cholesky_count(sequence(symmetric.indptr, np.int64), sequence(symmetric.indices, np.int64),
+                           sequence(order, np.int64), sequence(inverse, np.int64), n, limit,
+                           sequence(np.zeros(n), np.int64), sequence(np.zeros(n), np.int64))
+    return 2 * int(count) - n
+
+
+def check_factor_memory(matrix, name: str, context: str = "") -> None:
+    """Refuse, before factorising, a matrix whose LU factors would not fit in memory."""
+    budget = memory_limit() // (2 * _BYTES_PER_ENTRY) + matrix.shape[0]
+    entries = factor_entries(matrix, budget)
+    if entries is None:
+        return
+    nbytes = float(_BYTES_PER_ENTRY) * entries
+    if nbytes > memory_limit():
+        what = (f"the {name} factorisation of I − γP_π ({matrix.shape[0]:,} states, {matrix.nnz:,} non-zeros): "
+                f"estimated {entries:,} entries in L + U")
+        if context:
+            what = f"{context}, and {what}"
+        check_memory(what, nbytes)
+
+
+# -- the solvers --------------------------------------------------------------------------------
+
+class _Pattern:
+    """A CSC sparsity pattern, and the matrix of given values on it."""
+
+    def __init__(self, matrix):
+        self.indices, self.indptr, self.shape = matrix.indices, matrix.indptr, matrix.shape
+
+    def matrix(self, values: np.ndarray) -> sps.csc_matrix:
+        return sps.csc_matrix((values, self.indices, self.indptr), shape=self.shape)
+
+
+class _SuperLU:
+    """SuperLU without pivoting, its ordering computed once (minimum degree on A + Aᵀ)."""
+
+    OPTIONS = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+
+    def __init__(self, matrix):
+        with flush_subnormals():
+            first = splu(matrix, permc_spec="MMD_AT_PLUS_A", **self.OPTIONS)
+        self.order = np.argsort(first.perm_c)  # new position j holds old index order[j]
+        # Where each entry of the permuted matrix comes from in the pattern's CSC data.
+        source = _Pattern(matrix).matrix(np.arange(matrix.nnz, dtype=np.float64))[self.order][:, self.order].tocsc()
+        source.sort_indices()
+        self.gather = source.data.astype(np.int64)
+        self.permuted = _Pattern(source)
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        with flush_subnormals():
+            lu = splu(self.permuted.matrix(values[self.gather]), permc_spec="NATURAL", **self.OPTIONS)
+            y = lu.solve(rhs[self.order])
+        x = np.empty_like(y)
+        x[self.order] = y
+        return x
+
+
+class _UMFPACK:
+    """UMFPACK through kvxopt: symbolic analysis once, numeric factorisation per solve."""
+
+    def __init__(self, matrix):
+        from kvxopt import matrix as dense
+        from kvxopt import spmatrix, umfpack
+
+        rescan_blas()  # so that the BLAS limit reaches kvxopt's own OpenBLAS too
+        self._dense, self._umfpack = dense, umfpack
+        columns = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+        self.system = spmatrix(matrix.data.tolist(), matrix.indices.tolist(), columns.tolist(), matrix.shape)
+        with flush_subnormals():
+            self.symbolic = umfpack.symbolic(self.system)
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        self.system.V = self._dense(np.ascontiguousarray(values, dtype=np.float64))
+        b = self._dense(np.asfortranarray(rhs.reshape(rhs.shape[0], -1)))
+        with flush_subnormals():
+            numeric = self._umfpack.numeric(self.system, self.symbolic)
+            self._umfpack.solve(self.system, numeric, b)
+        return np.array(b).reshape(rhs.shape)
+
+
+class _PARDISO(_Pattern):
+    """MKL PARDISO through pypardiso (analysis, factorisation and solve at each call; pypardiso
+    takes CSC as the transpose's CSR)."""
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        import pypardiso
+
+        with single_threaded_blas():
+            return np.asarray(pypardiso.spsolve(self.matrix(values), rhs)).reshape(rhs.shape)
+
+
+class _GMRES(_Pattern):
+    """Restarted GMRES per right-hand side; SuperLU (analysed on first need) where it does not
+    converge."""
+
+    def __init__(self, matrix):
+        super().__init__(matrix)
+        self.fallback = None
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        matrix = self.matrix(values)
+        columns = rhs.reshape(rhs.shape[0], -1)
+        solution = np.empty(columns.shape)
+        missed = []
+        for j in range(columns.shape[1]):
+            solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=GMRES_RESTART,
+                                         maxiter=GMRES_CYCLES)
+            if info != 0:
+                missed.append(j)
+        if missed:  # not converged: the direct solve, slow but exact, one factorisation for all
+            if self.fallback is None:
+                self.fallback = _SuperLU(matrix)
+            solution[:, missed] = self.fallback.solve(values, columns[:, missed])
+        return solution.reshape(rhs.shape)
+
+
+_BACKENDS = {"superlu": _SuperLU, "umfpack": _UMFPACK, "pardiso": _PARDISO, "gmres": _GMRES}

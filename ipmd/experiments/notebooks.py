@@ -1,0 +1,320 @@
+"""Execute the notebooks that regenerate the thesis' figures (``make figures``, ``ipmd figures``).
+
+The notebooks are jupytext percent scripts (``notebooks/*.py``). Each is executed headless with
+nbclient on the ``python3`` kernel of this environment, which talks to it over IPC sockets in a
+private temporary directory (not TCP); a failing assertion in any cell fails the build. A
+notebook is re-executed only when it, the package or the environment (package versions, BLAS,
+Python) changed since its last successful run, unless ``force``: a stamp in ``<output>/.stamps``
+records the SHA-256 of all that and of every file the notebook wrote, so a notebook whose
+outputs were deleted or altered is executed again. ``<output>/provenance.json`` records the
+environment and the git revision behind the outputs. Outputs, stamps and the provenance are
+written atomically.
+
+Default paths come from the repository root (:mod:`ipmd._paths`): the notebooks are
+``<root>/notebooks``; a full build writes into ``<root>/paper_figures``, the committed artifact,
+and a fast one into ``<root>/build/figures-fast``, so that only an explicit ``output_dir``
+puts fast results into ``paper_figures``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from contextlib import contextmanager
+from importlib import metadata
+from pathlib import Path
+
+from .._core.io import atomic_write_text, check_output_dir, sha256
+from .._core.paths import PACKAGE, paper_figures, repository_root, require_repository_root, scratch
+
+__all__ = ["notebook_paths", "default_output", "execute_notebook", "build", "environment", "provenance",
+           "PROVENANCE"]
+
+#: The provenance file a build writes into its output directory.
+PROVENANCE = "provenance.json"
+#: Packages whose versions the provenance records besides ipmd's own dependencies.
+RUNNER_PACKAGES = ("ipmd", "jupytext", "nbclient", "nbformat", "ipykernel", "jupyter_client", "pyzmq")
+
+
+def default_output(fast: bool) -> Path:
+    """Where ``build`` writes unless told: ``<root>/paper_figures`` for the full setting,
+    ``<root>/build/figures-fast`` for the fast one (never the committed artifact)."""
+    return scratch("figures-fast") if fast else paper_figures()
+
+
+def notebook_paths(notebooks_dir: Path) -> list[Path]:
+    """The notebooks of ``notebooks_dir``: every ``*.py`` not starting with ``_``, sorted.
+    Refuses a directory that does not exist or holds no notebook."""
+    notebooks_dir = Path(notebooks_dir)
+    if not notebooks_dir.is_dir():
+        raise ValueError(f"notebooks directory {str(notebooks_dir)!r} does not exist")
+    notebooks = sorted(p for p in notebooks_dir.glob("*.py") if not p.name.startswith("_"))
+    if not notebooks:
+        raise ValueError(f"notebooks directory {str(notebooks_dir)!r} holds no notebook (*.py)")
+    return notebooks
+
+
+def _sweep_inputs(notebook: Path) -> list[Path]:
+    """The sweep specs a notebook names (as a quoted string: ``"orders"`` for
+    ``sweeps/orders.toml``) and their committed tables (``sweeps/<name>/``, without ``runs/``)."""
+    text = notebook.read_text()
+    inputs = []
+    for spec in sorted((notebook.parent / "sweeps").glob("*.toml")):
+        if f'"{spec.stem}"' in text:
+            tables = spec.with_suffix("")
+            inputs += [spec] + sorted(p for p in tables.glob("*") if p.is_file())
+    return inputs
+
+
+def environment() -> dict:
+    """What the figures depend on besides the sources: Python, the platform, the versions of
+    ipmd's dependencies and of the notebook runner, and the BLAS that numpy and scipy load
+    (threadpoolctl: library, version, threading layer, CPU kernel, threads)."""
+    import numpy  # noqa: F401  (threadpoolctl sees only the libraries already loaded)
+    import scipy.linalg  # noqa: F401
+    from packaging.requirements import Requirement
+    from threadpoolctl import threadpool_info
+
+    requirements = [Requirement(text) for text in metadata.requires("ipmd") or []]
+    names = {requirement.name for requirement in requirements
+             if requirement.marker is None or "extra" not in str(requirement.marker)}
+    packages = {}
+    for name in sorted(names | set(RUNNER_PACKAGES), key=str.lower):
+        try:
+            packages[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            packages[name] = None
+    blas = [{key: library.get(key) for key in ("user_api", "internal_api", "prefix", "version", "threading_layer",
+                                              "architecture", "num_threads")}
+            for library in threadpool_info()]
+    return {"python": {"version": platform.python_version(), "implementation": platform.python_implementation()},
+            "platform": {"system": platform.system(), "machine": platform.machine()},
+            "packages": packages, "blas": sorted(blas, key=lambda library: json.dumps(library, sort_keys=True))}
+
+
+def _git_revision() -> dict:
+    """The package's git revision and whether its sources differ from it (``paper_figures/``
+    itself not counted), or Nones outside a clone."""
+    root = repository_root()
+    if root is None:
+        return {"revision": None, "dirty": None}
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=30)
+
+    try:
+        revision = git("rev-parse", "HEAD")
+        status = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)paper_figures")
+    except (OSError, subprocess.SubprocessError):
+        return {"revision": None, "dirty": None}
+    if revision.returncode or status.returncode:
+        return {"revision": None, "dirty": None}
+    return {"revision": revision.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
+def _digest(notebook: Path, fast: bool, environment_: dict | None = None) -> str:
+    """The SHA-256 of what a notebook's outputs depend on: its source, the sweeps it names, the
+    package's sources, the setting and the environment (:func:`environment` by default)."""
+    environment_ = environment() if environment_ is None else environment_
+    hasher = hashlib.sha256(notebook.read_bytes())
+    for source in _sweep_inputs(notebook):
+        hasher.update(source.name.encode())
+        hasher.update(source.read_bytes())
+    for source in sorted(PACKAGE.rglob("*.py")):
+        hasher.update(source.relative_to(PACKAGE).as_posix().encode())
+        hasher.update(source.read_bytes())
+    hasher.update(b"fast" if fast else b"full")
+    hasher.update(json.dumps(environment_, sort_keys=True).encode())
+    return hasher.hexdigest()
+
+
+@contextmanager
+def _environment(**variables):
+    saved = {key: os.environ.get(key) for key in variables}
+    os.environ.update({key: str(value) for key, value in variables.items()})
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def _kill_kernels() -> None:
+    """Stop any kernel process this process started (after an interrupt left one behind)."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with ipykernel
+        return
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if "ipykernel" in " ".join(child.cmdline()):
+                child.kill()
+        except psutil.Error:
+            pass
+
+
+def _ipc_config(directory: Path):
+    """Kernel-manager configuration for a kernel reached over IPC (Unix domain sockets) in
+    ``directory``, private to this user (mode 0700), instead of TCP on localhost: no port is
+    open to other users and ipykernel has no reason to warn that the transport is unencrypted."""
+    from traitlets.config import Config
+
+    return Config({"KernelManager": {"transport": "ipc", "ip": str(directory / "kernel")}})
+
+
+def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600, manifest=None,
+                     progress: bool = False, kernel_log=None):
+    """Execute one notebook; its figures and CSVs land in ``output_dir``. Returns the executed
+    notebook (an ``nbformat.NotebookNode``); raises ``nbclient.exceptions.CellExecutionError``
+    when a cell (an assertion) fails, and ``KeyboardInterrupt`` after a Ctrl-C, with the kernel
+    shut down. ``manifest``: a file to which the notebook's outputs are appended, one name a line.
+    ``progress``: a tqdm bar over the code cells. ``kernel_log``: a file for the kernel process's
+    own stdout and stderr (discarded by default)."""
+    import jupytext
+    from nbclient import NotebookClient
+
+    notebook = Path(notebook).resolve()
+    output_dir = Path(output_dir).resolve()
+    output_dir.mkdir(parents=True, exist_ok=True)
+    nb = jupytext.read(notebook)
+    sockets = Path(tempfile.mkdtemp(prefix="ipmd-kernel-"))  # mode 0700
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=sum(cell.cell_type == "code" for cell in nb.cells), desc=notebook.name, unit="cell",
+                   leave=True)
+    client = NotebookClient(
+        nb, kernel_name="python3", timeout=timeout, resources={"metadata": {"path": str(notebook.parent)}},
+        config=_ipc_config(sockets),
+        on_cell_executed=(lambda **_: bar.update()) if bar is not None else None,
+    )
+    variables = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
+                     SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1")
+    if manifest is not None:
+        variables["IPMD_OUTPUT_MANIFEST"] = manifest
+    log = open(kernel_log, "ab") if kernel_log is not None else subprocess.DEVNULL
+    with _environment(**variables):
+        try:
+            # The kernel's own stdout/stderr (its start-up chatter, and its complaints when an
+            # interrupt closes its sockets) are not the notebook's output, which comes as messages.
+            client.execute(stdout=log, stderr=log)
+        except BaseException as error:
+            # nbclient turns SIGINT into a kernel shutdown, after which the cell fails with
+            # DeadKernelError and friends: report all of it as the interrupt it was.
+            interrupted = isinstance(error, KeyboardInterrupt) or hasattr(client, "_async_cleanup_kernel_future")
+            if interrupted:
+                _kill_kernels()
+                raise KeyboardInterrupt(f"interrupted while executing {notebook.name}") from None
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+            if kernel_log is not None:
+                log.close()
+            shutil.rmtree(sockets, ignore_errors=True)
+    return nb
+
+
+def _read_stamp(stamp: Path) -> dict | None:
+    try:
+        return json.loads(stamp.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _up_to_date(stamp: Path, digest: str, output_dir: Path) -> bool:
+    """The stamp matches the notebook and package, and every output it vouches for is there
+    with the hash it had."""
+    recorded = _read_stamp(stamp)
+    if not isinstance(recorded, dict) or recorded.get("digest") != digest:
+        return False
+    outputs = recorded.get("outputs")
+    if not isinstance(outputs, dict):
+        return False
+    for name, expected in outputs.items():
+        path = output_dir / name
+        if not path.is_file() or sha256(path) != expected:
+            return False
+    return True
+
+
+def provenance(output_dir, notebooks, fast: bool, environment_: dict | None = None) -> dict:
+    """The provenance of ``output_dir``: the setting, the environment (:func:`environment`),
+    the lock file's SHA-256, and for every notebook whose stamp is valid the git revision it was
+    executed at and the SHA-256 of each file it wrote. The environment is the same for all of
+    them: a change to it makes every stamp stale."""
+    output_dir = Path(output_dir)
+    environment_ = environment() if environment_ is None else environment_
+    root = repository_root()
+    lock = root / "requirements.lock" if root is not None else None
+    executed = {}
+    for notebook in notebooks:
+        stamp = output_dir / ".stamps" / f"{Path(notebook).stem}.json"
+        if _up_to_date(stamp, _digest(Path(notebook), fast, environment_), output_dir):
+            recorded = _read_stamp(stamp)
+            executed[Path(notebook).name] = {"git": recorded.get("git"), "outputs": recorded["outputs"]}
+    return {
+        "about": "the environment and the git revision behind the files of this directory, written by "
+                 "`ipmd figures` (make figures) after every build",
+        "setting": "fast" if fast else "full",
+        **environment_,
+        "lock": {"file": "requirements.lock",
+                 "sha256": sha256(lock) if lock is not None and lock.is_file() else None},
+        "notebooks": executed,
+    }
+
+
+def _write_provenance(output_dir: Path, notebooks, fast: bool, environment_: dict) -> None:
+    record = provenance(output_dir, notebooks, fast, environment_)
+    atomic_write_text(output_dir / PROVENANCE, json.dumps(record, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
+
+
+def build(notebooks_dir=None, output_dir=None, fast=False, force=False, log=print, progress=False) -> list[Path]:
+    """Execute every notebook whose stamp is out of date; returns the notebooks executed.
+
+    ``notebooks_dir`` defaults to ``<root>/notebooks`` and ``output_dir`` to
+    :func:`default_output` (``paper_figures`` only for the full setting). Everything is checked
+    before anything is created: a missing or empty notebooks directory leaves no output
+    directory and no stamps behind. ``provenance.json`` is rewritten (atomically) after the
+    build, also after a failed one, from the stamps that are then valid. ``progress``: a tqdm
+    bar over each notebook's cells."""
+    if notebooks_dir is None:
+        notebooks_dir = require_repository_root("the default notebooks directory") / "notebooks"
+    notebooks = notebook_paths(Path(notebooks_dir))
+    output_dir = check_output_dir(Path(output_dir) if output_dir is not None else default_output(fast), "output")
+    environment_ = environment()
+    revision = _git_revision()
+    stamps = output_dir / ".stamps"
+    stamps.mkdir(parents=True, exist_ok=True)
+    executed = []
+    try:
+        for notebook in notebooks:
+            digest = _digest(notebook, fast, environment_)
+            stamp = stamps / f"{notebook.stem}.json"
+            if not force and _up_to_date(stamp, digest, output_dir):
+                log(f"{notebook.name}: up to date")
+                continue
+            log(f"{notebook.name}: executing{' (fast)' if fast else ''} …")
+            stamp.unlink(missing_ok=True)
+            handle, manifest = tempfile.mkstemp(prefix=f".{notebook.stem}.", suffix=".outputs", dir=stamps)
+            os.close(handle)
+            try:
+                execute_notebook(notebook, output_dir, fast=fast, manifest=manifest, progress=progress)
+                names = sorted(set(Path(manifest).read_text().split()))
+            finally:
+                Path(manifest).unlink(missing_ok=True)
+            outputs = {name: sha256(output_dir / name) for name in names}
+            atomic_write_text(stamp, json.dumps({"digest": digest, "outputs": outputs, "git": revision}, indent=1,
+                                                sort_keys=True))
+            executed.append(notebook)
+    finally:
+        _write_provenance(output_dir, notebooks, fast, environment_)
+    return executed

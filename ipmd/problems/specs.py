@@ -1,0 +1,165 @@
+"""Spec strings: the one parser of the problem and step-size strings that the command line
+(``ipmd run --tasks … --step …``), sweep specs (``problem.tasks``, ``solver.step``) and the
+notebooks use.
+
+Problems (``tasks``)::
+
+    thesis | thesis-continuing | union          the six 10×10 mazes of Chapter 4 (absorbing goals,
+                                                continuing, or their union as one task)
+    thesis:n=K | thesis-continuing:n=K          the first K of the six
+    maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1,rho=uniform]
+                                                :func:`ipmd.gridworld.random_mazes`
+    garnet:states=S,actions=A,branching=B,tasks=N[,seed=K]
+                                                :func:`ipmd.generators.garnet`
+
+Step sizes (``step``)::
+
+    theorem                     Theorem 3.6's α_k = 2/√(k+τ+1) (τ = N unless given)
+    thesis[:M]                  Appendix A's α_k = 1/√(⌊k/M⌋+1) (M = N by default)
+    constant:ALPHA              α_k = ALPHA
+    geometric:ALPHA0,RATIO      α_k = ALPHA0·RATIOᵏ
+
+Anything else raises :class:`SpecError`, a ``ValueError`` whose message names the string and
+what was expected; the command line prefixes the flag (``ipmd run: --tasks …``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..schedules import steps
+from . import generators, gridworld
+from .mdp import MultiTaskMDP
+
+__all__ = ["SpecError", "TaskSpec", "parse_task_spec", "parse_tasks", "parse_step", "FAMILIES", "TASK_SETS",
+           "SEED_PLACEHOLDER"]
+
+#: The generated families: key of the string → (argument of the generator, its type), and the keys required.
+FAMILIES = {
+    "maze": ({"side": ("side", int), "tasks": ("n_tasks", int), "density": ("density", float), "seed": ("seed", int),
+              "slip": ("slip", float), "continuing": ("continuing", int), "rho": ("rho", str)},
+             ("side", "tasks")),
+    "garnet": ({"states": ("n_states", int), "actions": ("n_actions", int), "branching": ("branching", int),
+                "tasks": ("n_tasks", int), "seed": ("seed", int)},
+               ("states", "actions", "branching", "tasks")),
+}
+_EXAMPLES = {"maze": "maze:side=1000,tasks=6,seed=1", "garnet": "garnet:states=10000,actions=4,branching=5,tasks=10"}
+
+#: ``seed={seed}`` in a sweep spec's problem: each run substitutes its own seed before building.
+SEED_PLACEHOLDER = "{seed}"
+
+#: The built-in task sets (thesis Chapter 4); the first two also take ``:n=K``.
+TASK_SETS = ("thesis", "thesis-continuing", "union")
+
+
+class SpecError(ValueError):
+    """A problem or step string that does not parse; the message says what was expected."""
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A parsed problem string: its family (``thesis``, ``thesis-continuing``, ``union``, ``maze``
+    or ``garnet``) and its parameters, keyed as written (``side``, ``tasks``, ``n``, …) with typed
+    values. ``str(spec)`` gives the string back; :meth:`build` makes the problem."""
+
+    family: str
+    parameters: dict = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        if not self.parameters:
+            return self.family
+        return f"{self.family}:" + ",".join(f"{key}={value}" for key, value in self.parameters.items())
+
+    def build(self, gamma: float) -> MultiTaskMDP:
+        """The MultiTaskMDP this string names, with discount ``gamma``."""
+        if self.parameters.get("seed") == SEED_PLACEHOLDER:
+            raise SpecError(f"tasks {self}: substitute the seed for {SEED_PLACEHOLDER} before building")
+        if self.family in FAMILIES:
+            keys, _ = FAMILIES[self.family]
+            arguments = {keys[key][0]: value for key, value in self.parameters.items()}
+            if self.family == "maze":
+                return gridworld.random_mazes(gamma=gamma, **arguments)
+            return generators.garnet(gamma=gamma, **arguments)
+        continuing = self.family == "thesis-continuing"
+        if "n" in self.parameters:
+            return gridworld.multitask(10, gridworld.HELL_COORD[: self.parameters["n"]], gamma=gamma,
+                                       continuing=continuing)
+        if self.family == "union":
+            return gridworld.thesis_union(gamma)
+        return gridworld.thesis_tasks(gamma, continuing=continuing)
+
+
+def _family_parameters(family: str, text: str) -> dict:
+    keys, required = FAMILIES[family]
+    parameters = {}
+    for item in filter(None, text.split(",")):
+        key, equals, value = item.partition("=")
+        if not equals or key not in keys:
+            raise SpecError(f"tasks {family}: expected KEY=VALUE with KEY in {', '.join(keys)}, got {item!r}")
+        if key in parameters:
+            raise SpecError(f"tasks {family}: {key} is given twice")
+        kind = keys[key][1]
+        if key == "seed" and value == SEED_PLACEHOLDER:  # a sweep substitutes each run's seed
+            parameters[key] = value
+            continue
+        try:
+            parameters[key] = kind(value)
+        except ValueError:
+            raise SpecError(f"tasks {family}: {key} must be {kind.__name__}, got {value!r}") from None
+    if not set(required) <= set(parameters):
+        needs = ", ".join(f"{key}=" for key in required[:-1]) + f" and {required[-1]}="
+        raise SpecError(f"tasks {family} needs {needs}, e.g. {_EXAMPLES[family]}")
+    return parameters
+
+
+def parse_task_spec(text: str) -> TaskSpec:
+    """Parse a problem string (see the module docstring) without building the problem.
+
+    >>> parse_task_spec("maze:side=8,tasks=6,seed=1").parameters
+    {'side': 8, 'tasks': 6, 'seed': 1}
+    >>> parse_task_spec("thesis:n=3")
+    TaskSpec(family='thesis', parameters={'n': 3})
+
+    A sweep's ``seed={seed}`` is kept as written, for each run to substitute.
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"tasks must be a str, got {type(text).__name__}")
+    family, colon, rest = text.partition(":")
+    if family in FAMILIES:
+        return TaskSpec(family, _family_parameters(family, rest))
+    if family in TASK_SETS[:2] and colon and rest.startswith("n="):
+        count, largest = rest[2:], len(gridworld.HELL_COORD)
+        if not count.isdigit() or not 1 <= int(count) <= largest:
+            raise SpecError(f"tasks {family}:n=N needs N in 1..{largest}, got {count!r}")
+        return TaskSpec(family, {"n": int(count)})
+    if text not in TASK_SETS:
+        raise SpecError(f"tasks must be one of {', '.join(TASK_SETS)} (thesis and thesis-continuing with :n=K), "
+                        f"maze:KEY=VALUE,… or garnet:KEY=VALUE,…, got {text!r}")
+    return TaskSpec(text)
+
+
+def parse_tasks(text: str, gamma: float) -> MultiTaskMDP:
+    """The MultiTaskMDP a problem string names, with discount ``gamma``: a built-in task set
+    (``thesis``, …) or a generated family (``maze:side=…``, ``garnet:states=…``)."""
+    return parse_task_spec(text).build(gamma)
+
+
+def parse_step(text: str, n_tasks: int, tau: int | None = None) -> steps.StepSize:
+    """The step-size schedule a string names (``theorem``, ``thesis[:M]``, ``constant:ALPHA``,
+    ``geometric:ALPHA0,RATIO``) for ``n_tasks`` tasks; ``tau`` is Theorem 3.6's τ (default N)."""
+    if not isinstance(text, str):
+        raise TypeError(f"step must be a str, got {type(text).__name__}")
+    name, _, value = text.partition(":")
+    try:
+        if name == "theorem" and not value:
+            return steps.theorem(tau if tau is not None else n_tasks)
+        if name == "thesis":  # thesis:M for 1/√(⌊k/M⌋+1); M = 1 is PMD's 1/√(k+1)
+            return steps.thesis_code(int(value) if value else n_tasks)
+        if name == "constant":
+            return steps.constant(float(value))
+        if name == "geometric" and value.count(",") == 1:
+            alpha0, ratio = value.split(",")
+            return steps.geometric(float(alpha0), float(ratio))
+    except ValueError as error:
+        raise SpecError(f"step {text}: {error}") from None
+    raise SpecError(f"step must be theorem, thesis[:M], constant:ALPHA or geometric:ALPHA0,RATIO, got {text!r}")

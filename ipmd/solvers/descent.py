@@ -1,0 +1,184 @@
+"""The loop every exact-evaluation policy mirror descent here shares.
+
+IPMD (Algorithm 3.1), aggregated IPMD, centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ) and adaptive
+PMD differ only in which Q drives update k and how the step is chosen; :func:`mirror_descent`
+runs steps [2] and [3] of Algorithm 3.1 for all of them. What to run is a :class:`Descent`,
+what came out a :class:`Trajectory`, which :meth:`Trajectory.to_run` turns into a
+:class:`~ipmd.run.Run`. The solvers in :mod:`ipmd.solvers` and :mod:`ipmd.baselines` are thin
+wrappers that build the :class:`Descent`; use those.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .._core.validate import check_memory, integer
+from ..evaluation.exact import Evaluator
+from ..evaluation.mirror import unchecked_log_step
+from ..evaluation.policy import check_policy, uniform_policy
+from ..problems.appendix_a import appendix_q, slsqp_mirror_step
+from ..problems.mdp import multitask_mdp
+from .run import Run
+
+__all__ = ["MIRRORS", "Descent", "Trajectory", "mirror_descent", "solver_arguments"]
+
+#: The mirror steps: the closed form in log space, or Appendix A's per-state SLSQP solve.
+MIRRORS = ("exact", "slsqp")
+
+#: Bytes a run records per iteration (objective, task, step, Q-evaluations, samples, the order
+#: and the step schedule as they are generated): the basis of the memory check.
+_BYTES_PER_ITERATION = 8 * 8
+
+
+def solver_arguments(mdp, iterations, pi0, mirror: str = "exact", keep_policies: bool = False) -> np.ndarray:
+    """Check the arguments every solver takes and return π₀ (a fresh array; uniform if ``pi0`` is
+    None). Refuses a run whose record would not fit in memory before anything is allocated."""
+    multitask_mdp(mdp)
+    iterations = integer("iterations", iterations, minimum=1)
+    per_iteration = _BYTES_PER_ITERATION + (8 * mdp.n_states * mdp.n_actions if keep_policies else 0)
+    check_memory(f"iterations = {iterations}" + (" with keep_policies=True" if keep_policies else ""),
+                 float(iterations) * per_iteration)
+    if mirror not in MIRRORS:
+        raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
+    if pi0 is None:
+        return uniform_policy(mdp)
+    return check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
+
+
+@dataclass(frozen=True)
+class Descent:
+    """What :func:`mirror_descent` runs: K updates, update k stepping on the Q of the reward
+    ``rewards[reward_index[k]]`` with step ``steps[k]``.
+
+    Attributes
+    ----------
+    rewards : (M, S, A)
+        The rewards whose Q can drive an update: the N tasks' (IPMD), or their sum alone (PMD).
+    reward_index : (K,) int
+        Which of ``rewards`` drives update k (the task order i_k of step [1]).
+    steps : (K,)
+        α_k. With ``choose_step`` the loop writes the steps it chose into this array.
+    pi0 : (S, A)
+        π₀, strictly positive.
+    mirror : {"exact", "slsqp"}
+        The closed-form step in log space, or Appendix A's per-state SLSQP solve.
+    estimate : callable ``(pi, k) -> (q, transitions)``, optional
+        The Q of step [2] estimated from samples instead (f is still evaluated exactly, for the
+        record).
+    direction : callable ``(k, q) -> direction``, optional
+        Turns the Q of update k into the direction of the mirror step (aggregated IPMD: the sum
+        of the remembered Qs).
+    choose_step : callable ``(k, pi, log_pi, direction) -> α_k``, optional
+        A step chosen at run time (adaptive PMD) instead of ``steps[k]``.
+    solver : str
+        The linear solver of the exact evaluations (:mod:`ipmd.linsolve`; ``"auto"``).
+    """
+
+    rewards: np.ndarray
+    reward_index: np.ndarray
+    steps: np.ndarray
+    pi0: np.ndarray
+    mirror: str = "exact"
+    estimate: Callable | None = None
+    direction: Callable | None = None
+    choose_step: Callable | None = None
+    solver: str = "auto"
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """What :func:`mirror_descent` produced.
+
+    Attributes
+    ----------
+    objective0 : float
+        f(π₀).
+    objective : (K,)
+        f(π_{k+1}) after update k.
+    policy, log_policy : (S, A)
+        π_K and, for the exact step, log π_K (None for SLSQP).
+    policies : (K + 1, S, A) or None
+        π₀, …, π_K when kept.
+    wall_time : float
+        Seconds in the loop (f(π₀) before it excluded).
+    transitions : (K,) int
+        Transitions sampled by each update's Q estimate (0 for exact Q).
+    q_errors : (K,) or None
+        ‖Q̂_k − Q_{π_k}‖∞ of each update's estimate against the exact Q of its reward (the
+        ε_k of the inexact-Q bound, docs/theorem_3_6.md §8); None for exact Q.
+    solver : str
+        The linear solver the exact evaluations used (``"lapack"``, ``"superlu"``, ``"gmres"``,
+        ``"umfpack"`` or ``"pardiso"``).
+    """
+
+    objective0: float
+    objective: np.ndarray
+    policy: np.ndarray
+    log_policy: np.ndarray | None
+    policies: np.ndarray | None
+    wall_time: float
+    transitions: np.ndarray
+    q_errors: np.ndarray | None = None
+    solver: str = "lapack"
+
+    def to_run(self, method: str, **fields) -> Run:
+        """A :class:`~ipmd.run.Run` of this trajectory; ``fields`` give the rest (``tasks``,
+        ``steps``, ``q_evaluations``, ``tau``, ``settings``, ``samples``). ``settings`` gains
+        ``"solver"``, the linear solver used."""
+        fields["settings"] = {**fields.get("settings", {}), "solver": self.solver}
+        return Run(method=method, objective=self.objective, objective0=self.objective0, policy=self.policy,
+                   log_policy=self.log_policy, wall_time=self.wall_time, policies=self.policies,
+                   q_errors=self.q_errors, **fields)
+
+
+def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_policies: bool = False,
+                   desc: str = "") -> Trajectory:
+    """Run steps [2] and [3] of Algorithm 3.1 for every update of ``descent``.
+
+    Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for the reward of
+    update k, both from the factorization of I − γP_{π_k} that also gave f(π_k) (one
+    factorization per iteration; :class:`~ipmd.evaluation.Evaluator`).
+    """
+    rewards, index, alphas, pi0 = descent.rewards, descent.reward_index, descent.steps, descent.pi0
+    evaluator = Evaluator(mdp, rewards, solver=descent.solver)
+    K = alphas.shape[0]
+    exact = descent.mirror == "exact"
+    pi = pi0
+    log_pi = np.log(pi0) if exact else None
+    objective = np.empty(K)
+    transitions = np.zeros(K, dtype=np.int64)
+    q_errors = np.empty(K) if descent.estimate is not None else None
+    policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
+    if keep_policies:
+        policies[0] = pi0
+    objective0, v = evaluator.solve(pi, index[0])
+    start = time.perf_counter()  # the loop only: f(π₀) is not an iteration's cost
+    for k in tqdm(range(K), desc=desc, disable=not progress, leave=False):
+        # step [2]: Q_{π_k} of the drawn task
+        if descent.estimate is not None:
+            q, transitions[k] = descent.estimate(pi, k)  # from samples; its error, for the record:
+            q_errors[k] = np.abs(q - evaluator.q(index[k], v)).max()  # ε_k of docs/theorem_3_6.md §8
+        elif exact:
+            q = evaluator.q(index[k], v)  # exactly, from the last factorization
+        else:
+            q = appendix_q(mdp, pi, rewards[index[k]])  # exactly, as Appendix A does
+        if descent.direction is not None:
+            q = descent.direction(k, q)
+        if descent.choose_step is not None:
+            alphas[k] = descent.choose_step(k, pi, log_pi, q)
+        # step [3]: the mirror step of Eq. (3.1)
+        if exact:
+            log_pi, pi = unchecked_log_step(log_pi, q, alphas[k])  # closed form, log space
+        else:
+            pi = slsqp_mirror_step(pi, q, alphas[k])  # Appendix A's SLSQP per state
+        objective[k], v = evaluator.solve(pi, index[min(k + 1, K - 1)])
+        if keep_policies:
+            policies[k + 1] = pi
+    wall_time = time.perf_counter() - start
+    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors,
+                      evaluator.solver_name)

@@ -1,0 +1,291 @@
+"""Exact-Q solvers: IPMD (Algorithm 3.1) and centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._core.validate import boolean, check_memory, integer, is_integer
+from ..evaluation.exact import evaluate
+from ..problems.mdp import MultiTaskMDP
+from ..schedules import steps as _steps
+from ..schedules.orders import realised_tau, task_sequence
+from .descent import MIRRORS, Descent, mirror_descent, solver_arguments
+from .run import Run
+
+__all__ = ["ipmd", "aggregated_ipmd", "pmd", "MIRRORS"]
+
+
+def ipmd(
+    mdp: MultiTaskMDP,
+    iterations: int,
+    step,
+    order="cyclic",
+    seed=None,
+    pi0=None,
+    mirror: str = "exact",
+    progress: bool = False,
+    *,
+    tau: int | None = None,
+    keep_policies: bool = False,
+    q_estimator=None,
+    q_budget: int | None = None,
+    estimator_options: dict | None = None,
+    solver: str = "auto",
+) -> Run:
+    """Incremental Policy Mirror Descent, Algorithm 3.1, with exact or sampled Q.
+
+    For k = 0, …, K − 1:
+
+    1. draw a task i_k by ``order`` (step [1]);
+    2. compute Q^{i_k}_{π_k} exactly (step [2]);
+    3. π_{k+1}(·|s) = argmax_μ { α_k ⟨Q^{i_k}_{π_k}(s,·), μ⟩ − D_{π_k}^μ(s) } (Eq. 3.1), which
+       for the KL divergence is π_{k+1} ∝ π_k·exp(α_k Q^{i_k}_{π_k}).
+
+    Parameters
+    ----------
+    mdp : MultiTaskMDP
+    iterations : int
+        K ≥ 1.
+    step : StepSize, float or callable
+        α_k: a schedule from :mod:`ipmd.steps` (``theorem(tau)``, ``thesis_code(n_tasks)``, …),
+        a positive constant, or any callable k -> α_k > 0.
+    order : str or sequence of int
+        ``"cyclic"``, ``"random"``, ``"shuffled"``, ``"bounded"`` or ``"block"`` (both need ``tau``) or K task
+        indices in 0..N−1; see :func:`ipmd.orders.task_sequence`.
+    seed : int, numpy.random.Generator or None
+        Source of every random choice (the task order): the same seed gives the same run bit
+        for bit.
+    pi0 : (n_states, n_actions), optional
+        π₀, strictly positive; uniform by default (as Appendix A).
+    mirror : {"exact", "slsqp"}
+        The closed-form step in log space, or Appendix A's per-state SLSQP solve (slow; for
+        reproducing the thesis' numbers).
+    progress : bool
+        Show a tqdm progress bar.
+    tau : int, optional
+        The window of Assumption 1 for ``order="bounded"``; the block length for ``order="block"``.
+    keep_policies : bool
+        Keep every iterate π₀, …, π_K in ``Run.policies`` ((K + 1)·|𝒮|·|𝒜| floats).
+    q_estimator : str or callable, optional
+        Replace the exact Q of step [2] by an estimate from samples: ``"monte_carlo"``,
+        ``"td"`` (Algorithm 2.2) or any ``estimator(mdp, pi, task, budget, seed, **options)
+        -> (Q, transitions)`` from :mod:`ipmd.sampling`. Each estimate gets its own seed drawn
+        from ``seed``.
+    q_budget : int
+        Transitions each Q estimate may sample (required with ``q_estimator``).
+    estimator_options : dict, optional
+        Keyword options for the estimator (``horizon``, ``epsilon``, ``step_size``, …).
+    solver : str
+        The linear solver of the exact evaluations in the sparse layout: ``"auto"`` (chosen per
+        problem, :mod:`ipmd.linsolve`), ``"superlu"``, ``"gmres"``, ``"umfpack"`` or
+        ``"pardiso"``; recorded, as chosen, in ``Run.settings["solver"]``.
+
+    Returns
+    -------
+    Run
+        With a ``q_estimator``, ``Run.samples[k]`` counts the transitions sampled up to and
+        including update k.
+
+    Examples
+    --------
+    One state, two actions, two tasks: task 0 pays 1 for action 0, task 1 pays 0.5 for action
+    1. The summed objective prefers action 0 forever, f* = 1/(1 − γ) = 2.
+
+    >>> import numpy as np, ipmd
+    >>> mdp = ipmd.MultiTaskMDP(np.ones((1, 2, 1)), [[[1.0, 0.0]], [[0.0, 0.5]]], gamma=0.5, rho=[1.0])
+    >>> ipmd.optimal_objective(mdp)
+    2.0
+    >>> run = ipmd.ipmd(mdp, 200, ipmd.steps.theorem(2))
+    >>> run.iterations, bool(2.0 - run.objective[-1] < 1e-3)
+    (200, True)
+    """
+    pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
+    rng = np.random.default_rng(seed)
+    tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
+    alphas = _steps.resolve(step, iterations)
+    estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, mirror, estimate=estimate,
+                                                 solver=solver),
+                                progress=progress, keep_policies=keep_policies, desc="IPMD")
+    return trajectory.to_run(
+        "ipmd",
+        tasks=tasks,
+        steps=alphas,
+        q_evaluations=np.arange(1, iterations + 1),
+        tau=realised_tau(tasks, mdp.n_tasks),
+        samples=np.cumsum(trajectory.transitions) if estimate is not None else None,
+        settings={"order": order if isinstance(order, str) else "explicit", "mirror": mirror, "step": repr(step),
+                  "q_estimator": getattr(q_estimator, "__name__", q_estimator), "q_budget": q_budget},
+    )
+
+
+def aggregated_ipmd(
+    mdp: MultiTaskMDP,
+    iterations: int,
+    step,
+    order="cyclic",
+    seed=None,
+    pi0=None,
+    *,
+    tau: int | None = None,
+    keep_policies: bool = False,
+    q_estimator=None,
+    q_budget: int | None = None,
+    estimator_options: dict | None = None,
+    initial_pass: bool = False,
+    progress: bool = False,
+    solver: str = "auto",
+) -> Run:
+    """Incremental *aggregated* policy mirror descent: Algorithm 3.1 with a memory of every task's Q.
+
+    As IPMD, iteration k draws one task i_k and evaluates only its Q (step [2]), but it
+    remembers the most recent Q̂ⁱ of every task and steps on their sum (step [3]):
+
+        Q̂^{i_k} ← Q^{i_k}_{π_k},    π_{k+1}(·|s) ∝ π_k(·|s) · exp(α_k Σᵢ Q̂ⁱ(s, ·)).
+
+    This is the incremental aggregated gradient idea (IAG, Blatt, Hero and Gauchman 2007; SAG,
+    Le Roux, Schmidt and Bach 2012) applied to policy mirror descent; once every Q̂ⁱ is fresh it
+    is centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ) with Qs up to one pass stale. No rate is proven
+    for it here; ``notebooks/aggregated.py`` measures one.
+
+    Before every task has been evaluated once the sum runs over the tasks seen so far (with
+    N = 1 the method is IPMD step for step). ``initial_pass=True`` instead evaluates every task
+    at π₀ first, N extra Q-evaluations (counted in ``Run.q_evaluations``, and in
+    ``Run.samples`` for sampled Q), so that every update steps on all N tasks.
+
+    Memory: N·S·A floats for the remembered Qs (48 MB for six tasks on 10⁶ states, four
+    actions). Cost per iteration: one task Q-evaluation, as IPMD, plus O(S·A) to update the sum
+    (recomputed exactly once per N iterations, so rounding cannot drift).
+
+    Parameters are those of :func:`ipmd`; with a ``q_estimator`` the memory holds estimates
+    (a stale sum of estimates). Returns a :class:`Run` with ``method="aggregated_ipmd"``.
+    """
+    pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
+    initial_pass = boolean("initial_pass", initial_pass)
+    N, shape = mdp.n_tasks, (mdp.n_states, mdp.n_actions)
+    check_memory(f"aggregated_ipmd's memory of N = {N} Q-functions", 8.0 * N * shape[0] * shape[1])
+    rng = np.random.default_rng(seed)
+    tasks = task_sequence(order, N, iterations, rng, tau=tau)
+    alphas = _steps.resolve(step, iterations)
+    estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, "exact")
+    memory = np.zeros((N,) + shape)  # a task not yet evaluated adds 0: the sum is over the tasks seen
+    initial_transitions = 0
+    if initial_pass:
+        if estimate is None:
+            memory[:] = evaluate(mdp, pi0)[1]
+        else:
+            first = _sampled_q(mdp, np.arange(N), rng, q_estimator, q_budget, estimator_options, "exact")
+            for task in range(N):
+                memory[task], used = first(pi0, task)
+                initial_transitions += used
+    total = memory.sum(axis=0)
+
+    def direction(k, q):
+        nonlocal total
+        task = tasks[k]
+        total += q - memory[task]
+        memory[task] = q
+        if (k + 1) % N == 0:  # once a pass: the exact sum, so rounding never accumulates
+            total = memory.sum(axis=0)
+        return total
+
+    trajectory = mirror_descent(mdp, Descent(mdp.R, tasks, alphas, pi0, estimate=estimate, direction=direction,
+                                                 solver=solver),
+                                progress=progress, keep_policies=keep_policies, desc="aggregated IPMD")
+    extra = N if initial_pass else 0
+    samples = None
+    if estimate is not None:
+        samples = initial_transitions + np.cumsum(trajectory.transitions)
+    return trajectory.to_run(
+        "aggregated_ipmd",
+        tasks=tasks,
+        steps=alphas,
+        q_evaluations=extra + np.arange(1, iterations + 1),
+        tau=realised_tau(tasks, N),
+        samples=samples,
+        settings={"order": order if isinstance(order, str) else "explicit", "step": repr(step),
+                  "initial_pass": bool(initial_pass), "q_estimator": getattr(q_estimator, "__name__", q_estimator),
+                  "q_budget": q_budget},
+    )
+
+
+def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
+    """``estimate(pi, k) -> (Q, transitions)`` for update k's task from ``q_estimator``, each call
+    with its own seed drawn from ``rng``, its result checked; None without a ``q_estimator``."""
+    if q_estimator is None:
+        if q_budget is not None or options is not None:
+            raise ValueError("q_budget and estimator_options need a q_estimator")
+        return None
+    from ..sampling.estimators import resolve_estimator
+
+    estimator = resolve_estimator(q_estimator)
+    if mirror != "exact":
+        raise ValueError("a q_estimator is used with mirror='exact' only")
+    if q_budget is None:
+        raise ValueError("q_estimator needs q_budget, the transitions each Q estimate may sample")
+    budget = integer("q_budget", q_budget, minimum=1)
+    options = dict(options or {})
+    seeds = rng.integers(2**63, size=tasks.shape[0])
+
+    name = getattr(estimator, "__name__", repr(estimator))
+    shape = (mdp.n_states, mdp.n_actions)
+
+    def estimate(pi, k):
+        result = estimator(mdp, pi, int(tasks[k]), budget, seed=int(seeds[k]), **options)
+        try:
+            q, used = result
+            q = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"q_estimator {name} must return (Q, transitions), got {type(result).__name__}") from None
+        if q.shape != shape:
+            raise ValueError(f"q_estimator {name} returned Q of shape {q.shape} at k = {k}, expected {shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"q_estimator {name} returned a Q with NaN or inf at k = {k}")
+        if not is_integer(used) or not 0 <= used <= budget:
+            raise ValueError(f"q_estimator {name} must report transitions as an integer in [0, {budget}], "
+                             f"got {used!r} at k = {k}")
+        return q, int(used)
+
+    return estimate
+
+
+def pmd(
+    mdp: MultiTaskMDP,
+    iterations: int,
+    step,
+    pi0=None,
+    mirror: str = "exact",
+    progress: bool = False,
+    *,
+    keep_policies: bool = False,
+    solver: str = "auto",
+) -> Run:
+    """Centralised policy mirror descent: Algorithm 2.1 on the summed Q (§3.1, first display),
+
+        π_{k+1}(·|s) = argmax_μ { α_k ⟨Σᵢ Qⁱ_{π_k}(s,·), μ⟩ − D_{π_k}^μ(s) }.
+
+    P is shared, so Σᵢ Qⁱ_π is the Q of the summed reward and costs one linear solve; it still
+    counts as N task Q-evaluations per iteration in ``Run.q_evaluations``. Arguments as
+    :func:`ipmd`; ``Run.tasks`` is −1 (all tasks) throughout.
+
+    Examples
+    --------
+    >>> import numpy as np, ipmd
+    >>> mdp = ipmd.MultiTaskMDP(np.ones((1, 2, 1)), [[[1.0, 0.0]], [[0.0, 0.5]]], gamma=0.5, rho=[1.0])
+    >>> run = ipmd.pmd(mdp, 50, 1.0)
+    >>> int(run.q_evaluations[-1]), bool(2.0 - run.objective[-1] < 1e-9)  # two tasks per iteration
+    (100, True)
+    """
+    pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
+    alphas = _steps.resolve(step, iterations)
+    summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
+    trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, mirror, solver=solver),
+                                progress=progress, keep_policies=keep_policies, desc="PMD")
+    return trajectory.to_run(
+        "pmd",
+        tasks=np.full(iterations, -1),
+        steps=alphas,
+        q_evaluations=mdp.n_tasks * np.arange(1, iterations + 1),
+        tau=1,
+        settings={"mirror": mirror, "step": repr(step)},
+    )

@@ -1,0 +1,970 @@
+"""Theorem 3.6 as code: the printed bound, the proof's last display, the audit's corrected
+chain, and a repaired bound whose derivation is complete.
+
+sympy expressions are the single source of truth; the numeric functions are made from them with
+:func:`sympy.lambdify` and are vectorised over k. Symbols: ``N`` tasks, ``tau`` (τ of
+Assumption 1, or the block length for ``repaired``), ``gamma``, ``k`` iterations,
+``gap0`` = f(π*) − f(π₀), ``D0`` = E_{s∼ρ*}[D_{π₀}^{π*}(s)] and, for ``repaired`` only,
+``r_range`` = r_max − r_min, with f(π) = Σᵢ E_{s∼ρ*}[Vⁱ_π(s)] (Eq. 2.5).
+
+Every form is listed in :data:`FORMS` with a one-line verdict (:class:`Form`). Only
+``repaired`` is proven; the derivation, step by step against Eqs. (3.3)–(3.7), is in
+``docs/theorem_3_6.md``.
+
+Forms
+-----
+``THEOREM_3_6``
+    The right-hand side of Eq. (3.2) exactly as printed::
+
+        (√8·gap0 + N·D0) / (2(1−γ)√k)  +  (4√2·N + Nτ(8(τ+1) + ln k)) / (2(1−γ)³√k)
+
+``PROOF_FINAL``
+    The last display of the proof, before it is "simplified" into (3.2), with
+    Δ = √(k+τ+2) − √(τ+3) and α₀ = 2/√(τ+1)::
+
+        γτα₀·gap0/(4(1−γ)τΔ) + Nτ·D0/(4(1−γ)τΔ) + Nγ√τ/((1−γ)²τΔ) + N(1+γ)τ²(1+ln(k+τ))/((1−γ)³τΔ)
+
+    It divides by zero at k = 1 (Δ = 0), so it needs k ≥ 2.
+``CORRECTED``
+    The same chain redone from Eq. (3.7) by :func:`chain_from_3_7` with two slips mended:
+    the last line of Eq. (3.5) (and so 3.6) drops a factor 1/(1−γ), and "summing over
+    τ_k^i = k−τ+1, …, k" multiplies every term by τ except (2Nγ/(1−γ))(α_{k−τ} − α_k).
+    ``chain_from_3_7(v_power=2, difference_factor=1)`` reproduces ``PROOF_FINAL`` exactly.
+    It still rests on three unproven steps (see its verdict). Under Assumption 1 both it and
+    ``PROOF_FINAL`` are false (the skewed order of ``docs/theorem_3_6.md`` §5); for block orders
+    they are unproven (``Form.block_orders``).
+``REPAIRED``
+    A bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] proven in full
+    (:func:`chain_repaired`, ``docs/theorem_3_6.md``) for *block orders*: the iterations fall
+    into consecutive blocks of τ in which every task is drawn exactly τ/N times (cyclic and
+    shuffled orders with τ = N), the exact mirror step (3.1), α_t = 2/√(t+τ+1) and rewards in
+    [r_min, r_max]. With B = ⌊k/τ⌋ complete blocks, ΔR = r_max − r_min::
+
+        N·[D0 + ΔR(τ−1)α₀ + ΔR²(τ+2)(1+ln B)/(2(1−γ)²)] / (4√τ(1−γ)(√(B+2) − √2)),  k ≥ τ,
+
+    and the trivial bound NΔR/(1−γ) for k < τ. It does not use gap0. With steps taken on estimates
+    ‖Q̂ − Q‖∞ ≤ ε (``q_error``) it gains the terms of :func:`chain_inexact` (E0–E6), tending to
+    2Nε/(1−γ); for the start-state objective D0 is weighted by d_ρ^{π*} (§7). It does not cover every
+    order of Assumption 1: an order that draws some task more often than others can keep the
+    best iterate's error bounded away from 0 (``docs/theorem_3_6.md``, §5), so no bound that
+    tends to 0 holds under Assumption 1 alone.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._core.validate import integer, is_integer, is_real, real
+from ..evaluation.exact import evaluate, optimal_policy, transition_matrix
+from ..evaluation.policy import bregman_kl, check_policy, uniform_policy
+from ..problems.mdp import MultiTaskMDP
+
+if TYPE_CHECKING:
+    import sympy as sp
+
+__all__ = [
+    "N", "tau", "gamma", "k", "gap0", "D0",
+    "r_range", "THEOREM_3_6", "PROOF_FINAL", "CORRECTED", "REPAIRED", "TRIVIAL", "FORMS", "Form",
+    "BLOCK_ORDERS", "chain_from_3_7", "chain_repaired", "theorem_3_6", "proof_final", "corrected",
+    "repaired", "repaired_from_steps", "block_step_terms", "evaluate_form",
+    "trivial_bound", "informative_from", "first_k_below", "Informative",
+    "stationary_distribution", "RhoStar", "rho_star", "problem_terms", "q_error", "S_step", "S_cross", "S_square",
+    "REPAIRED_INEXACT", "chain_inexact", "block_error_terms", "visitation_distribution", "monte_carlo_error",
+    "MONTE_CARLO_DROP_PROBABILITY", "SampleComplexity", "sample_complexity",
+]  # fmt: skip
+
+# sympy is imported on first use, not by ``import ipmd``: the symbols and expressions below are
+# built by ``_sympy()`` and ``_expressions()`` and reached as module attributes (``bounds.N``,
+# ``bounds.THEOREM_3_6``, ``bounds.FORMS``, …) through the module's ``__getattr__``.
+
+
+@functools.cache
+def _sympy() -> SimpleNamespace:
+    """sympy and the symbols of every form, made once, on first use."""
+    import sympy as sp
+
+    N, tau, gamma, k, gap0, D0 = sp.symbols("N tau gamma k gap0 D0", positive=True)
+    r_range = sp.Symbol("r_range", positive=True)  # ΔR = r_max − r_min
+    # Symbols for the three step-size sums of the summed block inequality (R5):
+    S_min, S_var, S_sq, B_ = sp.symbols("S_min S_var S_sq B", positive=True)
+    # ε (sup-norm error of every Q estimate) and the three extra step sums of the inexact chain (E4–E6)
+    q_error = sp.Symbol("q_error", nonnegative=True)
+    S_step, S_cross, S_square = sp.symbols("S_step S_cross S_square", positive=True)
+    return SimpleNamespace(
+        sp=sp, N=N, tau=tau, gamma=gamma, k=k, gap0=gap0, D0=D0, r_range=r_range,
+        S_min=S_min, S_var=S_var, S_sq=S_sq, B_=B_, q_error=q_error, S_step=S_step, S_cross=S_cross,
+        S_square=S_square,
+        alpha0=2 / sp.sqrt(tau + 1),  # α₀ of the step size α_k = 2/√(k+τ+1)
+        Delta=sp.sqrt(k + tau + 2) - sp.sqrt(tau + 3),
+        blocks=sp.floor(k / tau),  # B, the complete blocks of τ iterations among the first k
+    )
+
+
+_SYMBOL_NAMES = ("N", "tau", "gamma", "k", "gap0", "D0", "r_range", "S_min", "S_var", "S_sq", "B_", "q_error",
+                 "S_step", "S_cross", "S_square")
+
+
+@functools.cache
+def _expressions() -> dict:
+    """THEOREM_3_6, PROOF_FINAL, CORRECTED, REPAIRED and TRIVIAL as sympy expressions."""
+    s = _sympy()
+    sp, N, tau, gamma, k, gap0, D0, r_range = s.sp, s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.r_range
+    _alpha0, _Delta = s.alpha0, s.Delta
+
+    THEOREM_3_6 = (sp.sqrt(8) * gap0 + N * D0) / (2 * (1 - gamma) * sp.sqrt(k)) + (
+        4 * sp.sqrt(2) * N + N * tau * (8 * (tau + 1) + sp.log(k))
+    ) / (2 * (1 - gamma) ** 3 * sp.sqrt(k))
+
+    PROOF_FINAL = (
+        gamma * tau * _alpha0 / (4 * (1 - gamma) * tau * _Delta) * gap0
+        + N * tau / (4 * (1 - gamma) * tau * _Delta) * D0
+        + N * gamma * sp.sqrt(tau) / ((1 - gamma) ** 2 * tau * _Delta)
+        + N * (1 + gamma) * tau**2 * (1 + sp.log(k + tau)) / ((1 - gamma) ** 3 * tau * _Delta)
+    )
+    return {
+        "THEOREM_3_6": THEOREM_3_6,
+        "PROOF_FINAL": PROOF_FINAL,
+        "CORRECTED": chain_from_3_7(v_power=3, difference_factor=tau),
+        "REPAIRED": chain_repaired()["repaired"],
+        "REPAIRED_INEXACT": chain_inexact()["repaired"],
+        "TRIVIAL": N * r_range / (1 - gamma),
+    }
+
+
+def chain_from_3_7(v_power=2, difference_factor=1) -> sp.Expr:
+    """The bound on the best iterate obtained from Eq. (3.7) and the three step-size sums.
+
+    Eq. (3.7), with e_t = f(π*) − f(π_t)::
+
+        (1−γ)τ Σ_{t<k} α_{t+1} e_{t+1} ≤ γτα₀·gap0 + Nτ·D0
+                                        + c·(2Nγ/(1−γ)) Σ_{t<k} (α_{t−τ} − α_t)
+                                        + (N(1+γ)τ²/(1−γ)^p) Σ_{t<k} (α_{t−τ})²
+
+    with the sums bounded as after (3.7): Σ α_{t+1} ≥ 4Δ, Σ(α_{t−τ} − α_t) ≤ 2√τ,
+    Σ (α_{t−τ})² ≤ 4 + 4 ln(k+τ); then min_t e_t ≤ RHS / ((1−γ)τ·4Δ).
+    ``v_power`` is p (2 as printed, 3 corrected) and ``difference_factor`` is c (1 as printed,
+    τ corrected).
+    """
+    s = _sympy()
+    sp, N, tau, gamma, k, gap0, D0, _alpha0, _Delta = s.sp, s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.alpha0, s.Delta
+    sum_steps = 4 * _Delta
+    sum_differences = 2 * sp.sqrt(tau)
+    sum_squares = 4 + 4 * sp.log(k + tau)
+    rhs = (
+        gamma * tau * _alpha0 * gap0
+        + N * tau * D0
+        + difference_factor * 2 * N * gamma / (1 - gamma) * sum_differences
+        + N * (1 + gamma) * tau**2 / (1 - gamma) ** v_power * sum_squares
+    )
+    return rhs / ((1 - gamma) * tau * sum_steps)
+
+
+# --- the repaired bound (docs/theorem_3_6.md) ------------------------------------------------
+
+
+def chain_repaired() -> dict[str, sp.Expr]:
+    """The repaired chain, step by step, as sympy expressions (``docs/theorem_3_6.md``).
+
+    With c = ΔR/(2(1−γ)), e_t = f(π*) − f(π_t), m = τ/N draws of each task per block and, for
+    block b (iterations bτ, …, (b+1)τ − 1), α_b^min = α_{(b+1)τ−1}, the summed block inequality
+    (R5) reads::
+
+        m(1−γ)·S_min·min_b e_{(b+1)τ} ≤ D0 + ΔR·S_var + c²·S_sq
+
+    with S_min = Σ_b α_b^min, S_var = Σ_b Σ_{t∈b}(α_t − α_b^min) and
+    S_sq = Σ_b [½(Σ_{t∈b} α_t)² + Σ_{t∈b} α_t²]. Returns
+
+    ``sum_form``
+        the bound on min_b e_{(b+1)τ} in terms of ``S_min``, ``S_var``, ``S_sq`` (R6);
+    ``S_min_lower``, ``S_var_upper``, ``S_sq_upper``
+        the closed-form bounds on the three sums for α_t = 2/√(t+τ+1), in B = ⌊k/τ⌋ (R7);
+    ``bound``
+        ``sum_form`` with the three bounds substituted (valid because ``sum_form`` decreases
+        in S_min and increases in S_var and S_sq), in terms of ``B``;
+    ``repaired``
+        ``bound`` with B = ⌊k/τ⌋: :data:`REPAIRED`, for k ≥ τ.
+    """
+    s = _sympy()
+    sp, N, tau, gamma, D0, r_range, _alpha0, _blocks = s.sp, s.N, s.tau, s.gamma, s.D0, s.r_range, s.alpha0, s.blocks
+    S_min, S_var, S_sq, B_ = s.S_min, s.S_var, s.S_sq, s.B_
+    c = r_range / (2 * (1 - gamma))
+    m = tau / N
+    sum_form = (D0 + r_range * S_var + c**2 * S_sq) / (m * (1 - gamma) * S_min)
+    x = sp.Symbol("x", positive=True)
+    # Σ_{b<B} α_{(b+1)τ−1} = (2/√τ) Σ_{j=2}^{B+1} j^(−1/2) ≥ (2/√τ) ∫_2^{B+2} x^(−1/2) dx
+    S_min_lower = 2 / sp.sqrt(tau) * sp.integrate(1 / sp.sqrt(x), (x, 2, B_ + 2))
+    # Σ_{t∈b}(α_t − α_b^min) ≤ (τ−1)(α_{bτ} − α_{(b+1)τ}), which telescopes to ≤ (τ−1)α₀
+    S_var_upper = (tau - 1) * _alpha0
+    # ½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t² ≤ (τ²/2 + τ)α_{bτ}², α_{bτ}² ≤ 4/((b+1)τ), Σ_{j≤B} 1/j ≤ 1 + ∫_1^B dx/x
+    S_sq_upper = (tau**2 / 2 + tau) * 4 / tau * (1 + sp.integrate(1 / x, (x, 1, B_)))
+    bound = sum_form.subs({S_min: S_min_lower, S_var: S_var_upper, S_sq: S_sq_upper})
+    return {"sum_form": sum_form, "S_min_lower": S_min_lower, "S_var_upper": S_var_upper,
+            "S_sq_upper": S_sq_upper, "bound": bound, "repaired": bound.subs(B_, _blocks)}
+
+
+def chain_inexact() -> dict[str, sp.Expr]:
+    """The repaired chain with inexact Q (``docs/theorem_3_6.md``, E0–E6), as sympy expressions.
+
+    Every step is taken with an estimate Q̂ⁱ_t, ‖Q̂ⁱ_t − Qⁱ_t‖∞ ≤ ε (E0; or within ε of a
+    per-state constant). With ĉ = c + ε the block inequality (E4) gains, per block b,
+
+        X_b = 2Σ_{t∈b} α_t ε + c Σ_{t≤u∈b} α_t α_u ε + Σ_{t∈b} α_t²(cε + ε²/2)
+            = ε[2Σ_{t∈b}α_t + c(½(Σ_{t∈b}α_t)² + (3/2)Σ_{t∈b}α_t²)] + (ε²/2)Σ_{t∈b}α_t²,
+
+    so the summed form (E5) is, with S_step = Σ_{t<Bτ} α_t, S_cross = Σ_b[½(Σ_{t∈b}α_t)² +
+    (3/2)Σ_{t∈b}α_t²] and S_square = Σ_{t<Bτ} α_t²::
+
+        min_b e_{(b+1)τ} ≤ [D0 + ΔR·S_var + c²·S_sq + ε(2S_step + c·S_cross) + (ε²/2)S_square] / (m(1−γ)S_min).
+
+    Returns ``sum_form`` (that), ``S_step_upper``, ``S_cross_upper``, ``S_square_upper`` (E6, for
+    α_t = 2/√(t+τ+1), in B), ``extra`` (the ε-terms over R7's denominator: what ε adds to
+    :data:`REPAIRED`, zero at ε = 0), ``bound`` (in B) and ``repaired`` (B = ⌊k/τ⌋), which is
+    :data:`REPAIRED_INEXACT` = :data:`REPAIRED` + ``extra``.
+    """
+    s = _sympy()
+    sp, N, tau, gamma, D0, r_range, eps = s.sp, s.N, s.tau, s.gamma, s.D0, s.r_range, s.q_error
+    S_min, S_var, S_sq, B_, S_step, S_cross, S_square = s.S_min, s.S_var, s.S_sq, s.B_, s.S_step, s.S_cross, s.S_square
+    exact = chain_repaired()
+    c = r_range / (2 * (1 - gamma))
+    m = tau / N
+    errors = eps * (2 * S_step + c * S_cross) + eps**2 / 2 * S_square
+    sum_form = (D0 + r_range * S_var + c**2 * S_sq + errors) / (m * (1 - gamma) * S_min)
+    x = sp.Symbol("x", positive=True)
+    # Σ_{t<Bτ} 2/√(t+τ+1) ≤ ∫_τ^{(B+1)τ} 2/√x dx (each term is at most the integral over [t+τ, t+τ+1])
+    S_step_upper = sp.integrate(2 / sp.sqrt(x), (x, tau, (B_ + 1) * tau))
+    # ½(Σ_{t∈b}α_t)² + (3/2)Σ_{t∈b}α_t² ≤ (τ²/2 + 3τ/2)α_{bτ}², α_{bτ}² ≤ 4/((b+1)τ), Σ_{j≤B} 1/j ≤ 1 + ∫_1^B dx/x
+    S_cross_upper = (tau**2 / 2 + 3 * tau / 2) * 4 / tau * (1 + sp.integrate(1 / x, (x, 1, B_)))
+    # Σ_{t<Bτ} 4/(t+τ+1) ≤ ∫_τ^{(B+1)τ} 4/x dx
+    S_square_upper = sp.integrate(4 / x, (x, tau, (B_ + 1) * tau))
+    substitutions = {S_min: exact["S_min_lower"], S_var: exact["S_var_upper"], S_sq: exact["S_sq_upper"],
+                     S_step: S_step_upper, S_cross: S_cross_upper, S_square: S_square_upper}
+    bound = sum_form.subs(substitutions)
+    extra = (errors / (m * (1 - gamma) * S_min)).subs(substitutions)
+    return {"sum_form": sum_form, "S_step_upper": S_step_upper, "S_cross_upper": S_cross_upper,
+            "S_square_upper": S_square_upper, "extra": extra, "extra_k": extra.subs(B_, s.blocks), "bound": bound,
+            "repaired": exact["repaired"] + extra.subs(B_, s.blocks)}
+
+
+@dataclass(frozen=True)
+class Form:
+    """A bound form: its sympy ``expression``, ``status`` (``"proven"``, ``"unproven"`` or
+    ``"false"``) for the setting the form claims (the thesis' forms: Assumption 1; ``repaired``:
+    block orders), ``block_orders``, its status restricted to block orders (cyclic, shuffled,
+    ``order="block"``), and a one-line ``verdict`` saying why."""
+
+    name: str
+    expression: sp.Expr
+    status: str
+    verdict: str
+    min_k: int
+    block_orders: str = "unproven"
+
+
+@functools.cache
+def _forms() -> dict[str, Form]:
+    """:data:`FORMS`, built (with sympy) on first use."""
+    e = _expressions()
+    return {
+        "theorem_3_6": Form(
+            "theorem_3_6", e["THEOREM_3_6"], "false",
+            "false as printed for the worst iterate it names (it tends to 0, f* − f(π₁) does not); for the best "
+            "iterate not implied by the proof's own last display for k ≤ 3 and for large k (its ln k coefficient "
+            "Nτ/2 is 2(1+γ) times too small), and false under Assumption 1 for orders that draw tasks unequally often",
+            1, "false",
+        ),
+        "proof_final": Form(
+            "proof_final", e["PROOF_FINAL"], "false",
+            "false under Assumption 1: the skewed order 0, 0, 1, … of docs/theorem_3_6.md §5 (τ = 3) keeps the best "
+            "iterate's error at 0.2266 while this form drops below it from k = 34,159,781 (≈ 3.4·10⁷); unproven for "
+            "block orders, where it rests on Eq. (3.5)'s lost 1/(1−γ), the un-multiplied term when summing over τ_k^i, "
+            "α_{τ_k^i} → α_{k+1} in front of per-task gaps that can be negative, the start-up k < τ and a telescoping "
+            "that needs each task once per window",
+            2, "unproven",
+        ),
+        "corrected": Form(
+            "corrected", e["CORRECTED"], "false",
+            "false under Assumption 1: the skewed order of docs/theorem_3_6.md §5 keeps the best iterate's error at "
+            "0.2266 while this form drops below it from k = 160,725,340 (≈ 1.6·10⁸); unproven for block orders: it "
+            "mends (3.5) and the summation, but still replaces α_{τ_k^i} by α_{k+1} in front of per-task "
+            "gaps that can be negative, treats the start-up k < τ by π_t = π₀, and telescopes the D-terms as only "
+            "once-per-window orders allow",
+            2, "unproven",
+        ),
+        "repaired": Form(
+            "repaired", e["REPAIRED"], "proven",
+            "proven (docs/theorem_3_6.md) for the best iterate min_{1≤t≤k}, block orders (every task τ/N times in "
+            "each block of τ: cyclic, shuffled with τ = N), the exact step (3.1), α_t = 2/√(t+τ+1), rewards in "
+            "[r_min, r_max]; with inexact Q (q_error) proven as well (docs/theorem_3_6.md, E0–E6)",
+            1, "proven",
+        ),
+    }
+
+
+@functools.cache
+def _numeric() -> dict:
+    """The forms lambdified into vectorised numpy functions of (N, τ, γ, k, gap0, D0, ΔR)."""
+    s = _sympy()
+    symbols = (s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.r_range)
+    return {name: s.sp.lambdify(symbols, form.expression, modules="numpy") for name, form in _forms().items()}
+
+
+@functools.cache
+def _extra_numeric():
+    """What ε adds to :data:`REPAIRED` (``chain_inexact()["extra"]``), lambdified in (N, τ, γ, B, ΔR, ε)."""
+    s = _sympy()
+    return s.sp.lambdify((s.N, s.tau, s.gamma, s.B_, s.r_range, s.q_error), chain_inexact()["extra"], modules="numpy")
+
+
+def __getattr__(name: str):
+    """The sympy symbols and expressions (``N``, …, ``THEOREM_3_6``, …) and :data:`FORMS`, built
+    on first access, so that importing this module does not import sympy."""
+    if name in _SYMBOL_NAMES:
+        value = getattr(_sympy(), name)
+    elif name == "FORMS":
+        value = _forms()
+    elif name in ("THEOREM_3_6", "PROOF_FINAL", "CORRECTED", "REPAIRED", "REPAIRED_INEXACT", "TRIVIAL"):
+        value = _expressions()[name]
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # later look-ups find it directly
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+BLOCK_ORDERS = ("cyclic", "shuffled", "block")
+
+
+def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
+    for name, value in (("N", n_tasks), ("tau", tau_)):
+        if not is_integer(value):
+            raise TypeError(f"{name} must be an integer, got {value!r}")
+        if value > 2**53:
+            raise ValueError(f"{name} must be at most 2**53 (exact in float64), got a {len(str(value))}-digit number")
+    if n_tasks < 1:
+        raise ValueError(f"N must be >= 1, got {n_tasks}")
+    if tau_ < n_tasks:
+        raise ValueError(f"tau must be >= N = {n_tasks} (Assumption 1), got {tau_}")
+    for name, value in (("gamma", gamma_), ("gap0", gap0_), ("D0", D0_)):
+        if not is_real(value):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+    if not 0 < gamma_ < 1:
+        raise ValueError(f"gamma must lie in the open interval (0, 1), got {gamma_}")
+    if not (np.isfinite(gap0_) and gap0_ >= 0):
+        raise ValueError(f"gap0 = f(π*) − f(π0) must be finite and >= 0, got {gap0_}")
+    if not (np.isfinite(D0_) and D0_ >= 0):
+        raise ValueError(f"D0 = E_ρ*[D_π0^π*] must be finite and >= 0, got {D0_}")
+    k_array = np.asarray(k_)
+    if k_array.dtype.kind == "O":  # Python ints beyond int64, say 10**30
+        try:
+            if all(is_integer(v) for v in np.ravel(k_array)):
+                k_array = k_array.astype(np.float64)
+        except OverflowError:
+            raise ValueError(f"k is too large for float64, got {k_!r}") from None
+    if k_array.dtype.kind not in "iuf":  # not bool, str or object
+        raise TypeError(f"k must be an integer or an array of integers, got {k_!r}")
+    k_array = k_array.astype(np.float64)
+    if k_array.size == 0 or not np.all(np.isfinite(k_array)) or np.any(k_array != np.floor(k_array)):
+        raise ValueError(f"k must hold whole iteration counts, got {k_!r}")
+    if np.any(k_array < min_k):
+        reason = " (the proof's form divides by √(k+τ+2) − √(τ+3) = 0 at k = 1)" if min_k == 2 else ""
+        raise ValueError(f"k must be >= {min_k}{reason}, got min k = {k_array.min():g}")
+    return k_array
+
+
+def _reward_range(r_min, r_max) -> float:
+    for name, value in (("r_min", r_min), ("r_max", r_max)):
+        if not is_real(value):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+        if not np.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    if not r_max > r_min:
+        raise ValueError(f"r_max must be > r_min, got r_max={r_max}, r_min={r_min}")
+    return float(r_max) - float(r_min)
+
+
+def _q_errors(q_error, needed: int):
+    """``q_error`` checked: a float ε ≥ 0, or a 1-D array (ε_0, ε_1, …) ≥ 0 of at least ``needed``
+    entries (a length-1 array broadcasts)."""
+    if is_real(q_error):
+        if not (np.isfinite(q_error) and q_error >= 0):
+            raise ValueError(f"q_error must be finite and >= 0, got {q_error}")
+        return float(q_error)
+    try:
+        array = np.asarray(q_error)
+    except Exception:  # noqa: BLE001 - anything that is not array-like
+        raise TypeError(f"q_error must be a number or a 1-D array of numbers, got {type(q_error).__name__}") from None
+    if array.dtype.kind not in "iuf" or array.ndim != 1 or array.size == 0:
+        raise TypeError(f"q_error must be a number or a 1-D array of numbers, got {q_error!r:.80}")
+    array = array.astype(np.float64)
+    if not (np.all(np.isfinite(array)) and np.all(array >= 0)):
+        raise ValueError("q_error must be finite and >= 0 everywhere")
+    if array.size == 1:
+        return float(array[0])
+    if array.size < needed:
+        raise ValueError(f"q_error must hold one ε per iteration, at least {needed}, got {array.size}")
+    return array
+
+
+def block_error_terms(steps, tau: int, q_error, half_span: float) -> np.ndarray:
+    """X_b of the inexact block inequality (E4 of ``docs/theorem_3_6.md``), per complete block b
+    of ``tau`` steps, with ε_t = ``q_error`` (a number or one per step) and c = ``half_span``::
+
+        X_b = 2Σ_{t∈b} α_t ε_t + c Σ_{t≤u∈b} α_t α_u ε_u + Σ_{t∈b} α_t²(c ε_t + ε_t²/2)
+
+    (exactly 0 when every ε_t is 0)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    n_blocks = steps.size // tau
+    alpha = steps[: n_blocks * tau].reshape(n_blocks, tau)
+    eps = np.broadcast_to(np.asarray(q_error, dtype=np.float64)[..., None] if np.ndim(q_error) == 0
+                          else np.asarray(q_error, dtype=np.float64)[: n_blocks * tau], (n_blocks * tau,))
+    eps = eps.reshape(n_blocks, tau)
+    before = np.cumsum(alpha, axis=1)  # Σ_{t≤u, t∈b} α_t
+    return (2 * alpha * eps + half_span * alpha * eps * before + alpha**2 * (half_span * eps + eps**2 / 2)).sum(axis=1)
+
+
+def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic", q_error=0.0):
+    """A bound form (a key of :data:`FORMS`) at the given arguments; vectorised over ``k`` (a
+    float for scalar k, an array otherwise). ``r_min``, ``r_max``, ``order`` and ``q_error`` are
+    used by ``"repaired"`` only (see :func:`repaired`)."""
+    if form not in _forms():
+        raise ValueError(f"form must be one of {tuple(_forms())}, got {form!r}")
+    k_array = _check_arguments(N, tau, gamma, k, gap0, D0, _forms()[form].min_k)
+    r = _reward_range(r_min, r_max)
+    if form == "repaired":
+        check_block_order(N, tau, order)
+        eps = _q_errors(q_error, int(k_array.max()))
+        value = np.full(k_array.shape, N * r / (1 - gamma))  # k < τ: no complete block yet
+        full = k_array >= tau
+        if np.any(full):
+            value[full] = _numeric()[form](N, tau, float(gamma), k_array[full], float(gap0), float(D0), r)
+            value[full] = value[full] + _inexact_extra(N, tau, float(gamma), k_array[full], r, eps)
+    elif not (is_real(q_error) and q_error == 0):
+        raise ValueError(f"q_error is defined for form='repaired' only (the thesis' forms assume exact Q), "
+                         f"got q_error={q_error!r:.80} for form={form!r}")
+    else:
+        value = _numeric()[form](N, tau, float(gamma), k_array, float(gap0), float(D0), r)
+    value = np.broadcast_to(value, k_array.shape).astype(np.float64)
+    return float(value) if value.ndim == 0 else value
+
+
+def _inexact_extra(N, tau_, gamma_, k_array, r, eps):
+    """What inexact Q adds to the closed form at each k ≥ τ (E5–E6): exactly 0.0 when ε = 0."""
+    blocks = np.floor(k_array / tau_)
+    if isinstance(eps, float):  # E6: the closed-form sums
+        return np.broadcast_to(_extra_numeric()(N, tau_, gamma_, blocks, r, eps), k_array.shape)
+    # E5 with the exact error sums of α_t = 2/√(t+τ+1) and the per-iteration ε_t, over R7's S_min bound
+    n_blocks = int(blocks.max())
+    alpha = 2.0 / np.sqrt(np.arange(n_blocks * tau_, dtype=np.float64) + tau_ + 1.0)
+    errors = np.cumsum(block_error_terms(alpha, tau_, eps, r / (2 * (1 - gamma_))))
+    s_min_lower = 4 / np.sqrt(tau_) * (np.sqrt(blocks + 2) - np.sqrt(2))
+    return errors[blocks.astype(np.int64) - 1] / ((tau_ / N) * (1 - gamma_) * s_min_lower)
+
+
+def check_block_order(n_tasks, tau_, order) -> None:
+    """Refuse an order ``repaired`` is not proven for, and a τ that is not a multiple of N."""
+    if not isinstance(order, str) or order not in BLOCK_ORDERS:
+        raise ValueError(
+            f"repaired is proven for block orders only, {BLOCK_ORDERS} (every task τ/N times in each block of τ "
+            f"iterations), got order={order!r}: an order of Assumption 1 that draws tasks unequally often can keep "
+            f"the error away from 0 (docs/theorem_3_6.md, §5)"
+        )
+    if tau_ % n_tasks:
+        raise ValueError(f"repaired: tau is the block length and must be a multiple of N = {n_tasks} "
+                         f"(tau = N for cyclic and shuffled orders), got tau = {tau_}")
+    if order in ("cyclic", "shuffled") and tau_ != n_tasks:
+        raise ValueError(f"repaired: order={order!r} has blocks of N = {n_tasks}, so tau must be {n_tasks} "
+                         f"(use order='block' for longer blocks), got tau = {tau_}")
+
+
+def theorem_3_6(N, tau, gamma, k, gap0, D0):
+    """Right-hand side of Eq. (3.2) exactly as printed (k ≥ 1). Not a valid bound: see
+    ``FORMS["theorem_3_6"].verdict``.
+
+    Examples
+    --------
+    At the thesis' setting (six tasks, τ = 6, γ = 0.99, k = 600, rewards in [−1, 1]) it is far
+    above the trivial bound N(r_max − r_min)/(1 − γ), so it says nothing there:
+
+    >>> from ipmd import bounds
+    >>> value = bounds.theorem_3_6(6, 6, 0.99, 600, gap0=53.2, D0=1.386)
+    >>> bool(value > bounds.trivial_bound(6, 0.99, r_min=-1))
+    True
+    """
+    return evaluate_form("theorem_3_6", N, tau, gamma, k, gap0, D0)
+
+
+def proof_final(N, tau, gamma, k, gap0, D0):
+    """The last display of the proof of Theorem 3.6 (k ≥ 2). Unproven: see
+    ``FORMS["proof_final"].verdict``."""
+    return evaluate_form("proof_final", N, tau, gamma, k, gap0, D0)
+
+
+def corrected(N, tau, gamma, k, gap0, D0):
+    """The proof's chain from Eq. (3.7) with the audit's two corrections (k ≥ 2). Unproven:
+    see ``FORMS["corrected"].verdict``."""
+    return evaluate_form("corrected", N, tau, gamma, k, gap0, D0)
+
+
+def repaired(N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic", q_error=0.0):
+    """A proven bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] (``docs/theorem_3_6.md``).
+
+    Holds for Algorithm 3.1 with the exact mirror step (3.1), the step α_t = 2/√(t+τ+1)
+    (``steps.theorem(tau)``), rewards in [``r_min``, ``r_max``] (the thesis' [0, 1] by default;
+    its mazes need ``r_min=-1``) and a block order: ``order`` is ``"cyclic"`` or ``"shuffled"``
+    (``tau`` must then be N) or ``"block"`` (``tau`` a multiple of N, every task drawn exactly
+    tau/N times in each block of ``tau`` iterations). Other orders are refused with a
+    ``ValueError``. ``gap0`` is accepted for the common signature and not used. Vectorised over
+    k ≥ 1; for k < τ it is the trivial bound NΔR/(1−γ). Tends to 0 like ln k/√k.
+
+    ``q_error`` = ε: the steps were taken with estimates Q̂ⁱ_t, ‖Q̂ⁱ_t − Qⁱ_t‖∞ ≤ ε_t (or within
+    ε_t of a per-state constant; E0–E6 of the document). A number ε adds the closed form
+    ``chain_inexact()["extra"]``,
+
+        N·[8ε√τ(√(B+1) − 1) + cε(2τ+6)(1 + ln B) + 2ε² ln(B+1)] / (4√τ(1−γ)(√(B+2) − √2)),
+
+    c = ΔR/(2(1−γ)), which tends to 2Nε/(1−γ) as k → ∞; a 1-D array (ε_0, ε_1, …), one per
+    iteration (at least max k entries), adds the E5 error sum Σ_b X_b computed exactly over the
+    same denominator. ``q_error=0`` gives the exact-Q bound bit for bit.
+    """
+    return evaluate_form("repaired", N, tau, gamma, k, gap0, D0, r_min=r_min, r_max=r_max, order=order,
+                         q_error=q_error)
+
+
+def block_step_terms(steps, tau: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per complete block b of ``tau`` steps: α_b^min (its last step), Σ_{t∈b}(α_t − α_b^min) and
+    ½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t², the terms of the block inequality R4 (docs/theorem_3_6.md)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    n_blocks = steps.size // tau
+    block = steps[: n_blocks * tau].reshape(n_blocks, tau)
+    smallest = block[:, -1]
+    return smallest, (block - smallest[:, None]).sum(axis=1), 0.5 * block.sum(axis=1) ** 2 + (block**2).sum(axis=1)
+
+
+def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0, q_error=0.0) -> np.ndarray:
+    """The summed block inequality (R6 of ``docs/theorem_3_6.md``) with the exact sums of a
+    given step sequence, for any positive non-increasing ``steps`` α₀, …, α_{K−1}.
+
+    Returns, for B = 1, …, ⌊K/τ⌋, a bound on min_{b<B} e_{(b+1)τ}, the best error among the
+    block ends τ, 2τ, …, Bτ, under the same block-order assumption as :func:`repaired`
+    (``tau`` the block length, a multiple of N). With ``steps = steps.theorem(tau)(range(K))``
+    it is at most :func:`repaired` at k = Bτ.
+
+    ``q_error``: ε_t ≥ 0 with ‖Q̂_t − Q_t‖∞ ≤ ε_t, a number or one per step (at least ⌊K/τ⌋τ
+    entries); adds Σ_b X_b (:func:`block_error_terms`, E5 of the document) to the numerator.
+    ``q_error=0`` gives the exact-Q form bit for bit.
+    """
+    _check_arguments(N, tau, gamma, tau, 0.0, D0, 1)
+    if tau % N:
+        raise ValueError(f"tau is the block length and must be a multiple of N = {N}, got {tau}")
+    r = _reward_range(r_min, r_max)
+    alpha = np.asarray(steps, dtype=np.float64)
+    if alpha.ndim != 1 or alpha.size < tau:
+        raise ValueError(f"steps must be a 1-D array of at least tau = {tau} step sizes, got shape {alpha.shape}")
+    if not (np.all(np.isfinite(alpha)) and np.all(alpha > 0)):
+        raise ValueError("steps must be finite and > 0")
+    if np.any(np.diff(alpha) > 1e-15 * alpha[:-1]):
+        raise ValueError("steps must be non-increasing (the block inequality uses α_b^min = the block's last step)")
+    smallest, variation, squares = block_step_terms(alpha, tau)
+    eps = _q_errors(q_error, (alpha.size // tau) * tau)
+    s_min, s_var, s_sq = np.cumsum(smallest), np.cumsum(variation), np.cumsum(squares)
+    c = r / (2 * (1 - gamma))
+    s_eps = np.cumsum(block_error_terms(alpha, tau, eps, c))  # 0.0 for exact Q: the sum below is unchanged
+    return (D0 + r * s_var + c**2 * s_sq + s_eps) / ((tau / N) * (1 - gamma) * s_min)
+
+
+def trivial_bound(N: int, gamma: float, r_max: float = 1.0, r_min: float = 0.0) -> float:
+    """N(r_max − r_min)/(1 − γ): no policy's error f(π*) − f(π) can exceed it."""
+    N = integer("N", N, minimum=1, maximum=2**53)
+    gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    r_max, r_min = real("r_max", r_max), real("r_min", r_min)
+    if not r_max >= r_min:
+        raise ValueError(f"r_max must be >= r_min, got r_max={r_max}, r_min={r_min}")
+    value = N * (r_max - r_min) / (1 - gamma)
+    if not np.isfinite(value):
+        raise ValueError(f"the trivial bound N(r_max − r_min)/(1 − γ) overflows for N={N}, r_max={r_max}, "
+                         f"r_min={r_min}, gamma={gamma}")
+    return value
+
+
+@dataclass(frozen=True)
+class Informative:
+    """Where a bound first drops below the trivial bound: ``k`` (None if never within
+    ``horizon``), with the values at that k (or at the horizon)."""
+
+    form: str
+    k: int | None
+    horizon: int
+    bound: float
+    trivial: float
+
+    def __str__(self) -> str:
+        if self.k is None:
+            return (f"{self.form} never drops below the trivial bound {self.trivial:.4g} for k ≤ "
+                    f"{self.horizon:.3g} (at k = {self.horizon:.3g} it is {self.bound:.4g})")
+        return f"{self.form} is informative from k = {self.k} (bound {self.bound:.6g} < trivial {self.trivial:.6g})"
+
+
+def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6",
+                     *, order="cyclic") -> Informative:
+    """The smallest k ≤ ``horizon`` at which ``form`` < the trivial bound N(r_max − r_min)/(1 − γ)
+    (see :func:`first_k_below`)."""
+    trivial = trivial_bound(N, gamma, r_max, r_min)
+    k = first_k_below(form, trivial, N, tau, gamma, gap0, D0, r_min=r_min, r_max=r_max, horizon=horizon,
+                      order=order, strict=True)
+    at = horizon if k is None else k
+    return Informative(form, k, horizon, evaluate_form(form, N, tau, gamma, at, gap0, D0, r_min=r_min,
+                                                       r_max=r_max, order=order), trivial)
+
+
+def first_k_below(form, threshold, N, tau, gamma, gap0, D0, *, r_min=0.0, r_max=1.0, horizon=10**60,
+                  order="cyclic", strict=False):
+    """The smallest k ≤ ``horizon`` at which ``form`` ≤ ``threshold`` (< with ``strict``), or
+    None: the iterations a bound form promises to reach an error ``threshold``.
+
+    The thesis' forms decrease in k from k = 8 on (their terms are (a + b ln k)/√k with a, b ≥ 0,
+    which decreases once ln k ≥ 2, and (a + b ln(k+τ))/Δ, whose denominator grows like √k while
+    the numerator grows like ln k; checked against a brute-force scan in the tests), so k < 8 is
+    checked directly and a bisection finds the rest. ``repaired`` is constant on each block
+    [Bτ, (B+1)τ) and, as (a + b(1 + ln B))/(√(B+2) − √2) with a, b ≥ 0, decreases in B once
+    2(B+2) ≤ B(1 + ln B), i.e. from B = 6; B < 8 is checked directly, the rest by bisection on B.
+    ``horizon`` may exceed 2**63 (Python integers).
+    """
+    if form not in _forms():
+        raise ValueError(f"form must be one of {tuple(_forms())}, got {form!r}")
+    threshold = real("threshold", threshold)
+    horizon = integer("horizon", horizon, minimum=1)
+    unit = tau if form == "repaired" else 1  # repaired changes only at multiples of τ
+    start = max(_forms()[form].min_k, unit)
+
+    def below(kk) -> bool:
+        value = evaluate_form(form, N, tau, gamma, kk, gap0, D0, r_min=r_min, r_max=r_max, order=order)
+        return value < threshold if strict else value <= threshold
+
+    for kk in range(start, min(8 * unit, horizon + 1), unit):
+        if below(kk):
+            return kk
+    if horizon < start or not below(horizon):
+        return None
+    lo, hi = max(start, 7 * unit) // unit, int(horizon) // unit  # not below at lo·unit, below at hi·unit
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if below(mid * unit) else (mid, hi)
+    return hi * unit
+
+
+def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
+    """The stationary distribution of the chain P_π, (n_states,).
+
+    Raises ``ValueError`` when it is not unique, i.e. when P_π has more than one closed
+    communicating class.
+    """
+    import scipy.sparse as sps
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import spsolve
+
+    pi = check_policy(pi, mdp)
+    P_pi = sps.csr_array(transition_matrix(mdp, pi))
+    P_pi.eliminate_zeros()
+    n_classes, labels = connected_components(P_pi, directed=True, connection="strong")
+    coo = P_pi.tocoo()
+    leaving = labels[coo.row] != labels[coo.col]  # an edge out of its class: that class is not closed
+    open_classes = np.unique(labels[coo.row[leaving]])
+    closed = sorted(set(range(n_classes)) - set(open_classes.tolist()))
+    if len(closed) != 1:
+        raise ValueError(
+            f"the stationary distribution of P_π is not unique: the chain has {len(closed)} closed "
+            f"classes (states {[np.flatnonzero(labels == c).tolist()[:5] for c in closed]}…)"
+        )
+    # Every stationary distribution lives on the closed class: solve there, exactly 0 elsewhere.
+    members = np.flatnonzero(labels == closed[0])
+    if mdp.is_sparse:
+        # (Pᵀ − I)d = 0 on the class with its last equation replaced by Σd = 1: a sparse solve.
+        block = sps.csr_array(P_pi[members][:, members])
+        system = sps.lil_array(block.T - sps.identity(members.size, format="csr"))
+        system[members.size - 1, :] = np.ones(members.size)
+        target = np.zeros(members.size)
+        target[-1] = 1.0
+        on_class = np.clip(np.atleast_1d(spsolve(sps.csc_array(system), target)), 0.0, None)
+    else:
+        block = P_pi.toarray()[np.ix_(members, members)]
+        system = np.vstack([block.T - np.eye(members.size), np.ones((1, members.size))])
+        target = np.concatenate([np.zeros(members.size), [1.0]])
+        on_class = np.clip(np.linalg.lstsq(system, target, rcond=None)[0], 0.0, None)
+    distribution = np.zeros(mdp.n_states)
+    distribution[members] = on_class / on_class.sum()
+    return distribution
+
+
+@dataclass(frozen=True)
+class RhoStar:
+    """ρ*, the stationary distribution of P under π* (Eq. 2.5), and whether Theorem 3.6 can say
+    anything with it: ``informative`` is False when ρ* sits on states that are absorbing under
+    every action with reward 0 in every task, so that f(π) = Σᵢ E_ρ*[Vⁱ_π] = 0 for every π."""
+
+    distribution: np.ndarray
+    pi_star: np.ndarray
+    informative: bool
+    reason: str
+
+
+def rho_star(mdp: MultiTaskMDP) -> RhoStar:
+    """ρ* for ``mdp`` and whether the theorem's objective is informative under it."""
+    pi_star = optimal_policy(mdp)
+    distribution = stationary_distribution(mdp, pi_star)
+    support = np.flatnonzero(distribution > 0)
+    if np.all(mdp.terminal()[support]):
+        reason = (
+            f"ρ* sits on state(s) {support.tolist()}, absorbing under every action with reward 0 "
+            f"in every task: f(π) = Σᵢ E_ρ*[Vⁱ_π] = 0 for every π, so Theorem 3.6 bounds 0 by a "
+            f"positive number"
+        )
+        return RhoStar(distribution, pi_star, False, reason)
+    return RhoStar(distribution, pi_star, True, f"ρ* has {support.size} states in its support")
+
+
+def problem_terms(mdp: MultiTaskMDP, pi0=None, *, weighting="stationary") -> tuple[float, float]:
+    """gap0 = f(π*) − f(π₀) and D0 = E_{s∼w}[D_{π₀}^{π*}(s)] (Theorem 3.6). π₀ defaults to
+    uniform; D uses 0·log 0 = 0.
+
+    ``weighting="stationary"``: f under ρ*, the stationary distribution of π*, and w = ρ*
+    (as Theorem 3.6 states it). ``weighting="start"``: f under the MDP's start distribution ρ
+    (the thesis' figures) and w = d_ρ^{π*}, π*'s discounted visitation from ρ
+    (:func:`visitation_distribution`), which is what the repaired proof needs for that objective
+    (``docs/theorem_3_6.md``, §7). With a uniform π₀ and a deterministic π*, D0 = ln|𝒜| under either.
+    """
+    if weighting not in ("stationary", "start"):
+        raise ValueError(f"weighting must be 'stationary' or 'start', got {weighting!r}")
+    pi0 = uniform_policy(mdp) if pi0 is None else check_policy(pi0, mdp, name="pi0")
+    if weighting == "stationary":
+        star = rho_star(mdp)
+        pi_star, objective, weights = star.pi_star, star.distribution, star.distribution
+    else:
+        pi_star = optimal_policy(mdp)
+        objective, weights = mdp.rho, visitation_distribution(mdp, pi_star)
+    f_star = objective @ evaluate(mdp, pi_star)[0].sum(axis=0)
+    f_0 = objective @ evaluate(mdp, pi0)[0].sum(axis=0)
+    D = bregman_kl(pi0, pi_star)
+    if not np.all(np.isfinite(D[weights > 0])):
+        raise ValueError(f"D0 is infinite: pi0 gives probability 0 to an action π* takes on the support of the "
+                         f"{weighting} weighting")
+    return float(max(f_star - f_0, 0.0)), float(weights @ np.where(weights > 0, D, 0.0))
+
+
+def visitation_distribution(mdp: MultiTaskMDP, pi, rho=None) -> np.ndarray:
+    """d_ρ^π = (1−γ) ρᵀ(I − γP_π)⁻¹, the discounted state-visitation distribution of π from
+    ρ (``mdp.rho`` by default), (n_states,). Lemma 3.3 with it reads
+    (1−γ)(Vⁱ_{π'}(ρ) − Vⁱ_π(ρ)) = E_{s∼d_ρ^{π'}}⟨Qⁱ_π(s,·), π'(·|s) − π(·|s)⟩; for a stationary ρ
+    of P_π it is ρ itself."""
+    import scipy.sparse as sps
+    from scipy.sparse.linalg import spsolve
+
+    pi = check_policy(pi, mdp)
+    rho = mdp.rho if rho is None else np.asarray(rho, dtype=np.float64)
+    if rho.shape != (mdp.n_states,) or not (np.all(rho >= 0) and abs(rho.sum() - 1) < 1e-9):
+        raise ValueError(f"rho must be a distribution over the {mdp.n_states} states, got shape {rho.shape}")
+    P_pi = transition_matrix(mdp, pi)
+    if sps.issparse(P_pi):
+        system = sps.csc_array(sps.identity(mdp.n_states, format="csr") - mdp.gamma * sps.csr_array(P_pi).T)
+        d = np.atleast_1d(spsolve(system, (1 - mdp.gamma) * rho))
+    else:
+        d = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * np.asarray(P_pi).T, (1 - mdp.gamma) * rho)
+    d = np.clip(d, 0.0, None)
+    return d / d.sum()
+
+
+# --- inexact Q: what a Monte Carlo estimate achieves, and what the bound then costs ------------------
+
+#: P(total length > budget) below which monte_carlo_q picks its rounds for geometric lengths (its
+#: docstring); in that event it drops whole rounds, so E1's failure probability includes it.
+MONTE_CARLO_DROP_PROBABILITY = 1e-9
+
+
+def monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, horizon=None, *, iterations=1,
+                      rounds=None, modulo_constants=False) -> float:
+    """ε such that one ``sampling.monte_carlo_q`` estimate with this ``budget`` has
+    ‖Q̂ − Q‖∞ ≤ ε with probability ≥ 1 − δ/``iterations`` (so that, by a union bound, all of
+    ``iterations`` estimates do with probability ≥ 1 − δ), for rewards in [r_min, r_max]
+    (``docs/theorem_3_6.md``, E7). With ``modulo_constants`` it is the ε of E0's weaker form,
+    |Q̂(s,a) − Q(s,a) − κ| ≤ ε for one constant κ, which is all the proof uses.
+
+    Truncated rollouts (``horizon=H``; m = ⌊budget/(|𝒮||𝒜|H)⌋ rounds, as ``monte_carlo_q``
+    documents): a return G = Σ_{t<H} γᵗ r_t lies in an interval of length
+    W = ΔR(1−γᴴ)/(1−γ), and Q − E G = Σ_{t≥H} γᵗ E r_t lies in [γᴴ r_min, γᴴ r_max]/(1−γ).
+    Hoeffding for the mean of m returns and a union bound over the |𝒮||𝒜| pairs::
+
+        ε = b + W·√(ln(2|𝒮||𝒜|·iterations/δ)/(2m)),   b = γᴴ max(|r_min|, |r_max|)/(1−γ)
+
+    (b = γᴴΔR/(2(1−γ)) modulo constants).
+
+    Geometric lengths (``horizon=None``): the return X = Σ_{t<L} r_t, L ∼ Geometric(1−γ), is
+    unbiased but unbounded. Cut it at a level ℓ: X̃ = Σ_{t<min(L,ℓ)} r_t lies in
+    [min(r_min, ℓr_min), max(r_max, ℓr_max)] (width W_ℓ) and Q − E X̃ = Σ_{t≥ℓ} γᵗ E r_t lies in
+    [γ^ℓ r_min, γ^ℓ r_max]/(1−γ). X = X̃ for all n = m|𝒮||𝒜| rollouts except with probability
+    ≤ nγ^ℓ; ``monte_carlo_q`` drops rounds with probability ≤ 10⁻⁹ (its Chernoff bound). So with
+    δ' = δ/iterations − 10⁻⁹ − nγ^ℓ > 0::
+
+        ε = min_ℓ  b_ℓ + W_ℓ·√(ln(2|𝒮||𝒜|/δ')/(2m)),   b_ℓ = γ^ℓ max(|r_min|, |r_max|)/(1−γ)
+
+    over ℓ ≥ 1 (a scan). m is the number of rounds ``monte_carlo_q`` uses
+    (:func:`ipmd.sampling.monte_carlo_rounds`: the largest m whose total length exceeds the
+    budget with probability below 10⁻⁹ by its Chernoff bound), unless ``rounds`` gives another;
+    the bound decreases in m, so any lower bound on it is safe.
+    """
+    budget = integer("budget", budget, minimum=1)
+    delta = real("delta", delta, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    n_states = integer("n_states", n_states, minimum=1)
+    n_actions = integer("n_actions", n_actions, minimum=1)
+    delta_r = _reward_range(r_min, r_max)
+    iterations = integer("iterations", iterations, minimum=1)
+    pairs = n_states * n_actions
+    scale = delta_r / 2 if modulo_constants else max(abs(float(r_min)), abs(float(r_max)))
+    per_estimate = delta / iterations
+    if horizon is not None:
+        horizon = integer("horizon", horizon, minimum=1)
+        m = budget // (pairs * horizon)
+        if m < 1:
+            raise ValueError(f"budget {budget} is smaller than one rollout of horizon {horizon} per (s, a) "
+                             f"({pairs * horizon} transitions)")
+        if rounds is not None:
+            raise ValueError("rounds is fixed by the budget for truncated rollouts: pass it for horizon=None only")
+        width = delta_r * (1 - gamma**horizon) / (1 - gamma)
+        bias = gamma**horizon * scale / (1 - gamma)
+        return float(bias + width * np.sqrt(np.log(2 * pairs / per_estimate) / (2 * m)))
+    if rounds is None:
+        from ..sampling.estimators import monte_carlo_rounds
+
+        rounds = monte_carlo_rounds(budget, gamma, pairs)
+    m = integer("rounds", rounds, minimum=1)
+    if m * pairs / (1 - gamma) > budget:
+        raise ValueError(f"rounds = {m} cannot be monte_carlo_q's for budget {budget}: its expected length "
+                         f"{m * pairs / (1 - gamma):.4g} exceeds the budget")
+    room = per_estimate - MONTE_CARLO_DROP_PROBABILITY
+    if room <= 0:
+        raise ValueError(f"delta/iterations = {per_estimate:.3g} must exceed monte_carlo_q's probability "
+                         f"{MONTE_CARLO_DROP_PROBABILITY:g} of dropping rounds")
+    n = m * pairs
+    # the smallest level with nγ^ℓ < room, then a scan over ℓ up to a few times that
+    lowest = max(1, int(np.floor(np.log(n / room) / -np.log(gamma))) + 1)
+    levels = np.arange(lowest, 8 * lowest + 64, dtype=np.float64)
+    left = room - n * gamma**levels
+    levels, left = levels[left > 0], left[left > 0]
+    width = np.maximum(float(r_max), levels * float(r_max)) - np.minimum(float(r_min), levels * float(r_min))
+    bias = gamma**levels * scale / (1 - gamma)
+    return float(np.min(bias + width * np.sqrt(np.log(2 * pairs / left) / (2 * m))))
+
+
+@dataclass(frozen=True)
+class SampleComplexity:
+    """Transitions sufficient for ``bounds.repaired`` with inexact Q to reach ``target`` with
+    probability ≥ 1 − δ (:func:`sample_complexity`): ``iterations`` k, each with one Monte Carlo
+    estimate of ``budget`` = m·|𝒮||𝒜|·H transitions (``rounds`` m, ``horizon`` H), so
+    ``transitions`` = k·budget; ``q_error`` the ε of each estimate (modulo constants), and the
+    bound's value ``bound`` ≤ target, of which ``optimisation`` is the exact-Q part."""
+
+    transitions: int
+    budget: int
+    iterations: int
+    q_error: float
+    horizon: int
+    rounds: int
+    bound: float
+    optimisation: float
+
+
+def sample_complexity(target, delta, N, tau, gamma, D0, n_states, n_actions, *, r_min, r_max, horizon=None,
+                      order="cyclic", max_blocks=10**12) -> SampleComplexity:
+    """Total transitions sufficient for min_{1≤t≤k}[f(π*) − f(π_t)] ≤ ``target`` with
+    probability ≥ 1 − ``delta``, for IPMD with α_t = 2/√(t+τ+1), a block order and every Q
+    estimated by ``sampling.monte_carlo_q`` with truncated rollouts (``docs/theorem_3_6.md``, E8).
+
+    The rule: for k = Bτ iterations each estimate gets δ/k (a union bound over iterations,
+    :func:`monte_carlo_error` with ``modulo_constants=True``), and the bound
+    ``repaired(k, q_error=ε)`` = A_k + b_k ε + c_k ε² must be ≤ target; that fixes the largest
+    admissible ε_k = 2(target − A_k)/(b_k + √(b_k² + 4c_k(target − A_k))) (so the target is split
+    between optimisation error A_k and estimation error optimally for each k), and for each
+    horizon H the fewest rounds m with ε(m, H) ≤ ε_k. The total k·m·|𝒮||𝒜|·H is minimised over
+    H (``horizon=None``: every H up to where the bias γᴴΔR/(2(1−γ)) leaves no room; or the given
+    H) and over B on a logarithmic grid (2000 points up to ``max_blocks``) refined to the integer
+    neighbours of the best grid point. The result is re-checked against :func:`repaired`
+    and :func:`monte_carlo_error`. It is sufficient, not necessary: minimal only among the
+    points searched, and only as tight as the bound. Geometric lengths are not offered because
+    ``monte_carlo_q``'s rounds are not public (see :func:`monte_carlo_error`).
+    """
+    target = real("target", target, 0.0, open_minimum=True)
+    delta = real("delta", delta, 0.0, 1.0, open_minimum=True, open_maximum=True)
+    delta_r = _reward_range(r_min, r_max)
+    _check_arguments(N, tau, gamma, tau, 0.0, D0, 1)
+    check_block_order(N, tau, order)
+    n_states = integer("n_states", n_states, minimum=1)
+    n_actions = integer("n_actions", n_actions, minimum=1)
+    max_blocks = integer("max_blocks", max_blocks, minimum=1, maximum=2**52)
+    pairs = n_states * n_actions
+    c = delta_r / (2 * (1 - gamma))
+
+    def admissible(blocks):
+        """ε_k for k = Bτ: the largest ε with repaired(k, q_error=ε) ≤ target (NaN if none)."""
+        k_ = blocks * tau
+        exact = repaired(N, tau, gamma, k_, 0.0, D0, r_min=r_min, r_max=r_max, order=order)
+        denominator = 4 * np.sqrt(tau) * (1 - gamma) * (np.sqrt(blocks + 2) - np.sqrt(2))
+        linear = N * (8 * np.sqrt(tau) * (np.sqrt(blocks + 1) - 1) + c * (2 * tau + 6) * (1 + np.log(blocks)))
+        quadratic = N * 2 * np.log(blocks + 1)
+        room = target - exact
+        eps = 2 * room / (linear / denominator + np.sqrt((linear / denominator) ** 2
+                                                         + 4 * quadratic / denominator * np.maximum(room, 0)))
+        return np.where(room > 0, eps, np.nan), exact
+
+    def rounds_needed(eps, blocks, H):
+        """The fewest m with b_H + W_H √(ln(2|𝒮||𝒜|k/δ)/(2m)) ≤ ε (inf if the bias leaves no room)."""
+        bias = gamma**H * delta_r / (2 * (1 - gamma))
+        width = delta_r * (1 - gamma**H) / (1 - gamma)
+        room = eps - bias
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = np.ceil(np.log(2 * pairs * blocks * tau / delta) * width**2 / (2 * room**2) * (1 + 1e-12))
+        return np.where(room > 0, m, np.inf)
+
+    if horizon is None:
+        top = int(np.ceil(np.log(1e-16) / np.log(gamma))) + 1  # beyond this H the bias is below rounding
+        horizons = np.arange(1, max(top, 2))
+    else:
+        horizons = np.array([integer("horizon", horizon, minimum=1)])
+
+    def best_over_horizons(blocks):
+        eps, _ = admissible(blocks)
+        costs = np.full((horizons.size, blocks.size), np.inf)
+        for j, H in enumerate(horizons):
+            costs[j] = blocks * tau * rounds_needed(eps, blocks, H) * pairs * H
+        costs[~np.isfinite(costs)] = np.inf
+        which = np.argmin(costs, axis=0)
+        return costs[which, np.arange(blocks.size)], horizons[which]
+
+    grid = np.unique(np.round(np.geomspace(1, max_blocks, 2000)))
+    cost, _ = best_over_horizons(grid)
+    if not np.any(np.isfinite(cost)):
+        raise ValueError(f"target {target} is not reached by the bound for any k ≤ {max_blocks * tau} "
+                         f"(max_blocks) and horizon in {horizons[0]}..{horizons[-1]}")
+    i = int(np.argmin(cost))
+    low, high = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    fine = np.unique(np.round(np.geomspace(low, high, 4001)))
+    cost, chosen_h = best_over_horizons(fine)
+    j = int(np.argmin(cost))
+    blocks, H = int(fine[j]), int(chosen_h[j])
+    eps_k, _ = admissible(np.array([float(blocks)]))
+    m = int(rounds_needed(eps_k, np.array([float(blocks)]), H)[0])
+    k_ = blocks * tau
+    budget = m * pairs * H
+    eps = monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, H, iterations=k_,
+                            modulo_constants=True)
+    value = repaired(N, tau, gamma, k_, 0.0, D0, r_min=r_min, r_max=r_max, order=order, q_error=eps)
+    if not value <= target:  # the re-check: rounding in the search must not give an invalid answer
+        raise AssertionError(f"sample_complexity: the chosen point gives {value} > target {target}")
+    return SampleComplexity(k_ * budget, budget, k_, eps, H, m, float(value),
+                            float(repaired(N, tau, gamma, k_, 0.0, D0, r_min=r_min, r_max=r_max, order=order)))
