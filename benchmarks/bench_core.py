@@ -232,11 +232,11 @@ def late_run_benchmark(side: int = 316) -> None:
     factors of I − γP_π fill with subnormal numbers: a bare factorisation against one with them
     flushed to zero (ipmd._floating, target: flushed faster), and an exact IPMD iteration from
     that policy against the flushed factorisation (target ≤ 1.3)."""
-    from ipmd.linsolve import PatternSolver
     from scipy.sparse.linalg import splu
 
     from ipmd._core import floating as _floating
     from ipmd.evaluation.exact import Evaluator
+    from ipmd.linsolve import PatternSolver
 
     mdp = gridworld.random_mazes(side, 6, seed=1, gamma=0.9, rho="uniform")
     late = ipmd.ipmd(mdp, 10, steps.constant(5.0)).policy

@@ -28,10 +28,10 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import analysis, experiments, theory
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 LABELS = {

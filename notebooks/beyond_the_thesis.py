@@ -13,11 +13,11 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 mdp = gw.thesis_tasks(0.99)

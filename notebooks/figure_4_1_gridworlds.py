@@ -11,12 +11,12 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.appendix_a import THESIS_COLORS
-from ipmd.outputs import record_settings, save_figure, save_table
 from matplotlib.patches import Rectangle
 
 import ipmd
 from ipmd import gridworld as gw
+from ipmd.appendix_a import THESIS_COLORS
+from ipmd.outputs import record_settings, save_figure, save_table
 
 GAMMA = 0.99
 EXAMPLE_TASKS = (0, 1, 2)  # "the first three figures in Figure 4.1 present some examples"

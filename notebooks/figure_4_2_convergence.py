@@ -14,12 +14,12 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.appendix_a import THESIS_COLORS
-from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import bounds, steps
 from ipmd import gridworld as gw
+from ipmd.appendix_a import THESIS_COLORS
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 ITERATIONS = 60 if fast() else 600
 SLSQP_ITERATIONS = 12 if fast() else 600

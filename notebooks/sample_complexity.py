@@ -12,11 +12,11 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, save_figure, save_table
 
 import ipmd
 from ipmd import analysis, bounds, experiments, steps, theory
 from ipmd import gridworld as gw
+from ipmd.outputs import fast, save_figure, save_table
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
 # ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.

@@ -28,12 +28,12 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, save_figure, save_table
 from matplotlib.ticker import NullFormatter
 
 from ipmd import bounds, experiments
 from ipmd import gridworld as gw
 from ipmd._core.paths import require_repository_root
+from ipmd.outputs import fast, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.3, 0.1, 0.03)

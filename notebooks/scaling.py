@@ -28,9 +28,9 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, save_figure, save_table
 
 from ipmd import bounds, experiments
+from ipmd.outputs import fast, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.01, 0.001)

@@ -15,10 +15,10 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 import ipmd
 from ipmd import bounds, steps, theory
+from ipmd.outputs import fast, record_settings, save_figure, save_table
 
 claims = []  # (claim, value, what it is): written to theory_claims.csv at the end
 
