@@ -10,7 +10,7 @@ outputs were deleted or altered is executed again. ``<output>/provenance.json`` 
 environment and the git revision behind the outputs. Outputs, stamps and the provenance are
 written atomically.
 
-Default paths come from the repository root (:mod:`ipmd._paths`): the notebooks are
+Default paths come from the repository root (:mod:`ipmd._core.paths`): the notebooks are
 ``<root>/notebooks``; a full build writes into ``<root>/paper_figures``, the committed artifact,
 and a fast one into ``<root>/build/figures-fast``, so that only an explicit ``output_dir``
 puts fast results into ``paper_figures``.

@@ -346,7 +346,7 @@ class TransitionModel:
     those absorbing under every action with reward 0 for the task (the GridWorld goal):
     Qⁱ_π = 0 there, so TD does not bootstrap from them, and the trajectory continues at a
     uniformly random state (``restart="uniform"``) or at s ∼ ρ (``"rho"``). :attr:`flat` gives
-    the same tables as the flat sequences the kernels of :mod:`ipmd._compiled` take (numpy arrays
+    the same tables as the flat sequences the kernels of :mod:`ipmd._core.compiled` take (numpy arrays
     when compiled, lists when not).
     """
 
@@ -392,7 +392,7 @@ def td_transition(model: TransitionModel, pi_cdf, epsilon: float, state: int, dr
 
     Returns (a, s′, a′, absorbed, next state of the trajectory). This is the function the
     kernels of :func:`td_q` and :func:`ipmd.actor_critic` call for every transition
-    (:func:`ipmd._compiled.transition`), here for one transition from Python.
+    (:func:`ipmd._core.compiled.transition`), here for one transition from Python.
     """
     next_states, next_cdf, terminal, rho_cdf = model.flat
     cdf = sequence(pi_cdf)
@@ -478,7 +478,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     ``chains`` = M ≥ 1 runs M trajectories, each from its own s₀ ∼ ρ, for L = ⌊budget/M⌋
     rounds on **one** shared table: in every round chain 0, 1, …, M − 1 in turn makes a
     transition and applies Algorithm 2.2's update at once, with the visit counts of the shared
-    table (:func:`ipmd._compiled.td_chains`). Every update is the algorithm's, on the freshest
+    table (:func:`ipmd._core.compiled.td_chains`). Every update is the algorithm's, on the freshest
     table, so at a fixed budget M chains are as accurate as one trajectory (measured in
     ``tests/test_fast_sampling.py``), and the result is deterministic: it depends on nothing but
     the seed. With M = 1 it is Algorithm 2.2 on one trajectory, bit for bit as before ``chains``
@@ -487,7 +487,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     issue 19 ``chains`` averaged M independent tables, whose bias toward ``q0`` did not shrink
     with the budget: on the thesis tasks at γ = 0.8 it was 1.27 off after 4 × 10⁶ transitions.)
 
-    The loop over transitions is compiled with numba (:mod:`ipmd._compiled`; ``IPMD_NO_NUMBA=1``
+    The loop over transitions is compiled with numba (:mod:`ipmd._core.compiled`; ``IPMD_NO_NUMBA=1``
     runs the same code in the interpreter with the same numbers). Randomness: the first M
     uniforms of the stream draw the chains' s₀ ∼ ρ, then every transition draws six in a row
     (u_explore, u_action, u_policy, u_next, u_target, u_restart of :func:`td_transition`), chain
@@ -517,7 +517,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
 
 
 def _td(model, pi_cdf, reward, gamma, epsilon, steps, q0, rng, chains, length) -> np.ndarray:
-    """The driver of :func:`ipmd._compiled.td_chains`: it runs until the visit counts reach the end
+    """The driver of :func:`ipmd._core.compiled.td_chains`: it runs until the visit counts reach the end
     of the step table, which then doubles, so α(n) is evaluated only for counts about to be
     reached."""
     S, A = model.n_states, model.n_actions

@@ -83,7 +83,7 @@ def actor_critic(
     α_k Qⁱ_k over the |𝒮|·|𝒜| entries, normalised per state only when a row is sampled from,
     when π is read out, and every 4,096 updates (the same π_k as
     :func:`ipmd.mirror.log_mirror_step` at every step, to rounding). The loop over transitions is
-    compiled with numba (:func:`ipmd._compiled.actor_critic_steps`; ``IPMD_NO_NUMBA=1`` runs the
+    compiled with numba (:func:`ipmd._core.compiled.actor_critic_steps`; ``IPMD_NO_NUMBA=1`` runs the
     same code in the interpreter, with the same numbers): a transition costs O(|𝒮|·|𝒜|).
 
     f(π) is evaluated exactly, for the record only, after every ``record_every``-th transition

@@ -142,7 +142,7 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
 
     Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for the reward of
     update k, both from the factorization of I − γP_{π_k} that also gave f(π_k) (one
-    factorization per iteration; :class:`~ipmd.evaluation.Evaluator`).
+    factorization per iteration; :class:`~ipmd.evaluation.exact.Evaluator`).
     """
     rewards, index, alphas, pi0 = descent.rewards, descent.reward_index, descent.steps, descent.pi0
     evaluator = Evaluator(mdp, rewards, solver=descent.solver)
