@@ -35,10 +35,13 @@ templates_path = []
 
 # --- strictness --------------------------------------------------------------------------------
 nitpicky = True
-# Types from other packages: without intersphinx (the build is offline) nothing can resolve them.
-# Only the packages ipmd's signatures and docstrings name; every ipmd name must resolve.
-nitpick_ignore_regex = [
-    (r"py:(class|obj|data|exc|func|meth|attr)", r"(numpy|np|scipy|pandas|pd|sympy|matplotlib|joblib|dask|numba)(\..+)?"),
+# Types are prose in the numpydoc sections (numpydoc_xref_param_type is off) and signatures are
+# shown without annotations, so the only references to other projects are these, written in
+# docstrings; without intersphinx (the build is offline) they cannot resolve. Every reference to
+# ipmd must.
+nitpick_ignore = [
+    ("py:func", "sympy.lambdify"),
+    ("py:func", "scipy.optimize.differential_evolution"),
 ]
 
 # --- Markdown and notebooks (myst-parser, myst-nb) ---------------------------------------------
