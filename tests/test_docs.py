@@ -139,10 +139,10 @@ def public_modules() -> list[types.ModuleType]:
 
 
 def documented_as(modules: list[types.ModuleType]) -> dict[str, set[str]]:
-    """For every ``module.name`` of an ``__all__``, the names under which the reference may hold it:
-    a module under its own name; a class or function under the module that defines it; and any
+    """For every public module and every ``module.name`` of an ``__all__``, the names under which the
+    reference may hold it: a module under its own name; a class or function under the module that defines it; and any
     object under every public module that exports it (a constant lives where it is exported)."""
-    wanted = {}
+    wanted = {module.__name__: {module.__name__} for module in modules}  # every public module has its page
     for module in modules:
         for name in module.__all__:
             obj = getattr(module, name)
