@@ -33,7 +33,6 @@ import importlib
 import inspect
 import io
 import os
-import sys
 import tempfile
 import types
 from pathlib import Path
@@ -283,17 +282,6 @@ def drop_type_docstrings(app, what, name, obj, options, lines: list[str]) -> Non
         lines.clear()
 
 
-def keep_exported(app, what, name, obj, skip, options):
-    """Document every name of a module's ``__all__``, with or without a docstring of its own (a
-    constant, a lazily built sympy expression); elsewhere autodoc's default stands."""
-    if skip and what == "module":
-        current = getattr(app.env, "current_document", None)  # Sphinx ≥ 8.2; temp_data before
-        module_name = getattr(current, "autodoc_module", None) or app.env.temp_data.get("autodoc:module")
-        if name in getattr(sys.modules.get(module_name or ""), "__all__", ()):
-            return False
-    return None
-
-
 # --- short names in cross-references ------------------------------------------------------------
 
 def lookup(target: str):
@@ -382,6 +370,5 @@ def setup(app: Sphinx) -> dict:
     app.connect("builder-inited", generate)
     app.connect("autodoc-process-docstring", drop_type_docstrings, priority=300)
     app.connect("autodoc-process-docstring", adapt_docstring, priority=400)  # before numpydoc's (500)
-    app.connect("autodoc-skip-member", keep_exported)
     app.connect("missing-reference", resolve_short_names)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
