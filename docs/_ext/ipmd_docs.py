@@ -17,8 +17,12 @@
 * **Short module names in docstrings**: the package keeps ``ipmd.steps``, ``ipmd.bounds``, … as
   the same module objects as ``ipmd.schedules.steps``, ``ipmd.theory.bounds``, …, and the
   reference documents the canonical modules only. A Python cross-reference that does not resolve
-  is looked up as a Python object; when that object is documented under its canonical name, the
-  reference points there. Names that are documented under no name still fail the strict build.
+  is looked up as a Python object: when that object is documented under its canonical name, the
+  reference points there; when it exists in ipmd but is not part of the reference (a helper
+  outside ``__all__``, something in ``ipmd._core``), it is shown as code without a link. A name
+  that does not exist (a typo, a path a move left stale) still fails the strict build.
+* **Constants without a doc comment** would show their type's docstring (a sympy expression:
+  sympy's ``Add``); :func:`drop_type_docstrings` drops it, and the API pages describe them.
 
 Files are rewritten only when their content changes, so incremental builds stay incremental.
 """
