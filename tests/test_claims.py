@@ -51,6 +51,7 @@ def section(title: str) -> str:
 
 THEORY = "Theorem 3.6 as code"
 ELSE = "What else the thesis gets wrong"
+HEADLINE = "Headline findings"  # the README's one table
 
 
 def theory_claims() -> pd.Series:
@@ -63,6 +64,13 @@ def checks_table() -> pd.DataFrame:
 
 def search_table() -> pd.DataFrame:
     return pd.read_csv(FIGURES / "theory_search.csv").set_index(["form", "iterate"])
+
+
+def sample_slope(against: str, method: str, column: str = "slope") -> float:
+    table = pd.read_csv(FIGURES / "sample_scaling_slopes.csv")
+    rows = table[(table.against == against) & (table.method == method)]
+    assert len(rows) == 1, (against, method)
+    return float(rows[column].iloc[0])
 
 
 def _check(problem: str, prefix: str) -> float:
@@ -104,6 +112,19 @@ CLAIMS = [
     (ELSE, fixed(3), lambda: theory_claims()["common_path_09"]),
     (ELSE, whole, lambda: theory_claims()["path_moves_09"]),
     (ELSE, whole, lambda: theory_claims()["continuing_rho_star_states"]),
+    (HEADLINE, fixed(3), lambda: theory_claims()["thesis_error_appendix_step"]),
+    (HEADLINE, fixed(3), lambda: theory_claims()["thesis_error_theorem_step"]),
+    (HEADLINE, whole, lambda: theory_claims()["two_state_k_fail"]),
+    (HEADLINE, sci, lambda: theory_claims()["thesis_printed"]),
+    (HEADLINE, whole, lambda: theory_claims()["thesis_trivial"]),
+    (HEADLINE, sci, lambda: theory_claims()["thesis_repaired"]),
+    (HEADLINE, lambda v: sci(v, 2), lambda: theory_claims()["thesis_informative_repaired"]),
+    (HEADLINE, fixed(3), lambda: theory_claims()["common_path_09"]),
+    (HEADLINE, fixed(3), lambda: theory_claims()["f_star_09"]),
+    (HEADLINE, fixed(2), lambda: sample_slope("1/ε", "MC geometric, 4 rounds")),
+    (HEADLINE, fixed(2), lambda: sample_slope("1/ε", "MC geometric, 4 rounds", "low")),
+    (HEADLINE, fixed(2), lambda: sample_slope("1/ε", "MC geometric, 4 rounds", "high")),
+    (HEADLINE, fixed(2), lambda: sample_slope("1/ε", "bound (sample_complexity)")),
 ]
 
 
@@ -154,12 +175,12 @@ NUMBER = re.compile(r"(?<![\w.])(\d[\d,]*(?:\.\d+)?(?: × 10[⁻⁰¹²³⁴⁵�
 STRUCTURAL = {"0", "1", "2", "3", "4", "5", "6", "7", "0.1", "0.5", "0.9", "0.95", "0.97", "0.99", "0.999", "0.9999",
               "0.4", "0.6", "0.001", "2.1", "2.2", "2.3", "2.5", "3.1", "3.2", "3.3", "3.4", "3.5", "3.6",
               "3.7", "4.1", "4.2", "10", "20", "36", "100", "600", "10¹³", "10⁵", "10⁶", "10¹⁸", "1.5", "2.0",
-              "2,000"}  # 2,000: the length of the random-MDP run in notebooks/theory.py
+              "2,000", "95"}  # 2,000: the length of the random-MDP run in notebooks/theory.py; 95: a 95% interval
 
 
 def test_no_untested_number_in_the_theory_sections():
     rendered = {text for _, text in _rendered()}
-    for title in (THEORY, ELSE):
+    for title in (THEORY, ELSE, HEADLINE):
         text = section(title)
         text = re.sub(r"`[^`]*`", "", text)  # code spans name functions and files
         text = re.sub(r"\([^()]*\.(?:csv|md|py)[^()]*\)", "", text)
