@@ -123,3 +123,10 @@ def test_an_import_that_breaks_a_contract_fails_with_the_import_named(tmp_path, 
     assert contract in broken
     name = module.removesuffix(".py").replace("/", ".")
     assert name in broken or f"- .{name.rpartition('.')[2]} -> " in broken  # the offending module is named
+
+
+def test_every_source_file_the_readme_and_docs_name_exists():
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    named = {path for page in pages for path in re.findall(r"(?<![\w/.])(ipmd/[\w/]+\.py)", page.read_text())}
+    assert "ipmd/problems/specs.py" in named  # the scan finds the paths
+    assert sorted(path for path in named if not (ROOT / path).is_file()) == []
