@@ -22,25 +22,19 @@ The modules keep their short public names: ``ipmd.bounds`` is ``ipmd.theory.boun
 ``ipmd.gridworld`` is ``ipmd.problems.gridworld`` (the same module object; :data:`MODULES`
 lists them), so ``import ipmd.bounds`` and ``from ipmd.gridworld import thesis_tasks`` work.
 
-``import ipmd`` loads numpy, scipy and pandas but not sympy, matplotlib or nbclient: the modules
-that need them (``bounds``, ``theory``, ``outputs``, ``notebooks``, …) are imported on first
-access, ``ipmd.bounds`` or ``from ipmd import bounds``, and ``bounds`` builds its sympy
+``import ipmd`` itself imports nothing heavy: every name below (``ipmd.ipmd``, ``ipmd.evaluate``,
+``ipmd.bounds``, …) is imported on first access (PEP 562), so ``ipmd --help`` and a Ctrl-C in
+the first millisecond of a command meet the command line, not numpy's import. The solvers load
+numpy, scipy and pandas; sympy, matplotlib and nbclient load only with the modules that need
+them (``bounds``, ``theory``, ``outputs``, ``notebooks``), and ``bounds`` builds its sympy
 expressions only when one is used.
 """
 
 import importlib
-import importlib.abc
-import importlib.util
+import importlib.machinery
 import sys
 
-from . import sampling
 from ._core.version import __version__
-from .evaluation import bregman_kl, check_policy, evaluate, objective, optimal_objective, optimal_policy, uniform_policy
-from .evaluation.mirror import log_mirror_step, mirror_step
-from .problems import PROBABILITY_ATOL, MultiTaskMDP, gridworld
-from .problems.appendix_a import slsqp_mirror_step
-from .schedules import orders, steps
-from .solvers import Run, actor_critic, aggregated_ipmd, ipmd, pmd
 
 __all__ = [
     "MultiTaskMDP",
@@ -83,18 +77,30 @@ MODULES = {
     "analysis": "experiments.analysis", "notebooks": "experiments.notebooks", "outputs": "experiments.outputs",
 }
 
+#: The functions and classes of the package's top level: name -> the module that defines it.
+_ATTRIBUTES = {
+    "MultiTaskMDP": "problems.mdp", "PROBABILITY_ATOL": "problems.mdp",
+    "evaluate": "evaluation.exact", "objective": "evaluation.exact", "optimal_policy": "evaluation.exact",
+    "optimal_objective": "evaluation.exact",
+    "bregman_kl": "evaluation.policy", "check_policy": "evaluation.policy", "uniform_policy": "evaluation.policy",
+    "log_mirror_step": "evaluation.mirror", "mirror_step": "evaluation.mirror",
+    "slsqp_mirror_step": "problems.appendix_a",
+    "ipmd": "solvers.methods", "pmd": "solvers.methods", "aggregated_ipmd": "solvers.methods",
+    "actor_critic": "solvers.actor_critic", "Run": "solvers.run",
+}
+
 #: The layers (and the command line), imported on first access like the modules above.
 _LAYERS = ("cli", "evaluation", "experiments", "problems", "sampling", "schedules", "solvers", "theory")
 
 
-class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+class _ShortNames:  # a meta path finder and its loader (importlib.abc's protocols)
     """Finds ``ipmd.<short>`` of :data:`MODULES` and hands back the module of its home, imported
     if need be: one module under two names, never two copies."""
 
     def find_spec(self, fullname, path=None, target=None):
         parent, _, short = fullname.rpartition(".")
         if parent == __name__ and short in MODULES:
-            return importlib.util.spec_from_loader(fullname, self)
+            return importlib.machinery.ModuleSpec(fullname, self)
         return None
 
     def create_module(self, spec):
@@ -111,10 +117,14 @@ if not any(isinstance(finder, _ShortNames) for finder in sys.meta_path):
 
 
 def __getattr__(name: str):
+    if name in _ATTRIBUTES:
+        value = getattr(importlib.import_module(f".{_ATTRIBUTES[name]}", __name__), name)
+        globals()[name] = value  # later accesses are plain attribute look-ups
+        return value
     if name in MODULES or name in _LAYERS:
         return importlib.import_module(f".{name}", __name__)  # also binds ipmd.<name>
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(MODULES) | set(_LAYERS))
+    return sorted(set(globals()) | set(_ATTRIBUTES) | set(MODULES) | set(_LAYERS))

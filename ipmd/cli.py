@@ -11,7 +11,6 @@ Mistakes in the arguments print one line and exit with status 2.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 __all__ = ["main"]
@@ -24,9 +23,23 @@ class UsageError(Exception):
     """A bad argument: reported in one line, exit status 2."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse would print the usage too; one line is the contract
-        raise UsageError(f"{self.prog}: {message}")
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt, so that whatever
+    cleans up after an interrupt (a sweep stopping its workers) does so on either signal."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _parser_class():
+    import argparse  # here, not at the top: main() installs its signal handler before any import
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message):  # argparse would print the usage too; one line is the contract
+            raise UsageError(f"{self.prog}: {message}")
+
+    return Parser
 
 
 def _problem_and_step(args):
@@ -168,9 +181,10 @@ def _figures(args) -> int:
     return 0
 
 
-def _parser() -> _Parser:
-    parser = _Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _parser():
+    Parser = _parser_class()
+    parser = Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
                            description="Evaluate every form of Theorem 3.6 with its verdict: Eq. (3.2), the proof's "
@@ -238,7 +252,13 @@ def _parser() -> _Parser:
 
 
 def main(argv=None) -> int:
-    """Run the command line; returns the exit status (0, 2 for a usage error, 130 after Ctrl-C)."""
+    """Run the command line; returns the exit status: 0, 1 when runs of a sweep failed, 2 for a
+    bad argument, 130 after Ctrl-C (SIGINT) and 143 after SIGTERM, each reported in one line."""
+    import signal
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()  # where signal handlers can be set
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
     try:
         args = _parser().parse_args(argv)
         return args.handler(args)
@@ -254,9 +274,15 @@ def main(argv=None) -> int:
     except OSError as error:
         print(f"ipmd: error: {_one_line(error)}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("ipmd: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("ipmd: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _one_line(error: BaseException) -> str:
