@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
+import secrets
+import stat
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -17,19 +18,47 @@ __all__ = ["atomic_path", "atomic_write_text", "check_output_file", "check_outpu
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically, on any
     exception it is removed and ``path`` is untouched. ``suffix`` defaults to ``path``'s own
-    (writers such as matplotlib choose the format by it)."""
+    (writers such as matplotlib choose the format by it).
+
+    Permissions are those a plain ``open(path, "w")`` would give: a new file gets
+    0666 & ~umask, and a file replaced keeps its mode (``tempfile.mkstemp`` would make
+    every file 0600, unreadable to collaborators on a shared file system)."""
     path = Path(path)
     suffix = path.suffix if suffix is None else suffix
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
-    os.close(handle)
+    temporary, new_mode = _create_beside(path, suffix)
     try:
-        yield Path(temporary)
+        yield temporary
         with open(temporary, "rb+") as stream:  # on disk before the rename makes it visible
+            try:
+                mode = stat.S_IMODE(os.stat(path).st_mode)  # a file replaced keeps its mode
+            except FileNotFoundError:
+                mode = new_mode
+            os.fchmod(stream.fileno(), mode)
             os.fsync(stream.fileno())
         os.replace(temporary, path)
     except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise
+
+
+def _create_beside(path: Path, suffix: str) -> tuple[Path, int]:
+    """Create an empty file with a fresh random name in ``path``'s directory, exclusively (as
+    ``mkstemp``), and return it with the mode a new file gets here: created with 0666, the
+    kernel applies the umask (and any default ACL) exactly as for ``open()``. Until it is
+    renamed the temporary is also readable and writable by its owner, for the writer."""
+    for _ in range(100):
+        temporary = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp{suffix}")
+        try:
+            handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:  # pragma: no cover - 2⁴⁸ names
+            continue
+        try:
+            mode = stat.S_IMODE(os.fstat(handle).st_mode)
+            os.fchmod(handle, mode | stat.S_IRUSR | stat.S_IWUSR)
+        finally:
+            os.close(handle)
+        return temporary, mode
+    raise FileExistsError(f"no free temporary name beside {str(path)!r}")  # pragma: no cover
 
 
 def json_plain(value):

@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "memory_limit",
+__all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "random_seed", "memory_limit",
            "check_memory", "format_bytes"]
 
 
@@ -68,6 +68,22 @@ def boolean(name: str, value) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{name} must be a bool, got {value!r}")
     return bool(value)
+
+
+def random_seed(name: str, value):
+    """``value`` as a source of randomness for ``numpy.random.default_rng``: None (fresh entropy),
+    a non-negative integer (returned as an int), or a ``numpy.random.Generator``,
+    ``BitGenerator`` or ``SeedSequence`` (returned as given). Bools, floats, strings and
+    sequences are refused (TypeError), negative integers too (ValueError), each naming ``name``:
+    numpy's own message ("expected non-negative integer") names no argument."""
+    if value is None or isinstance(value, (np.random.Generator, np.random.BitGenerator, np.random.SeedSequence)):
+        return value
+    if not is_integer(value):
+        raise TypeError(f"{name} must be a non-negative integer, a numpy.random.Generator or None, got {value!r}")
+    value = int(value)
+    if value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {value}")
+    return value
 
 
 def memory_limit() -> int:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from .._core.io import atomic_path, check_output_file, json_plain
-from .._core.validate import real
+from .._core.validate import check_memory, real
 
 __all__ = ["Run"]
 
@@ -129,16 +132,19 @@ class Run:
 
     @classmethod
     def load(cls, path) -> Run:
-        """A run written by :meth:`save` (no pickles are read)."""
+        """A run written by :meth:`save` (no pickles are read), checked field by field.
+
+        Everything read is validated before a Run is built: the archive and every member's CRC,
+        each array's header (its declared size against the bytes present and this machine's
+        memory), the format tag, the presence of every field and the absence of any other, each
+        field's dtype, the shapes against K = len(tasks) and J = len(recorded) (K where nothing is
+        recorded), and the values the solvers guarantee: finite floats, positive steps, policies
+        on the simplex, counts that never decrease. Anything else raises a ``ValueError`` naming
+        the file and the field."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: data[name] for name in _ARRAYS if name in data.files}
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
-            raise ValueError(f"path {str(path)!r} is not a run written by Run.save ({error})") from None
-        if meta.get("format") != _FORMAT:
-            raise ValueError(f"path {str(path)!r} is not a run written by Run.save (format {meta.get('format')!r})")
+        fields = _read_fields(path)
+        meta = _read_meta(path, fields.pop("meta"))
+        arrays = _check_arrays(path, fields, meta)
         return cls(method=meta["method"], objective0=meta["objective0"], tau=meta["tau"], wall_time=meta["wall_time"],
                    settings=meta["settings"], log_policy=arrays.pop("log_policy", None), **arrays)
 
@@ -173,3 +179,165 @@ class Run:
             f"objective0={self.objective0:.6g}, final={self.objective[-1]:.6g}, tau={self.tau}, "
             f"wall_time={self.wall_time:.3g}s)"
         )
+
+
+#: The fields every saved run holds; the other :data:`_ARRAYS` are optional.
+_REQUIRED = ("objective", "tasks", "steps", "q_evaluations", "policy")
+#: Per array field: its dtype kind ("f" float, "i" integer) and number of dimensions.
+_LAYOUT = {"objective": ("f", 1), "tasks": ("i", 1), "steps": ("f", 1), "q_evaluations": ("i", 1),
+           "policy": ("f", 2), "log_policy": ("f", 2), "policies": ("f", 3), "samples": ("i", 1),
+           "recorded": ("i", 1), "q_errors": ("f", 1)}
+#: The scalars of the ``meta`` field, with the JSON types they must have.
+_META = {"format": (str,), "method": (str,), "objective0": (int, float), "tau": (int,), "wall_time": (int, float),
+         "settings": (dict,)}
+#: Tolerance on a loaded policy row's sum (the solvers normalise to rounding; SLSQP to its own tolerance).
+_ROW_ATOL = 1e-6
+
+
+def _invalid(path: Path, reason: str) -> ValueError:
+    return ValueError(f"path {str(path)!r} is not a run written by Run.save: {reason}")
+
+
+def _read_fields(path: Path) -> dict[str, np.ndarray]:
+    """Every member of the ``.npz`` at ``path`` as an array, by field name: the archive, each
+    member's CRC and each ``.npy`` header are checked, and a member's declared size is held to
+    the bytes present before anything is allocated. Unknown, repeated and missing fields are
+    refused."""
+    try:
+        archive = zipfile.ZipFile(path)
+    except FileNotFoundError:
+        raise _invalid(path, "no such file") from None
+    except IsADirectoryError:
+        raise _invalid(path, "it is a directory") from None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as error:
+        raise _invalid(path, f"not a readable .npz archive ({str(error) or type(error).__name__})") from None
+    fields = {}
+    with archive:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name not in _ARRAYS and name != "meta" or not info.filename.endswith(".npy"):
+                raise _invalid(path, f"unknown field {info.filename!r}")
+            if name in fields:
+                raise _invalid(path, f"field {name!r} appears twice")
+            try:
+                check_memory(f"field {name!r}", info.file_size)
+                raw = archive.read(info)  # checks the CRC
+            except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError,
+                    RuntimeError) as error:
+                raise _invalid(path, f"field {name!r} cannot be read ({str(error) or type(error).__name__})") from None
+            fields[name] = _npy_array(path, name, raw)
+    missing = [name for name in ("meta",) + _REQUIRED if name not in fields]
+    if missing:
+        raise _invalid(path, f"field {missing[0]!r} is missing")
+    return fields
+
+
+def _npy_array(path: Path, name: str, raw: bytes) -> np.ndarray:
+    """The array a ``.npy`` file's bytes hold, refusing objects and a header whose shape does not
+    match the bytes that follow it."""
+    stream = io.BytesIO(raw)
+    try:
+        version = np.lib.format.read_magic(stream)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+            np.lib.format.read_array_header_2_0
+        shape, fortran_order, dtype = read_header(stream)
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as error:
+        raise _invalid(path, f"field {name!r} has no valid .npy header ({error})") from None
+    if dtype.hasobject or dtype.kind not in "biufcU":
+        raise _invalid(path, f"field {name!r} has dtype {dtype}, not a plain numeric or string dtype")
+    offset = stream.tell()
+    expected = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if len(raw) - offset != expected:
+        raise _invalid(path, f"field {name!r} declares shape {shape} of {dtype} ({expected} bytes) but holds "
+                             f"{len(raw) - offset} bytes")
+    array = np.frombuffer(raw, dtype=dtype, count=expected // max(dtype.itemsize, 1), offset=offset)
+    return array.reshape(shape, order="F" if fortran_order else "C").copy()
+
+
+def _read_meta(path: Path, meta: np.ndarray) -> dict:
+    """The scalars and settings stored as JSON in the ``meta`` field, each checked."""
+    if meta.ndim != 0 or meta.dtype.kind != "U":
+        raise _invalid(path, f"field 'meta' must be a JSON string, got {meta.dtype} of shape {meta.shape}")
+    try:
+        values = json.loads(str(meta))
+    except ValueError as error:
+        raise _invalid(path, f"field 'meta' is not valid JSON ({error})") from None
+    if not isinstance(values, dict):
+        raise _invalid(path, f"field 'meta' must hold a JSON object, got {type(values).__name__}")
+    if values.get("format") != _FORMAT:
+        raise _invalid(path, f"format {values.get('format')!r}, expected {_FORMAT!r}")
+    for key, types in _META.items():
+        if key not in values:
+            raise _invalid(path, f"meta field {key!r} is missing")
+        if not isinstance(values[key], types) or isinstance(values[key], bool):
+            raise _invalid(path, f"meta field {key!r} must be {' or '.join(t.__name__ for t in types)}, "
+                                 f"got {values[key]!r}")
+    extra = sorted(set(values) - set(_META))
+    if extra:
+        raise _invalid(path, f"unknown meta field {extra[0]!r}")
+    if not values["method"]:
+        raise _invalid(path, "meta field 'method' is empty")
+    for key, minimum in (("objective0", None), ("wall_time", 0.0)):
+        try:
+            value = float(values[key])
+        except OverflowError:
+            value = float("inf")
+        if not np.isfinite(value) or (minimum is not None and value < minimum):
+            raise _invalid(path, f"meta field {key!r} must be finite{' and >= 0' if minimum is not None else ''}, "
+                                 f"got {values[key]!r}")
+        values[key] = value
+    return values
+
+
+def _check_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> dict[str, np.ndarray]:
+    """The array fields, each with its dtype, shape and the values the solvers guarantee checked
+    against K = len(tasks) and J (the number of recorded updates)."""
+    for name, array in arrays.items():
+        kind, ndim = _LAYOUT[name]
+        if kind == "f" and array.dtype.kind != "f" or kind == "i" and array.dtype.kind not in "iu":
+            raise _invalid(path, f"field {name!r} must hold {'floats' if kind == 'f' else 'integers'}, "
+                                 f"got dtype {array.dtype}")
+        if array.ndim != ndim:
+            raise _invalid(path, f"field {name!r} must have {ndim} dimension{'s' * (ndim > 1)}, got shape "
+                                 f"{array.shape}")
+        if kind == "f" and not np.all(np.isfinite(array)):
+            raise _invalid(path, f"field {name!r} holds NaN or inf")
+        if kind == "i":
+            if array.dtype.kind == "u" and array.size and array.max() > np.iinfo(np.int64).max:
+                raise _invalid(path, f"field {name!r} holds integers beyond int64")
+            arrays[name] = array.astype(np.int64, copy=False)
+    K = arrays["tasks"].shape[0]
+    if K < 1:
+        raise _invalid(path, "field 'tasks' is empty (a run has K >= 1 updates)")
+    recorded = arrays.get("recorded")
+    if recorded is not None and not (recorded.size and recorded[0] >= 1 and recorded[-1] == K
+                                     and np.all(np.diff(recorded) > 0)):
+        raise _invalid(path, f"field 'recorded' must increase from >= 1 to K = {K}, got {recorded.size} entries "
+                             f"from {recorded[:1].tolist()} to {recorded[-1:].tolist()}")
+    J = K if recorded is None else recorded.shape[0]
+    S, A = arrays["policy"].shape
+    expected = {"objective": (J,), "steps": (K,), "q_evaluations": (J,), "samples": (J,), "q_errors": (K,),
+                "policy": (S, A), "log_policy": (S, A), "policies": (K + 1, S, A)}
+    for name, shape in expected.items():
+        if name in arrays and arrays[name].shape != shape:
+            raise _invalid(path, f"field {name!r} has shape {arrays[name].shape}, expected {shape} (K = {K} "
+                                 f"updates, J = {J} recorded, policy {S}×{A})")
+    if S < 1 or A < 1:
+        raise _invalid(path, f"field 'policy' is empty, shape {(S, A)}")
+    checks = [("tasks", lambda x: np.all(x >= -1), "task indices >= -1"),
+              ("steps", lambda x: np.all(x > 0), "positive steps"),
+              ("q_evaluations", lambda x: np.all(x >= 1) and np.all(np.diff(x) >= 0), "counts >= 1, non-decreasing"),
+              ("samples", lambda x: np.all(x >= 0) and np.all(np.diff(x) >= 0), "counts >= 0, non-decreasing"),
+              ("q_errors", lambda x: np.all(x >= 0), "errors >= 0"),
+              ("policy", _on_simplex, f"rows on the probability simplex (within {_ROW_ATOL:g})"),
+              ("policies", _on_simplex, f"rows on the probability simplex (within {_ROW_ATOL:g})")]
+    for name, holds, what in checks:
+        if name in arrays and not holds(arrays[name]):
+            raise _invalid(path, f"field {name!r} must hold {what}")
+    if not 1 <= meta["tau"] <= K + 1:
+        raise _invalid(path, f"meta field 'tau' must lie in [1, K + 1] = [1, {K + 1}], got {meta['tau']}")
+    return arrays
+
+
+def _on_simplex(pi: np.ndarray) -> bool:
+    return bool(np.all(pi >= 0) and np.all(pi <= 1) and np.all(np.abs(pi.sum(axis=-1) - 1.0) <= _ROW_ATOL))
