@@ -27,7 +27,7 @@ def test_the_python_example_prints_what_the_page_shows():
 
 
 def test_the_command_writes_the_table_the_page_shows(tmp_path):
-    command = next(line for line in _blocks("bash")[0].splitlines() if line.startswith("ipmd run"))
+    command = next(line for block in _blocks("bash") for line in block.splitlines() if line.startswith("ipmd run"))
     done = subprocess.run([str(IPMD), *shlex.split(command)[1:]], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     shown = _blocks("text")[1].splitlines()
