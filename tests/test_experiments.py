@@ -163,11 +163,11 @@ def test_a_sweep_killed_part_way_resumes_to_the_clean_result(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "ipmd", "sweep", str(spec), "--out", str(killed), "--quiet"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((killed / "runs").glob("*.json"))) < 3:
+    while time.time() < deadline and len(list((killed / "runs").glob("[!.]*.json"))) < 3:
         time.sleep(0.05)
     process.send_signal(signal.SIGTERM)
     process.communicate(timeout=60)
-    finished = len(list((killed / "runs").glob("*.json")))
+    finished = len(list((killed / "runs").glob("[!.]*.json")))
     assert 3 <= finished < 24, finished  # it was stopped part way
     experiments.sweep(spec, killed, progress=False)
     experiments.sweep(spec, tmp_path / "clean", progress=False)

@@ -5,6 +5,7 @@ that equal the run-by-run assembly they replace. No timings here: benchmarks/ben
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -172,6 +173,7 @@ def run_by_run_results(out: Path) -> pd.DataFrame:
         frame = pd.read_parquet(out / "runs" / f"{run}.parquet")
         settings = {key: value for key, value in row.items()
                     if key not in experiments._OUTCOMES and not key.startswith("k_to_")}
+        settings["seed"] = np.uint64(settings["seed"])  # one exact integer dtype in every run (issue 22)
         frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
@@ -186,7 +188,8 @@ def test_the_tables_are_those_of_the_run_by_run_assembly(tmp_path, spec):
     assert list(results.columns) == list(expected.columns)
     assert results.dtypes.to_dict() == expected.dtypes.to_dict()
     runs = pd.read_parquet(out / "runs.parquet")
-    assert runs.seed.ge(2**63).any() and runs.seed.lt(2**63).any()  # int64 and uint64 seeds together
+    assert runs.seed.ge(2**63).any() and runs.seed.lt(2**63).any()  # seeds on both sides of 2**63
+    assert results.seed.dtype == runs.seed.dtype == np.uint64
     if spec is MIXED:
         assert results.transitions.isna().any() and results.transitions.notna().any()
         assert "best_k_to_0.5" in results and "transitions_to_0.5" in results

@@ -32,6 +32,24 @@ Every finished run is written atomically to ``DIR/runs/<run>.parquet`` and ``<ru
 tables ``results.parquet`` (one row per run and recorded k) and ``runs.parquet`` (one row per
 run) are assembled from those files, with ``manifest.json``. Re-running skips finished runs.
 
+What a sweep guarantees (``tests/test_sweep_integrity.py``):
+
+- **Seeds exact.** ``seed`` is ``uint64`` in every table and every run (replicate seeds fill
+  [0, 2⁶⁴)), so passing it to the API reproduces the run bit for bit.
+- **Size checked first.** The number of runs (the product of the lists' lengths × seeds, never
+  materialised) must be at most :data:`MAX_RUNS`, and the tables' memory must fit this machine
+  (:func:`ipmd._core.validate.check_memory`), before anything is written.
+- **One spec per directory, one row per run.** ``--out`` must be empty, new, or a sweep of a
+  compatible spec holding nothing else; duplicate list values (and settings that differ only in
+  options with no effect on them) are refused, as is an option that does not apply to a
+  setting's method (``horizon`` without ``q_estimator = "monte_carlo"``, ``q_estimator`` with
+  ``pmd``, …), by name. A corrupt manifest is named in one line; a corrupt run file is a run
+  not finished, recomputed.
+- **Nothing written after return.** Workers compute and return; only the calling process writes
+  into ``DIR`` (atomically). An exception or interrupt in the caller (Ctrl-C, SIGTERM under the
+  CLI) cancels the runs not started and kills the workers (loky's processes, a local Dask
+  cluster) before it propagates.
+
 The optimum f* = f(π*) of each distinct problem (its ``tasks`` after the ``{seed}`` substitution,
 and ``gamma``) is computed once per sweep and kept in ``DIR/problems/<key>.json``, shared by every
 seed and solver setting of that problem and by a resumed sweep; a worker keeps its last few built
@@ -46,6 +64,7 @@ import itertools
 import json
 import os
 import platform
+import re
 import socket
 import subprocess
 import sys
@@ -60,7 +79,16 @@ from tqdm.auto import tqdm
 
 from .._core.io import atomic_path, atomic_write_text
 
-__all__ = ["sweep", "load_spec", "expand", "notebook_sweep", "committed_sweep", "replicate_seed", "SPEC_KEYS"]
+__all__ = ["sweep", "load_spec", "expand", "notebook_sweep", "committed_sweep", "replicate_seed", "SPEC_KEYS",
+           "MAX_RUNS"]
+
+#: The most runs (settings × seeds) one sweep may hold. The parent keeps about a kilobyte per run
+#: and ``runs/`` two files per run; a million runs is beyond any study here (the largest
+#: committed sweep has 108) and still lists in seconds.
+MAX_RUNS = 1_000_000
+
+#: The dtype of ``seed`` in every table: replicate seeds are drawn from [0, 2⁶⁴).
+SEED_DTYPE = "uint64"
 
 #: Every key a spec may hold, with the type of one value (a list of such values is swept).
 SPEC_KEYS = {
@@ -72,6 +100,11 @@ SPEC_KEYS = {
 }
 REQUIRED = {"": ("name", "seeds"), "problem": ("tasks",), "solver": ("iterations",)}
 DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", "order": "cyclic", "step": "theorem"}
+#: Values of an option that mean "no effect" (its default where the method has it), which a
+#: setting may carry for an option that does not apply to its method: a zipped list must give
+#: every setting a value (``step = "adaptive"`` names adaptive PMD's own step).
+NEUTRAL = {"order": ("cyclic",), "step": ("theorem", "adaptive"), "mirror": ("exact",), "graph": ("ring",),
+           "c0": (1.0,), "epsilon": (0.0,)}
 METHODS = ("ipmd", "pmd", "actor_critic", "aggregated_ipmd", "adaptive_pmd", "federated_npg")
 
 
@@ -88,7 +121,11 @@ def load_spec(spec) -> dict:
         if not path.is_file():
             raise ValueError(f"spec {str(path)!r} is not a file")
         try:
-            spec = tomllib.loads(path.read_text())
+            spec = tomllib.loads(path.read_bytes().decode("utf-8"))
+        except UnicodeDecodeError as error:
+            raise ValueError(f"spec {str(path)!r} is not UTF-8 text (byte {error.start}: {error.reason})") from None
+        except OSError as error:
+            raise ValueError(f"spec {str(path)!r} cannot be read: {error.strerror or error}") from None
         except tomllib.TOMLDecodeError as error:
             raise ValueError(f"spec {str(path)!r} is not valid TOML: {error}") from None
     if not isinstance(spec, dict):
@@ -139,7 +176,183 @@ def load_spec(spec) -> dict:
     for linear in _as_list(out["solver"].get("solver", [])):
         if linear not in SOLVERS:
             raise ValueError(f"spec solver.solver must be one of {SOLVERS}, got {linear!r}")
+    _check_strings(out)
+    _check_size(out)
+    _check_duplicates(out)
+    _check_applicable(out)
     return out
+
+
+def _check_strings(spec: dict) -> None:
+    """Every ``tasks`` string parses (``{seed}`` in ``seed=``), γ lies in (0, 1), and every
+    q_estimator is known."""
+    from ..problems.specs import parse_task_spec
+    from ..sampling.estimators import ESTIMATORS
+
+    for tasks in _as_list(spec["problem"]["tasks"]):
+        try:
+            parse_task_spec(tasks)
+        except ValueError as error:
+            raise ValueError(f"spec problem.tasks: {error}") from None
+    for gamma in _as_list(spec["problem"]["gamma"]):
+        if not 0 < gamma < 1:
+            raise ValueError(f"spec problem.gamma must lie in (0, 1), got {gamma!r}")
+    for estimator in _as_list(spec["solver"].get("q_estimator", [])):
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"spec solver.q_estimator must be one of {tuple(ESTIMATORS)}, got {estimator!r}")
+
+
+def _n_settings(spec: dict) -> int:
+    """The number of settings :func:`expand` would make, from the lists' lengths (a zip counts once)."""
+    zipped = _as_list(spec.get("zip", []))
+    count, zip_counted = 1, False
+    for section in ("problem", "solver"):
+        for key, value in spec[section].items():
+            if key in zipped:
+                if not zip_counted:
+                    count *= len(_as_list(value))
+                    zip_counted = True
+            else:
+                count *= len(_as_list(value))
+    return count
+
+
+def _check_size(spec: dict) -> None:
+    """Refuse a sweep of more than :data:`MAX_RUNS` runs, or whose tables would not fit in memory:
+    about 2 KiB of bookkeeping a run, and a results row (8 bytes a column, 64 more for a string
+    column) for each recorded k (at most 200 a run with ``record = "log"``, every k with "all")."""
+    from .._core.validate import check_memory
+
+    settings = _n_settings(spec)
+    runs = settings * spec["seeds"]
+    if runs > MAX_RUNS:
+        raise ValueError(f"spec {spec['name']}: {runs:,} runs ({settings:,} settings × {spec['seeds']:,} seeds) "
+                         f"are more than a sweep may hold ({MAX_RUNS:,}, ipmd.experiments.sweeps.MAX_RUNS)")
+    iterations = max(_as_list(spec["solver"]["iterations"]))
+    rows = min(iterations, 201) if spec["record"] == "log" else iterations
+    keys = [value for section in ("problem", "solver") for value in spec[section].values()]
+    strings = 1 + sum(isinstance(_as_list(value)[0], str) for value in keys)  # and the run id
+    row_bytes = 8 * (len(keys) + 8) + 64 * strings  # the settings, seed, k, objective, error, …
+    check_memory(f"spec {spec['name']}: {runs:,} runs of up to {rows:,} recorded rows",
+                 runs * (2048 + rows * row_bytes))
+
+
+def _canonical(key: str, value):
+    """The value two list entries are compared by: a tasks string by its family and parameters
+    (``maze:side=4,tasks=2`` is ``maze:tasks=2,side=4``), anything else as it is."""
+    if key == "tasks":
+        from ..problems.specs import parse_task_spec
+
+        parsed = parse_task_spec(value)
+        return parsed.family, tuple(sorted((name, str(item)) for name, item in parsed.parameters.items()))
+    return value
+
+
+def _check_duplicates(spec: dict) -> None:
+    """Refuse a list that holds one value twice (or a zip that pairs the same values twice): each
+    would run every setting twice under one label, doubling rows. Refused rather than merged, so
+    the spec says what runs and the row counts the reader expects are those written."""
+    zipped = _as_list(spec.get("zip", []))
+    for section in ("problem", "solver"):
+        for key, value in spec[section].items():
+            if isinstance(value, list) and key not in zipped:
+                seen = {}
+                for item in value:
+                    canonical = _canonical(key, item)
+                    if canonical in seen:
+                        same = "" if seen[canonical] == item else f" (as {seen[canonical]!r})"
+                        raise ValueError(f"spec {section}.{key} lists {item!r} twice{same}; each value once")
+                    seen[canonical] = item
+    if zipped:
+        lists = [_as_list(spec["problem"].get(key, spec["solver"].get(key))) for key in zipped]
+        seen = set()
+        for values in zip(*lists):
+            canonical = tuple(_canonical(key, item) for key, item in zip(zipped, values))
+            if canonical in seen:
+                raise ValueError(f"spec zip {zipped}: the values {list(values)} appear twice; each combination once")
+            seen.add(canonical)
+
+
+_ORDERED = ("ipmd", "aggregated_ipmd", "actor_critic")  # the methods that draw tasks in an order
+_SAMPLED = ("ipmd", "aggregated_ipmd")  # the methods that take a q_estimator
+
+
+def _applies(key: str, setting: dict) -> bool:
+    """Whether option ``key`` changes the run of ``setting`` (as :func:`_execute` passes it on)."""
+    method = setting.get("method", "ipmd")
+    estimator = setting.get("q_estimator") if method in _SAMPLED else None
+    if key == "order":
+        return method in _ORDERED
+    if key == "step":
+        return method != "adaptive_pmd"
+    if key == "tau":  # Theorem 3.6's τ in the theorem step, and the bounded and block orders' τ
+        return ((method in _ORDERED and setting.get("order") in ("bounded", "block"))
+                or (method not in ("adaptive_pmd", "federated_npg") and setting.get("step") == "theorem"))
+    if key == "q_estimator":
+        return method in _SAMPLED
+    if key == "q_budget":
+        return estimator is not None
+    if key == "horizon":  # the Monte Carlo rollouts' truncation
+        return estimator == "monte_carlo"
+    if key == "epsilon":  # the actor-critic's and TD's exploration
+        return method == "actor_critic" or estimator == "td"
+    if key == "critic_step":
+        return method == "actor_critic"
+    if key == "mirror":
+        return method in ("ipmd", "pmd")
+    if key == "c0":
+        return method == "adaptive_pmd"
+    if key == "graph":
+        return method == "federated_npg"
+    return True
+
+
+def _why_not(key: str, setting: dict) -> str:
+    method = setting.get("method", "ipmd")
+    needs = {"q_budget": "a q_estimator", "horizon": "q_estimator = 'monte_carlo'",
+             "epsilon": "method 'actor_critic' or q_estimator = 'td'", "critic_step": "method 'actor_critic'",
+             "c0": "method 'adaptive_pmd'", "graph": "method 'federated_npg'", "mirror": "method 'ipmd' or 'pmd'",
+             "order": f"a method of {_ORDERED}", "q_estimator": f"a method of {_SAMPLED}",
+             "tau": "step 'theorem' or order 'bounded'/'block'", "step": "a method other than 'adaptive_pmd'"}
+    context = f"method {method!r}" + (f" with q_estimator {setting['q_estimator']!r}"
+                                      if setting.get("q_estimator") and key in ("horizon", "epsilon") else "")
+    return f"it has no effect on {context} (it needs {needs.get(key, 'another method')})"
+
+
+def _check_applicable(spec: dict) -> None:
+    """Refuse an option value that has no effect on any setting that holds it (unless it is the
+    option's neutral value, :data:`NEUTRAL`): ``horizon`` with no Monte Carlo ``q_estimator``,
+    ``q_estimator`` with ``pmd``, ``graph`` without ``federated_npg``, … would be ignored and
+    still label the rows. A value that acts on some settings may ride along on the others
+    (``epsilon`` for the actor-critic of a sweep that also runs PMD), but two settings that
+    differ only in options with no effect on them are refused: the same run twice."""
+    section_of = {key: section for section in ("problem", "solver") for key in spec[section]}
+    effective, acts = {}, {}  # acts: (key, value) → whether it acted anywhere, and a setting holding it
+    for setting in expand(spec):
+        for key, value in setting.items():
+            if value in NEUTRAL.get(key, ()):
+                continue
+            name = (key, _canonical(key, value))
+            acted, first = acts.get(name, (False, setting))
+            acts[name] = (acted or _applies(key, setting), first)
+        if _applies("q_estimator", setting) and setting.get("q_estimator"):
+            if "q_budget" not in setting:
+                raise ValueError(f"spec solver.q_estimator = {setting['q_estimator']!r} needs solver.q_budget, the "
+                                 f"transitions each Q estimate may sample")
+            if setting.get("mirror", "exact") != "exact":
+                raise ValueError(f"spec solver.mirror = {setting['mirror']!r} does not apply with a q_estimator "
+                                 f"(mirror 'exact' only)")
+        kept = tuple((key, _canonical(key, value)) for key, value in setting.items() if _applies(key, setting))
+        if kept in effective:
+            other = effective[kept]
+            differ = [f"{section_of[key]}.{key}" for key in setting if setting[key] != other[key]]
+            raise ValueError(f"spec: two settings are the same run ({', '.join(differ)} differ but have no effect on "
+                             f"method {setting['method']!r}; zip the lists to pair them): {other} and {setting}")
+        effective[kept] = setting
+    for (key, _), (acted, setting) in acts.items():
+        if not acted:
+            raise ValueError(f"spec {section_of[key]}.{key} = {setting[key]!r} does not apply: "
+                             f"{_why_not(key, setting)}")
 
 
 def _as_list(value) -> list:
@@ -151,19 +364,30 @@ def _checked(section: str, key: str, value):
     if key not in SPEC_KEYS[section]:
         raise ValueError(f"unknown spec key {name!r}; expected one of {sorted(SPEC_KEYS[section])}")
     kind = SPEC_KEYS[section][key]
+    if isinstance(value, tuple):
+        value = list(value)
     values = value if isinstance(value, list) else [value]
     if isinstance(value, list) and (not value or key in ("name", "seeds", "master_seed", "record")):
         raise ValueError(f"spec {name} cannot be an {'empty ' if not value else ''}list")
-    for item in values:
+    plain = []
+    for item in values:  # numpy scalars as Python's (a spec goes into JSON and the run ids)
+        if isinstance(item, (np.integer, np.floating, np.str_)):
+            item = item.item()
         ok = isinstance(item, kind) and not isinstance(item, bool)
         if kind is float and isinstance(item, int) and not isinstance(item, bool):
             ok = True
         if not ok:
             plural = " or a list of them" if section else ""
             raise TypeError(f"spec {name} must be {kind.__name__}{plural}, got {item!r}")
-    if kind is float:
-        return [float(v) for v in value] if isinstance(value, list) else float(value)
-    return value
+        if kind is float:
+            try:
+                item = float(item)
+            except OverflowError:
+                item = float("inf")
+            if not np.isfinite(item):
+                raise ValueError(f"spec {name} must be finite, got {item!r}")
+        plain.append(item)
+    return plain if isinstance(value, list) else plain[0]
 
 
 def expand(spec: dict) -> list[dict]:
@@ -199,13 +423,20 @@ def _finished(runs: Path, run: str, setting: dict) -> bool:
     """Whether ``runs`` holds a finished, usable result of ``run``: its record says ok and its
     table exists, with the ``q_error`` column that sample-based IPMD runs have carried since
     they record their estimates' errors (a table from an older release lacks it and is re-run)."""
+    import pyarrow.parquet as pq
+
     record, table = runs / f"{run}.json", runs / f"{run}.parquet"
-    if not (record.exists() and table.exists() and json.loads(record.read_text()).get("status") == "ok"):
+    try:  # a record or table that cannot be read (truncated, garbage) is a run not finished
+        row = json.loads(record.read_text())
+        names = pq.read_schema(table).names
+    except (OSError, ValueError, UnicodeDecodeError):  # pyarrow's ArrowInvalid is a ValueError
+        return False
+    if not isinstance(row, dict) or row.get("status") != "ok" or row.get("run") != run:
+        return False
+    if not {"run", "k", "objective", "error"} <= set(names):
         return False
     if setting.get("q_estimator") and setting.get("method", "ipmd") in ("ipmd", "aggregated_ipmd"):
-        import pyarrow.parquet as pq
-
-        return "q_error" in pq.read_schema(table).names
+        return "q_error" in names
     return True
 
 
@@ -255,19 +486,17 @@ def _cached_optimum(path: Path, problem: dict) -> float | None:
     return value if consistent and record.get("problem") == problem else None
 
 
-def _optimum(mdp, problem: dict, out: Path) -> float:
-    """f* of the sweep's ``problem`` (``{"tasks": …, "gamma": …}``, built as ``mdp``): read from
-    ``out/problems/<key>.json``, or computed and written there atomically. A file that cannot
-    be read back to the same problem and a consistent value is recomputed and replaced. Two
-    workers that compute the same f* at once write the same bytes, each atomically."""
-    path = out / "problems" / f"{_problem_key(problem)}.json"
-    value = _cached_optimum(path, problem)
-    if value is None:
-        value = _compute_optimum(mdp)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps({"problem": problem, "optimum": value, "optimum_hex": value.hex()},
-                                           indent=1))
-    return value
+def _optimum(mdp, problem: dict, out: Path) -> tuple[float, dict | None]:
+    """f* of the sweep's ``problem`` (``{"tasks": …, "gamma": …}``, built as ``mdp``), read from
+    ``out/problems/<key>.json`` or computed; with the record for the caller to write there (None
+    if it was read). A file that cannot be read back to the same problem and a consistent value
+    is recomputed and replaced. Two workers that compute the same f* at once return the same
+    record, written twice with the same bytes."""
+    value = _cached_optimum(out / "problems" / f"{_problem_key(problem)}.json", problem)
+    if value is not None:
+        return value, None
+    value = _compute_optimum(mdp)
+    return value, {"problem": problem, "optimum": value, "optimum_hex": value.hex()}
 
 
 class _OneBlasThread:
@@ -304,7 +533,9 @@ _BLAS = _OneBlasThread()
 
 
 def _execute(job: dict, out: str) -> dict:
-    """Run one (setting, seed) in this process with BLAS on one thread; write its files."""
+    """Run one (setting, seed) in this process with BLAS on one thread; return what
+    :func:`_store` writes (the run's record ``row``, its table's ``columns`` and the f* record
+    ``optimum`` to cache, if computed). Workers write nothing: only the sweep's process does."""
     from ..problems.specs import parse_step
     from ..solvers import baselines
     from ..solvers.actor_critic import actor_critic
@@ -312,6 +543,7 @@ def _execute(job: dict, out: str) -> dict:
 
     setting, seed, run, record = job["setting"], job["seed"], job["run"], job["record"]
     started = time.perf_counter()
+    cache = None
     row = {"run": run, **setting, "seed": seed, "worker": job.get("worker") or f"{socket.gethostname()}:{os.getpid()}"}
     with _BLAS.limit() as blas_threads:
         row["blas_threads"] = blas_threads
@@ -338,7 +570,8 @@ def _execute(job: dict, out: str) -> dict:
                     estimator = setting.get("q_estimator")
                     if estimator is not None:
                         options.update(q_estimator=estimator, q_budget=setting.get("q_budget"))
-                        extra = {key: setting[key] for key in ("horizon", "epsilon") if key in setting}
+                        extra = {key: setting[key] for key in ("horizon", "epsilon")
+                                 if key in setting and _applies(key, setting)}
                         if extra:  # the estimator's options: a rollout horizon, TD's exploration
                             options["estimator_options"] = extra
                     if method == "ipmd":
@@ -352,7 +585,7 @@ def _execute(job: dict, out: str) -> dict:
                                                critic_step=setting.get("critic_step"),
                                                epsilon=setting.get("epsilon", 0.0), **options)
             row["solver_used"] = result.settings["solver"]
-            optimum = _optimum(mdp, problem, Path(out))
+            optimum, cache = _optimum(mdp, problem, Path(out))
             from .analysis import iterations_to_error, log_spaced
 
             updates = result.updates  # the k of each recorded f: every k, or the actor-critic's record_every grid
@@ -385,9 +618,19 @@ def _execute(job: dict, out: str) -> dict:
             row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective0=np.nan,
                        objective=np.nan, optimum=np.nan, error=np.nan, wall_time=time.perf_counter() - started)
     row["versions"] = _versions_text()
-    runs = Path(out) / "runs"
-    _write_run_table(runs / f"{run}.parquet", run, columns)
-    atomic_write_text(runs / f"{run}.json", json.dumps(row, default=float))  # last: the run is finished
+    return {"row": row, "columns": columns, "optimum": cache if row["status"] == "ok" else None}
+
+
+def _store(out: Path, result: dict) -> dict:
+    """Write one run's files atomically, in the sweep's process: the f* cache, the run's table,
+    then its record (last: the run is finished). Returns the record."""
+    row = result["row"]
+    if result["optimum"] is not None:
+        problem = result["optimum"]["problem"]
+        atomic_write_text(out / "problems" / f"{_problem_key(problem)}.json", json.dumps(result["optimum"], indent=1))
+    runs = out / "runs"
+    _write_run_table(runs / f"{row['run']}.parquet", row["run"], result["columns"])
+    atomic_write_text(runs / f"{row['run']}.json", json.dumps(row, default=float))
     return row
 
 
@@ -470,84 +713,276 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
         See the module docstring.
     out : path
         The sweep's directory (created). An existing one must hold the same spec, or one whose
-        seeds or swept lists only grew.
+        seeds or swept lists only grew, and nothing a sweep does not write.
     jobs : int
-        1 runs in this process; N > 1 uses joblib's process backend (loky) with N workers;
-        −1 every core. With ``scheduler="local"``, the number of Dask worker processes.
+        1 runs in this process; N > 1 uses loky's process pool (joblib's) with at most N workers
+        (never more than the runs to do or the cores); −1 every core. With ``scheduler="local"``,
+        the number of Dask worker processes (bounded the same way).
     scheduler : str, optional
         ``"tcp://host:8786"``: an existing Dask cluster; ``"local"``: a ``LocalCluster`` of
-        processes started for this sweep.
+        processes started for this sweep. Needs ``pip install ipmd[dask]``.
 
     A run that raises is recorded with its error in ``runs.parquet`` (``status``) and the sweep
     goes on; :func:`sweep` then raises ``RuntimeError`` with a one-line summary after writing
-    the tables.
+    the tables, as it does when a worker process dies. Any exception in this process, Ctrl-C
+    included, stops every worker before it propagates; only this process writes into ``out``.
     """
     spec = load_spec(spec)
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs == 0 or jobs < -1:
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0 or jobs < -1:
         raise ValueError(f"jobs must be a positive integer or -1, got {jobs!r}")
+    if scheduler is not None and not isinstance(scheduler, str):
+        raise TypeError(f"scheduler must be 'local' or an address tcp://host:port, got {type(scheduler).__name__}")
     out = Path(out)
     from .._core.io import check_output_dir
 
     check_output_dir(out, "out")
-    if scheduler is not None:
-        engine = f"dask {scheduler}"
-    else:
-        engine = "serial" if jobs == 1 else f"joblib loky, {jobs} jobs"
-    manifest_path = out / "manifest.json"
-    if manifest_path.exists():
-        _compatible(json.loads(manifest_path.read_text())["spec"], spec)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    (out / "problems").mkdir(exist_ok=True)
-    atomic_write_text(manifest_path, json.dumps(_manifest(spec, engine), indent=1, default=str))
-    settings = expand(spec)
+    previous = _existing_spec(out)
+    if previous is not None:
+        _compatible(previous, spec)
+    seeds = [replicate_seed(spec["master_seed"], replicate) for replicate in range(spec["seeds"])]
     jobs_to_run, all_runs = [], []
-    for setting in settings:
-        for replicate in range(spec["seeds"]):
-            seed = replicate_seed(spec["master_seed"], replicate)
+    for setting in expand(spec):
+        for seed in seeds:
             run = _run_id(setting, seed)
             all_runs.append(run)
-            if _finished(out / "runs", run, setting):
+            if previous is not None and _finished(out / "runs", run, setting):
                 continue
             jobs_to_run.append({"setting": setting, "seed": seed, "run": run, "record": spec["record"],
                                 "targets": _as_list(spec.get("targets", []))})
+    if previous is not None:
+        _check_run_files(out, set(all_runs))
+    workers = _workers(int(jobs), len(jobs_to_run))
+    if scheduler is not None:
+        engine = f"dask {scheduler}"
+    else:
+        engine = "serial" if workers == 1 else f"joblib loky, {workers} jobs"
+    out.mkdir(parents=True, exist_ok=True)
+    manifest_path = out / "manifest.json"
+    atomic_write_text(manifest_path, json.dumps(_manifest(spec, engine), indent=1, default=str))
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "problems").mkdir(exist_ok=True)
+    _remove_temporaries(out)
     if not jobs_to_run:
         print(f"sweep {spec['name']}: all {len(all_runs)} runs already finished in {out}", file=sys.stderr)
-    else:
-        bar = tqdm(total=len(jobs_to_run), desc=f"sweep {spec['name']}", disable=not progress, unit="run")
-        for _ in _dispatch(jobs_to_run, str(out), jobs, scheduler):
-            bar.update()
+        return _assemble(out, all_runs, spec["name"])
+    bar = tqdm(total=len(jobs_to_run), desc=f"sweep {spec['name']}", disable=not progress, unit="run")
+
+    def store(result: dict) -> None:
+        _store(out, result)
+        bar.update()
+
+    try:
+        _dispatch(jobs_to_run, out, workers, scheduler, store)
+    except _WorkerDied as error:
+        bar.close()
+        try:
+            _assemble(out, all_runs, spec["name"])
+        except RuntimeError:  # failed runs as well: the worker's death is the news
+            pass
+        raise RuntimeError(f"sweep {spec['name']}: {error}; the finished runs are kept in {out}, and running the "
+                           f"sweep again resumes it") from None
+    finally:
         bar.close()
     return _assemble(out, all_runs, spec["name"])
 
 
-def _dispatch(jobs_to_run, out: str, jobs: int, scheduler):
-    if scheduler is not None:
-        from dask.distributed import Client, LocalCluster, as_completed
+class _WorkerDied(Exception):
+    """A worker process of the pool died (killed, out of memory): the pool is stopped."""
 
-        cluster = None
+
+def _cores() -> int:
+    """The cores this process may use (affinity and cgroup quotas, as loky counts them)."""
+    from joblib.externals.loky import cpu_count
+
+    return max(int(cpu_count()), 1)
+
+
+def _workers(jobs: int, runs: int) -> int:
+    """The worker processes to start: min(jobs, runs, cores), every core for jobs = −1."""
+    cores = _cores()
+    return max(1, min(cores if jobs == -1 else jobs, runs, cores))
+
+
+_SWEEP_FILES = {"manifest.json": False, "results.parquet": False, "runs.parquet": False, "runs": True,
+                "problems": True}  # name → is a directory
+_RUN_FILE = re.compile(r"[0-9a-f]{16}\.(json|parquet)")
+_PROBLEM_FILE = re.compile(r"[0-9a-f]{16}\.json")
+_TEMPORARY = re.compile(r"\..+\.[0-9a-f]+\.tmp.*")  # what ipmd._core.io.atomic_path writes first
+
+
+def _existing_spec(out: Path) -> dict | None:
+    """The spec of the sweep in ``out`` (None if ``out`` is missing or empty), after checking
+    that ``out`` holds only what a sweep writes: its manifest, tables, ``runs/`` and
+    ``problems/`` (and a killed writer's temporary files). Anything else is refused by name."""
+    if not out.is_dir():
+        return None
+    manifest = out / "manifest.json"
+    for entry in sorted(out.iterdir()):
+        name = entry.name
+        if _TEMPORARY.fullmatch(name):
+            continue
+        if name not in _SWEEP_FILES or entry.is_dir() != _SWEEP_FILES[name]:
+            raise ValueError(f"out {str(out)!r} holds {name!r}, which a sweep does not write; use a new or empty "
+                             f"directory")
+        if name in ("runs", "problems"):
+            pattern = _RUN_FILE if name == "runs" else _PROBLEM_FILE
+            for inner in sorted(entry.iterdir()):
+                if not (_TEMPORARY.fullmatch(inner.name) or (pattern.fullmatch(inner.name) and inner.is_file())):
+                    raise ValueError(f"out {str(out)!r} holds {name}/{inner.name}, which a sweep does not write; use a "
+                                     f"new or empty directory")
+    if not manifest.exists():
+        made = [entry for entry in sorted(out.iterdir()) if not _TEMPORARY.fullmatch(entry.name)
+                and not (entry.is_dir() and not any(entry.iterdir()))]
+        if made:
+            raise ValueError(f"out {str(out)!r} holds {made[0].name!r} but no manifest.json, so no sweep of this spec "
+                             f"made it; use a new or empty directory")
+        return None
+    try:
+        record = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise ValueError(f"{manifest} is not a sweep manifest ({type(error).__name__}: {' '.join(str(error).split())});"
+                         f" restore it, or use a new --out directory") from None
+    if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
+        raise ValueError(f"{manifest} is not a sweep manifest (it holds no spec); restore it, or use a new --out "
+                         f"directory")
+    try:
+        return load_spec(record["spec"])
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"{manifest} holds a spec that is not valid ({' '.join(str(error).split())}); restore it, "
+                         f"or use a new --out directory") from None
+
+
+def _check_run_files(out: Path, runs: set[str]) -> None:
+    """Refuse a run file in ``out/runs`` that is no run of this spec (copied from another sweep)."""
+    for path in sorted((out / "runs").glob("*")):
+        if _RUN_FILE.fullmatch(path.name) and path.name.split(".")[0] not in runs:
+            raise ValueError(f"out {str(out)!r} holds runs/{path.name}, which is no run of this spec; use a new "
+                             f"--out directory")
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Remove what a writer killed part way left (only this sweep's process writes here)."""
+    for folder in (out, out / "runs", out / "problems"):
+        for path in folder.iterdir():
+            if _TEMPORARY.fullmatch(path.name) and path.is_file():
+                path.unlink(missing_ok=True)
+
+
+def _dispatch(jobs_to_run, out: Path, workers: int, scheduler, store) -> None:
+    """Run the jobs, passing each result to ``store`` (in this process) as it arrives."""
+    if scheduler is not None:
+        return _dispatch_dask(jobs_to_run, out, workers, scheduler, store)
+    if workers == 1:
+        for job in jobs_to_run:
+            store(_execute(job, str(out)))
+        return None
+    return _dispatch_loky(jobs_to_run, out, workers, store)
+
+
+def _worker_start() -> None:
+    """In each loky worker: Ctrl-C at a terminal signals the whole process group; the sweep's
+    process handles it (and stops the workers), so a worker ignores it instead of dying with
+    a traceback part way through a run."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from joblib.externals.loky import get_reusable_executor
+    from joblib.externals.loky.process_executor import BrokenProcessPool
+
+    executor = get_reusable_executor(max_workers=workers, timeout=300, initializer=_worker_start)
+    futures = set()
+    try:
+        futures = {executor.submit(_execute, job, str(out)) for job in jobs_to_run}
+        pending = futures
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                try:
+                    result = future.result()
+                except BrokenProcessPool as error:  # loky's TerminatedWorkerError among them
+                    raise _WorkerDied(_died(error)) from None
+                store(result)
+    except BaseException:
+        _stop_loky(executor, futures)
+        raise
+
+
+def _died(error: BaseException) -> str:
+    """One line for a dead worker: loky's several lines end with the workers' exit codes."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    codes = next((line for line in reversed(lines) if "exit code" in line), "")
+    detail = f"; {codes[0].lower()}{codes[1:]}" if codes else ""
+    return f"a worker process died (killed, or out of memory{detail})"
+
+
+def _stop_loky(executor, futures) -> None:
+    """Cancel the runs not started and kill the workers, waiting until they are gone; quietly."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for future in futures:
+            future.cancel()
+        executor.shutdown(wait=True, kill_workers=True)
+
+
+def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as error:
+        raise ModuleNotFoundError(f"scheduler {scheduler!r} needs dask.distributed, which is not installed "
+                                  f"({error}): pip install ipmd[dask]", name="dask") from None
+    import logging
+
+    cluster = client = None
+    futures = []
+    try:
         if scheduler == "local":
-            workers = os.cpu_count() if jobs == -1 else max(jobs, 1)
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
             client = Client(scheduler)
-        try:
-            futures = [client.submit(_dask_execute, job, out, pure=False) for job in jobs_to_run]
-            for future in as_completed(futures):
-                yield future.result()
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-        return
-    if jobs == 1:
-        for job in jobs_to_run:
-            yield _execute(job, out)
-        return
-    from joblib import Parallel, delayed
+        futures = [client.submit(_dask_execute, job, str(out), pure=False) for job in jobs_to_run]
+        for future in as_completed(futures):
+            try:
+                result = future.result()
+            except Exception as error:
+                if type(error).__name__ == "KilledWorker":
+                    raise _WorkerDied(f"a Dask worker died running a run ({' '.join(str(error).split())})") from None
+                raise
+            store(result)
+    finally:
+        _stop_dask(client, cluster, futures)
 
-    parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
-    yield from parallel(delayed(_execute)(job, out) for job in jobs_to_run)
+
+def _stop_dask(client, cluster, futures) -> None:
+    """Cancel the futures, close the client and the local cluster (its processes), with
+    distributed's loggers silenced meanwhile (closing a cluster mid-run logs dozens of lines)."""
+    import logging
+
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        if client is not None:
+            if futures:
+                try:
+                    client.cancel(futures, force=True)
+                except Exception:  # a client whose connection is gone has nothing to cancel
+                    pass
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
 
 
 def _dask_execute(job: dict, out: str) -> dict:
@@ -556,14 +991,26 @@ def _dask_execute(job: dict, out: str) -> dict:
     return _execute({**job, "worker": get_worker().address}, out)
 
 
+def _read_record(path: Path) -> dict | None:
+    """A run's record, or None if missing; a record that cannot be read is named."""
+    try:
+        row = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise ValueError(f"{path} is corrupt ({type(error).__name__}); delete it and run the sweep again to "
+                         f"recompute the run") from None
+    if not isinstance(row, dict) or not isinstance(row.get("status"), str) or "run" not in row:
+        raise ValueError(f"{path} is corrupt (not a run's record); delete it and run the sweep again to recompute "
+                         f"the run")
+    return row
+
+
 def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
-    rows = []
-    for run in all_runs:
-        try:
-            rows.append(json.loads((out / "runs" / f"{run}.json").read_text()))
-        except FileNotFoundError:
-            continue
+    rows = [row for row in (_read_record(out / "runs" / f"{run}.json") for run in all_runs) if row is not None]
     runs = pd.DataFrame(rows)
+    if len(runs):
+        runs["seed"] = _exact_seeds(runs["seed"], "runs.parquet")
     _record_solvers(out / "manifest.json", rows)
     results = _results_table(out / "runs", [row for row in rows if row["status"] == "ok"])
     with atomic_path(out / "results.parquet") as temporary:
@@ -575,6 +1022,19 @@ def _assemble(out: Path, all_runs: list[str], name: str) -> pd.DataFrame:
         raise RuntimeError(f"sweep {name}: {len(failed)} of {len(runs)} runs failed, e.g. run {failed.run.iloc[0]}: "
                            f"{failed.status.iloc[0]} (see runs.parquet)")
     return results
+
+
+def _exact_seeds(seeds: pd.Series, where: str) -> pd.Series:
+    """``seeds`` as :data:`SEED_DTYPE`, exactly: Python or numpy integers in [0, 2⁶⁴) only."""
+    if seeds.dtype.kind in "iu":
+        if seeds.dtype.kind == "i" and (seeds < 0).any():
+            raise ValueError(f"{where}: a seed is negative")
+        return seeds.astype(SEED_DTYPE)
+    values = list(seeds)
+    if not all(isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value < 2**64
+               for value in values):
+        raise ValueError(f"{where}: the seeds are not integers in [0, 2**64) (dtype {seeds.dtype})")
+    return pd.Series(np.array([int(value) for value in values], dtype=SEED_DTYPE), index=seeds.index, name=seeds.name)
 
 
 def _record_solvers(manifest: Path, rows: list[dict]) -> None:
@@ -605,7 +1065,7 @@ def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
 
     It is the frame that concatenating, run by run, each table with its setting assigned as
     columns gives (same columns in the same order, dtypes and rows; a column that some runs lack
-    is missing there, and int64 and uint64 seeds together make float64), computed with one
+    is missing there), with ``seed`` as :data:`SEED_DTYPE` in every run, computed with one
     concatenation per kind of run instead: runs whose tables have the same columns and types
     and whose settings have the same keys and value kinds go together, their tables are joined
     in Arrow and converted once. 40 runs: 0.05 s, against 0.4–1 s run by run."""
@@ -616,15 +1076,21 @@ def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
         return pd.DataFrame()
     groups, order, columns = {}, [], {}  # columns: the union of the runs' columns in order of appearance
     for row in rows:
-        with pq.ParquetFile(runs / f"{row['run']}.parquet") as file:  # a third of read_table's CPU
-            table = file.read(use_threads=False).replace_schema_metadata(None)
+        path = runs / f"{row['run']}.parquet"
+        try:
+            with pq.ParquetFile(path) as file:  # a third of read_table's CPU
+                table = file.read(use_threads=False).replace_schema_metadata(None)
+        except (OSError, ValueError) as error:  # pyarrow's ArrowInvalid is a ValueError
+            raise ValueError(f"{path} is corrupt ({' '.join(str(error).split())[:200]}); delete it and run the sweep "
+                             f"again to recompute the run") from None
         if pa.large_string() in table.schema.types:  # as pandas wrote the run's name
             table = table.cast(pa.schema([(field.name, pa.string() if field.type == pa.large_string() else field.type)
                                           for field in table.schema]))
         settings = {key: value for key, value in row.items()  # the setting and seed, not the run's outcomes
                     if key not in _OUTCOMES and not key.startswith("k_to_")}
         signature = (tuple((field.name, str(field.type)) for field in table.schema),
-                     tuple((key, _scalar_kind(value)) for key, value in settings.items()))
+                     tuple((key, SEED_DTYPE if key == "seed" else _scalar_kind(value))
+                           for key, value in settings.items()))
         group = groups.setdefault(signature, {"tables": [], "settings": []})
         order.append((signature, len(group["tables"])))
         group["tables"].append(table)
@@ -635,7 +1101,9 @@ def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
     for signature, group in groups.items():
         sizes = np.array([table.num_rows for table in group["tables"]])
         data = pa.concat_tables(group["tables"]).to_pandas()
-        settings = pd.DataFrame(group["settings"]).take(np.repeat(np.arange(sizes.size), sizes))
+        settings = pd.DataFrame(group["settings"])
+        settings["seed"] = _exact_seeds(settings["seed"], "results.parquet")  # int64 and uint64 would make float64
+        settings = settings.take(np.repeat(np.arange(sizes.size), sizes))
         settings.index = data.index
         frames.append(pd.concat([data[["run"]], settings, data.drop(columns="run")], axis=1))
         ends = start + np.cumsum(sizes)
@@ -694,15 +1162,41 @@ def committed_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_pro
     tables = [out / "results.parquet", out / "runs.parquet", out / "manifest.json"]
     if not all(table.is_file() for table in tables):
         raise FileNotFoundError(f"the committed results of {path} are missing; recompute them with: {command}")
-    if json.loads((out / "manifest.json").read_text())["spec"] != json.loads(json.dumps(spec)):
+    try:
+        made_by = json.loads((out / "manifest.json").read_text()).get("spec")
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        raise ValueError(f"{out / 'manifest.json'} is not a sweep manifest; recompute it with: {command}") from None
+    if made_by != json.loads(json.dumps(spec)):
         raise ValueError(f"{out} was made by a different {path}; recompute it with: {command}")
     runs = pd.read_parquet(out / "runs.parquet")
-    if (runs.status != "ok").any() or len(runs) != len(expand(spec)) * spec["seeds"]:
+    if (runs.status != "ok").any() or len(runs) != _n_settings(spec) * spec["seeds"]:
         raise ValueError(f"{out} is incomplete or has failed runs; finish it with: {command}")
+    results = _committed_seeds(pd.read_parquet(out / "results.parquet"), runs, out)
+    runs["seed"] = _exact_seeds(runs["seed"], str(out / "runs.parquet"))
     from .outputs import record_sweep
 
     record_sweep(name, spec)
-    return pd.read_parquet(out / "results.parquet"), runs, spec
+    return results, runs, spec
+
+
+def _committed_seeds(results: pd.DataFrame, runs: pd.DataFrame, out) -> pd.DataFrame:
+    """``results`` with each row's seed taken, by run id, from ``runs`` (exact) as
+    :data:`SEED_DTYPE`. Tables written before seeds were stored as one dtype hold float64 seeds
+    in results.parquet when a sweep mixed seeds below and above 2⁶³ (a float cannot hold them:
+    they are rounded to 53 bits), while runs.parquet kept the integers; the rounded value is
+    checked against the integer it stands for, so a table from another sweep is refused."""
+    exact = _exact_seeds(runs.set_index("run")["seed"], f"{out}/runs.parquet")
+    if not results["run"].isin(exact.index).all():
+        raise ValueError(f"{out}/results.parquet holds runs that runs.parquet does not")
+    seeds = exact.loc[results["run"]].to_numpy()
+    stored = results["seed"].to_numpy()
+    if stored.dtype.kind == "f":
+        agree = seeds.astype(np.float64) == stored
+    else:
+        agree = seeds == _exact_seeds(results["seed"], f"{out}/results.parquet").to_numpy()
+    if not agree.all():
+        raise ValueError(f"{out}/results.parquet and runs.parquet disagree on the seeds of some runs")
+    return results.assign(seed=seeds)
 
 
 def _fast_spec(spec: dict, fast_seeds: int, fast_problem: dict | None, fast_solver: dict) -> dict:
