@@ -24,7 +24,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import scipy.sparse as sps
 
-from .._core.validate import integer, real
+from .._core.validate import boolean, check_memory, integer, random_seed, real
 from .mdp import MultiTaskMDP
 
 __all__ = [
@@ -209,19 +209,27 @@ def random_mazes(side: int, n_tasks: int, density: float = 0.15, seed=None, slip
     entered). ``continuing`` sends the goal back to the start. ``rho`` is the initial
     distribution: ``"start"`` (all mass on (0, 0), as in the thesis) or ``"uniform"`` over all
     states (every state then weighs in f; the scaling study uses it). Reproducible from ``seed``.
-    Memory: about 16·S·A bytes for P and 8·N·S·A for R (≈ 260 MB at side = 1000, N = 6).
+    Memory: about 16·S·A bytes for P and 8·N·S·A for R (≈ 260 MB at side = 1000, N = 6); while
+    it is built, three N·S·A float arrays at once (R, a temporary and the problem's own copy), the
+    N·S uniforms that place the obstacles and about 160·S·A bytes of P's triplets (240 with slip). A problem whose
+    build would not fit in this machine's memory is refused up front with that estimate
+    (``ValueError``; ``tests/test_input_integrity.py`` holds it to the peak measured).
     """
     side = integer("side", side, minimum=2, maximum=10**4)
     n_tasks = integer("n_tasks", n_tasks, minimum=1)
     density = real("density", density, 0.0, 1.0, open_maximum=True)
     slip = real("slip", slip, 0.0, 1.0, open_maximum=True)
-    if rho not in ("start", "uniform"):
+    continuing = boolean("continuing", continuing)
+    seed = random_seed("seed", seed)
+    if not isinstance(rho, str) or rho not in ("start", "uniform"):
         raise ValueError(f"rho must be 'start' or 'uniform', got {rho!r}")
-    S = side * side
+    S, A = side * side, len(MOVES)
+    check_memory(f"random_mazes(side={side}, n_tasks={n_tasks})",
+                 24.0 * n_tasks * S * A + 17.0 * n_tasks * S + (240.0 if slip > 0 else 160.0) * S * A)
     rng = np.random.default_rng(seed)
     obstacles = rng.random((n_tasks, S)) < density
     obstacles[:, [0, S - 1]] = False
-    return _grid(side, obstacles, slip, bool(continuing), gamma, rho)
+    return _grid(side, obstacles, slip, continuing, gamma, rho)
 
 
 def greedy_path(mdp: MultiTaskMDP, pi, start: int | None = None, max_steps: int | None = None) -> list[int]:

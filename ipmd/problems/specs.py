@@ -78,6 +78,8 @@ class TaskSpec:
             keys, _ = FAMILIES[self.family]
             arguments = {keys[key][0]: value for key, value in self.parameters.items()}
             if self.family == "maze":
+                if type(arguments.get("continuing")) is int and arguments["continuing"] in (0, 1):
+                    arguments["continuing"] = bool(arguments["continuing"])  # the string's 0/1 flag
                 return gridworld.random_mazes(gamma=gamma, **arguments)
             return generators.garnet(gamma=gamma, **arguments)
         continuing = self.family == "thesis-continuing"
@@ -106,6 +108,8 @@ def _family_parameters(family: str, text: str) -> dict:
             parameters[key] = kind(value)
         except ValueError:
             raise SpecError(f"tasks {family}: {key} must be {kind.__name__}, got {value!r}") from None
+        if key == "continuing" and parameters[key] not in (0, 1):
+            raise SpecError(f"tasks {family}: continuing must be 0 or 1, got {value!r}")
     if not set(required) <= set(parameters):
         needs = ", ".join(f"{key}=" for key in required[:-1]) + f" and {required[-1]}="
         raise SpecError(f"tasks {family} needs {needs}, e.g. {_EXAMPLES[family]}")

@@ -17,7 +17,7 @@ import numpy as np
 
 from .._core.compiled import COMPILED, sequence, td_chains, transition, uniforms
 from .._core.compiled import array as as_array
-from .._core.validate import check_memory, integer, is_integer, is_real, real
+from .._core.validate import check_memory, integer, is_integer, is_real, random_seed, real
 from ..evaluation.policy import check_policy
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
 
@@ -146,7 +146,7 @@ class Simulator:
     def __init__(self, mdp: MultiTaskMDP, task: int = 0, seed=None, max_steps: int | None = None):
         self.mdp = mdp
         self.task = _check_task(mdp, task)
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(random_seed("seed", seed))
         self.max_steps = None if max_steps is None else integer("max_steps", max_steps, minimum=1)
         self._sampler = _Sampler(mdp)
         self._rho_cdf = _cdf(mdp.rho)[0]
@@ -158,7 +158,7 @@ class Simulator:
     def reset(self, seed=None, options=None):
         """Start an episode: s₀ ∼ ρ (or ``options={"state": s}``). Returns (s₀, info)."""
         if seed is not None:
-            self.rng = np.random.default_rng(seed)
+            self.rng = np.random.default_rng(random_seed("seed", seed))
         if options is not None and not isinstance(options, dict):
             raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         unknown = set(options or {}) - {"state"}
@@ -302,7 +302,7 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, hori
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
     budget = integer("budget", budget, minimum=1)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(random_seed("seed", seed))
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     pairs = S * A
     rounds = monte_carlo_rounds(budget, gamma, pairs, horizon)
@@ -502,18 +502,37 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     chains = _check_chains(chains, budget)
     check_exploration(epsilon, restart)
     step_size = visit_schedule("step_size", step_size)
+    seed = random_seed("seed", seed)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
-    q = np.zeros((S, A)) if q0 is None else np.array(q0, dtype=np.float64)
-    if q.shape != (S, A):
-        raise ValueError(f"q0 must have shape ({S}, {A}), got {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise ValueError("q0 must be finite")
+    q = np.zeros((S, A)) if q0 is None else _initial_table(q0, (S, A))
     check_memory(f"td_q with chains = {chains}", 16.0 * S * A + 8.0 * chains)
     rng = np.random.default_rng(seed)
     model = TransitionModel(mdp, task, restart)
     length = budget // chains
     return _td(model, _cdf(pi), mdp.R[task], gamma, epsilon, StepTable(step_size), q, rng, chains, length), \
         chains * length
+
+
+def _initial_table(q0, shape: tuple[int, int]) -> np.ndarray:
+    """``q0`` as a private float64 (S, A) table: real numbers only (not bools, strings or
+    complex: TypeError), finite and at most 10³⁰⁰ in magnitude (ValueError), so that the TD
+    error r + γQ(s′, a′) − Q(s, a) cannot overflow (|ℛ| is below 10³⁰⁰ too)."""
+    try:
+        raw = np.asarray(q0)
+        if raw.dtype.kind == "O":  # Python numbers of mixed types: as float64, or refused below
+            raw = np.asarray(q0, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"q0 must be an array of real numbers ({error})") from None
+    if raw.dtype.kind not in "iuf":
+        raise TypeError(f"q0 must be an array of real numbers, got dtype {raw.dtype}")
+    q = np.array(raw, dtype=np.float64)
+    if q.shape != shape:
+        raise ValueError(f"q0 must have shape {shape}, got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q0 must be finite (found NaN or inf)")
+    if np.abs(q).max() > 1e300:
+        raise ValueError(f"q0 must be at most 1e300 in magnitude, got {np.abs(q).max():.3g}")
+    return q
 
 
 def _td(model, pi_cdf, reward, gamma, epsilon, steps, q0, rng, chains, length) -> np.ndarray:

@@ -36,7 +36,14 @@ def task_sequence(order, n_tasks: int, iterations: int, rng: np.random.Generator
       3.6 (``bounds.repaired(..., order="block")``, ``docs/theorem_3_6.md``). τ = N is
       ``"shuffled"``; a task may wait up to 2τ − 2τ/N iterations across a block boundary;
     - an explicit sequence of K task indices.
+
+    ``rng`` must be a ``numpy.random.Generator`` (build it from a seed, checked by name, with
+    ``default_rng``); ``n_tasks`` and ``iterations`` positive integers.
     """
+    n_tasks = integer("n_tasks", n_tasks, minimum=1)
+    iterations = integer("iterations", iterations, minimum=1)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     if isinstance(order, str):
         if order not in ORDERS:
             raise ValueError(f"order must be one of {ORDERS} or a sequence of task indices, got {order!r}")

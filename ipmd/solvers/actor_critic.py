@@ -8,7 +8,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._core.compiled import COMPILED, actor_critic_steps, sequence, uniforms
-from .._core.validate import integer
+from .._core.validate import integer, random_seed
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import LOG_FLOOR
 from ..sampling.estimators import StepTable, TransitionModel, check_exploration, visit_schedule
@@ -105,7 +105,7 @@ def actor_critic(
     critic_step = visit_schedule("critic_step", critic_step)
     record_every = _default_record_every(iterations) if record_every is None else \
         integer("record_every", record_every, minimum=1)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(random_seed("seed", seed))
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
     S, A, N, gamma = mdp.n_states, mdp.n_actions, mdp.n_tasks, mdp.gamma

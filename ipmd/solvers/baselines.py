@@ -19,7 +19,7 @@ import numpy as np
 from scipy.special import logsumexp
 from tqdm.auto import tqdm
 
-from .._core.validate import integer, positive
+from .._core.validate import check_memory, integer, positive
 from ..evaluation.exact import expected_next, solve_values, solver_name
 from ..evaluation.mirror import LOG_FLOOR
 from ..problems.mdp import MultiTaskMDP
@@ -77,10 +77,15 @@ def mixing_matrix(n_agents: int, graph: str = "ring") -> np.ndarray:
     """The doubly stochastic mixing matrix W of a communication graph on ``n_agents`` agents.
 
     ``"complete"``: W = 11ᵀ/N. ``"ring"``: each agent averages itself and its two neighbours
-    with weight 1/3 (N ≥ 3; N = 2 is the complete graph, N = 1 is W = [1])."""
+    with weight 1/3 (N ≥ 3; N = 2 is the complete graph, N = 1 is W = [1]). W is dense, 8·N²
+    bytes: a matrix that would not fit in this machine's memory is refused up front
+    (``ValueError`` with the estimate)."""
     n_agents = integer("n_agents", n_agents, minimum=1)
+    if not isinstance(graph, str):
+        raise TypeError(f"graph must be one of {GRAPHS} (a str), got {type(graph).__name__}")
     if graph not in GRAPHS:
         raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
+    check_memory(f"mixing_matrix({n_agents}), a dense {n_agents}×{n_agents} matrix", 8.0 * n_agents * n_agents)
     if graph == "complete" or n_agents <= 2:
         return np.full((n_agents, n_agents), 1.0 / n_agents)
     W = np.zeros((n_agents, n_agents))
@@ -114,6 +119,7 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     alpha = positive("step", step)
     N, (S, A) = mdp.n_tasks, pi0.shape
     W = mixing_matrix(N, graph)
+    _check_step_is_finite(alpha, N, float(np.abs(mdp.R).max()) / (1 - mdp.gamma), int(iterations))
 
     def own_q_and_f(pi, task):
         V = solve_values(mdp, pi, np.stack((mdp.R[task], mdp.reward_sum)), solver)
@@ -141,3 +147,15 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
                log_policy=log_pi[0], tau=1, wall_time=wall_time,
                settings={"graph": graph, "step": alpha, "floats_sent_per_round": 2 * S * A * neighbours * N,
                          "solver": solver_name(mdp, solver)})
+
+
+def _check_step_is_finite(alpha: float, n_tasks: int, q_max: float, iterations: int) -> None:
+    """Refuse a step so large that α·N·Tₙ could overflow (and the policies turn NaN): every
+    |Qᵐ| ≤ q_max = max|ℛ|/(1 − γ), and Tₙ, W⁽ᵏ⁾T⁽⁰⁾ plus k mixed differences of Qs (W doubly
+    stochastic), stays within (2k + 1)·q_max after k rounds. The bound takes q_max ≥ 1, so
+    that α·N itself is finite for rewards that are all 0."""
+    with np.errstate(over="ignore"):
+        reach = alpha * n_tasks * max(q_max, 1.0) * (2.0 * iterations + 1.0)
+    if not reach < 1e300:
+        raise ValueError(f"step {alpha:g} is too large for federated_npg: α·N·max(1, max|r|/(1 − γ))·(2K + 1) = "
+                         f"{reach:.3g}, which must stay below 1e300 for the log-policies to remain finite")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._core.validate import boolean, check_memory, integer, is_integer
+from .._core.validate import boolean, check_memory, integer, is_integer, random_seed
 from ..evaluation.exact import evaluate
 from ..problems.mdp import MultiTaskMDP
 from ..schedules import steps as _steps
@@ -100,7 +100,7 @@ def ipmd(
     (200, True)
     """
     pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(random_seed("seed", seed))
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
     estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, mirror)
@@ -164,7 +164,7 @@ def aggregated_ipmd(
     initial_pass = boolean("initial_pass", initial_pass)
     N, shape = mdp.n_tasks, (mdp.n_states, mdp.n_actions)
     check_memory(f"aggregated_ipmd's memory of N = {N} Q-functions", 8.0 * N * shape[0] * shape[1])
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(random_seed("seed", seed))
     tasks = task_sequence(order, N, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
     estimate = _sampled_q(mdp, tasks, rng, q_estimator, q_budget, estimator_options, "exact")

@@ -194,6 +194,11 @@ _META = {"format": (str,), "method": (str,), "objective0": (int, float), "tau": 
 _ROW_ATOL = 1e-6
 
 
+#: What :mod:`zipfile` raises on a damaged archive: a bad signature, size or CRC, a truncated or
+#: corrupt deflate stream, an unknown version, compression method or encryption flag.
+_UNREADABLE = (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError, RuntimeError)
+
+
 def _invalid(path: Path, reason: str) -> ValueError:
     return ValueError(f"path {str(path)!r} is not a run written by Run.save: {reason}")
 
@@ -209,7 +214,7 @@ def _read_fields(path: Path) -> dict[str, np.ndarray]:
         raise _invalid(path, "no such file") from None
     except IsADirectoryError:
         raise _invalid(path, "it is a directory") from None
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as error:
+    except _UNREADABLE as error:
         raise _invalid(path, f"not a readable .npz archive ({str(error) or type(error).__name__})") from None
     fields = {}
     with archive:
@@ -222,8 +227,7 @@ def _read_fields(path: Path) -> dict[str, np.ndarray]:
             try:
                 check_memory(f"field {name!r}", info.file_size)
                 raw = archive.read(info)  # checks the CRC
-            except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError,
-                    RuntimeError) as error:
+            except _UNREADABLE as error:
                 raise _invalid(path, f"field {name!r} cannot be read ({str(error) or type(error).__name__})") from None
             fields[name] = _npy_array(path, name, raw)
     missing = [name for name in ("meta",) + _REQUIRED if name not in fields]
