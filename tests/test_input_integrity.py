@@ -488,6 +488,7 @@ def test_numpy_integer_seeds_and_generators_are_seeds():
 @pytest.mark.parametrize("call, error, fragment", [
     (lambda: gridworld.random_mazes(3, 1, continuing="False"), TypeError, "continuing must be a bool, got 'False'"),
     (lambda: gridworld.random_mazes(3, 1, continuing=1), TypeError, "continuing must be a bool, got 1"),
+    (lambda: gridworld.thesis_tasks(continuing="False"), TypeError, "continuing must be a bool, got 'False'"),
     (lambda: parse_tasks("maze:side=3,tasks=1,continuing=2", 0.9), SpecError, "continuing must be 0 or 1, got '2'"),
     (lambda: parse_tasks("maze:side=3,tasks=1,continuing=yes", 0.9), SpecError, "continuing must be int"),
     (lambda: gridworld.random_mazes(3, 1, rho=np.ones(9) / 9), ValueError, "rho must be 'start' or 'uniform'"),
@@ -508,9 +509,10 @@ def test_numpy_integer_seeds_and_generators_are_seeds():
      "q0 must be an array of real numbers, got dtype complex"),
     (lambda: task_sequence("random", 2, 5, 0), TypeError, "rng must be a numpy.random.Generator, got int"),
     (lambda: task_sequence("cyclic", 0, 5, np.random.default_rng(0)), ValueError, "n_tasks must be >= 1"),
-], ids=["continuing-str", "continuing-int", "spec-continuing-2", "spec-continuing-yes", "rho-array",
-        "federated-step-1e308", "federated-step-times-rounds", "federated-graph-array", "mixing-graph-array",
-        "mixing-graph-name", "q0-nan-scalar", "q0-nan", "q0-overflows", "q0-strings", "q0-bools", "q0-complex",
+], ids=["continuing-str", "continuing-int", "thesis-continuing-str", "spec-continuing-2", "spec-continuing-yes",
+        "rho-array", "federated-step-1e308", "federated-step-times-rounds", "federated-graph-array",
+        "mixing-graph-array", "mixing-graph-name", "q0-nan-scalar", "q0-nan", "q0-overflows", "q0-strings", "q0-bools",
+        "q0-complex",
         "order-rng-int", "order-no-tasks"])
 def test_a_bad_argument_is_refused_by_name(call, error, fragment):
     with pytest.raises(error, match=re.escape(fragment)):

@@ -111,6 +111,7 @@ def multitask(
     continuing : bool
         If true the goal returns the agent to the start instead of absorbing it.
     """
+    continuing = boolean("continuing", continuing)
     width, height = (size, size) if np.ndim(size) == 0 else tuple(size)
     if width < 1 or height < 1:
         raise ValueError(f"size must be positive, got {size!r}")
