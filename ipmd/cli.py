@@ -155,9 +155,12 @@ def _sweep(args) -> int:
     try:
         results = sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
                                     progress=not args.quiet)
-    except RuntimeError as error:  # some runs failed: recorded in runs.parquet
-        print(f"ipmd sweep: {error}", file=sys.stderr)
+    except RuntimeError as error:  # some runs failed (recorded in runs.parquet), or a worker died
+        print(f"ipmd sweep: {_one_line(error)}", file=sys.stderr)
         return 1
+    except ImportError as error:  # --scheduler without dask: the message says what to install
+        print(f"ipmd sweep: {_one_line(error)}", file=sys.stderr)
+        return 2
     print(f"ipmd sweep: {results['run'].nunique() if len(results) else 0} runs, {len(results)} rows in "
           f"{args.out}/results.parquet")
     return 0

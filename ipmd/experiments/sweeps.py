@@ -765,7 +765,22 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
     if not jobs_to_run:
         print(f"sweep {spec['name']}: all {len(all_runs)} runs already finished in {out}", file=sys.stderr)
         return _assemble(out, all_runs, spec["name"])
-    bar = tqdm(total=len(jobs_to_run), desc=f"sweep {spec['name']}", disable=not progress, unit="run")
+    try:
+        with _quiet_trackers():  # the resource trackers start with tqdm's lock and the pool, keeping this environment
+            _run_all(jobs_to_run, out, workers, scheduler, f"sweep {spec['name']}", progress)
+    except _WorkerDied as error:
+        try:
+            _assemble(out, all_runs, spec["name"])
+        except RuntimeError:  # failed runs as well: the worker's death is the news
+            pass
+        raise RuntimeError(f"sweep {spec['name']}: {error}; the finished runs are kept in {out}, and running the "
+                           f"sweep again resumes it") from None
+    return _assemble(out, all_runs, spec["name"])
+
+
+def _run_all(jobs_to_run, out: Path, workers: int, scheduler, desc: str, progress: bool) -> None:
+    """Dispatch the jobs and store each result as it arrives, with a progress bar."""
+    bar = tqdm(total=len(jobs_to_run), desc=desc, disable=not progress, unit="run")
 
     def store(result: dict) -> None:
         _store(out, result)
@@ -773,17 +788,8 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
 
     try:
         _dispatch(jobs_to_run, out, workers, scheduler, store)
-    except _WorkerDied as error:
-        bar.close()
-        try:
-            _assemble(out, all_runs, spec["name"])
-        except RuntimeError:  # failed runs as well: the worker's death is the news
-            pass
-        raise RuntimeError(f"sweep {spec['name']}: {error}; the finished runs are kept in {out}, and running the "
-                           f"sweep again resumes it") from None
     finally:
         bar.close()
-    return _assemble(out, all_runs, spec["name"])
 
 
 class _WorkerDied(Exception):
@@ -889,16 +895,18 @@ def _worker_start() -> None:
 
 
 def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
+    """On loky's reusable process pool (joblib's), with at most two runs a worker in flight (so a
+    large sweep holds no million futures, and an interrupt finds few to drop)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
     from joblib.externals.loky import get_reusable_executor
     from joblib.externals.loky.process_executor import BrokenProcessPool
 
     executor = get_reusable_executor(max_workers=workers, timeout=300, initializer=_worker_start)
-    futures = set()
     try:
-        futures = {executor.submit(_execute, job, str(out)) for job in jobs_to_run}
-        pending = futures
+        queue, pending = iter(jobs_to_run), set()
+        for job in itertools.islice(queue, 2 * workers):
+            pending.add(executor.submit(_execute, job, str(out)))
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
@@ -907,9 +915,28 @@ def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
                 except BrokenProcessPool as error:  # loky's TerminatedWorkerError among them
                     raise _WorkerDied(_died(error)) from None
                 store(result)
+                for job in itertools.islice(queue, 1):
+                    pending.add(executor.submit(_execute, job, str(out)))
     except BaseException:
-        _stop_loky(executor, futures)
+        _stop_loky(executor)
         raise
+
+
+@contextmanager
+def _quiet_trackers():
+    """Within: processes started inherit ``PYTHONWARNINGS`` that silence the resource trackers'
+    "leaked semaphore" warnings, which they print at exit after the pool's workers were killed
+    (the trackers then free those semaphores themselves)."""
+    previous = os.environ.get("PYTHONWARNINGS")
+    quiet = "ignore:resource_tracker:UserWarning"
+    os.environ["PYTHONWARNINGS"] = quiet if not previous else f"{previous},{quiet}"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop("PYTHONWARNINGS", None)
+        else:
+            os.environ["PYTHONWARNINGS"] = previous
 
 
 def _died(error: BaseException) -> str:
@@ -920,15 +947,26 @@ def _died(error: BaseException) -> str:
     return f"a worker process died (killed, or out of memory{detail})"
 
 
-def _stop_loky(executor, futures) -> None:
-    """Cancel the runs not started and kill the workers, waiting until they are gone; quietly."""
+def _stop_loky(executor) -> None:
+    """Kill the workers and wait until they are gone; the runs not started fail with them.
+    (Cancelling the futures first would crash loky's manager thread, which then never kills
+    the workers, and the interpreter's exit would wait on them for ever.)"""
+    import threading
     import warnings
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for future in futures:
-            future.cancel()
-        executor.shutdown(wait=True, kill_workers=True)
+    hook = threading.excepthook
+
+    def quiet(arguments):  # loky's manager thread may trip over the runs it is told to drop
+        if arguments.thread is None or arguments.thread.name != "ExecutorManagerThread":
+            hook(arguments)
+
+    threading.excepthook = quiet
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            executor.shutdown(wait=True, kill_workers=True)
+    finally:
+        threading.excepthook = hook
 
 
 def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) -> None:
@@ -943,8 +981,9 @@ def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) 
     futures = []
     try:
         if scheduler == "local":
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
+            with _interrupts_blocked():  # its processes ignore Ctrl-C: this process stops them
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
             client = Client(scheduler)
@@ -959,6 +998,27 @@ def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) 
             store(result)
     finally:
         _stop_dask(client, cluster, futures)
+
+
+@contextmanager
+def _interrupts_blocked():
+    """Within: SIGINT ignored, so that the processes started meanwhile ignore it for good (a
+    terminal's Ctrl-C signals the whole process group, and a Dask worker would die of it with
+    a page of traceback; this process stops them), and blocked, so that a Ctrl-C meanwhile
+    stays pending (Linux keeps a blocked signal even when ignored) and is raised on leaving."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _stop_dask(client, cluster, futures) -> None:
