@@ -910,13 +910,12 @@ def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                try:
-                    result = future.result()
-                except BrokenProcessPool as error:  # loky's TerminatedWorkerError among them
-                    raise _WorkerDied(_died(error)) from None
-                store(result)
+                store(future.result())
                 for job in itertools.islice(queue, 1):
                     pending.add(executor.submit(_execute, job, str(out)))
+    except BrokenProcessPool as error:  # loky's TerminatedWorkerError among them, from a result or a submit
+        _stop_loky(executor)
+        raise _WorkerDied(_died(error)) from None
     except BaseException:
         _stop_loky(executor)
         raise
