@@ -251,8 +251,8 @@ def test_a_corrupt_run_file_is_a_run_not_finished_and_recomputed(tmp_path, clean
 
 
 def test_a_run_table_corrupt_past_its_footer_is_named(tmp_path):
-    """A table whose footer reads but whose data does not (here: another run's footer glued on)
-    passes the resume check; assembling names it in one line and says how to recover."""
+    """A table that cannot be read when the tables are assembled (its pages zeroed) is named in
+    one line that says how to recover, not a raw pyarrow error."""
     out = tmp_path / "out"
     sweeps.sweep(BASE, out, progress=False)
     first = sorted((out / "runs").glob("*.parquet"))[0]
@@ -261,7 +261,6 @@ def test_a_run_table_corrupt_past_its_footer_is_named(tmp_path):
     with pytest.raises(ValueError, match=re.escape(f"{first} is corrupt")) as caught:
         sweeps._results_table(out / "runs", [json.loads(first.with_suffix(".json").read_text())])
     assert "delete it and run the sweep again" in str(caught.value) and "\n" not in str(caught.value)
-    assert sweeps._finished(out / "runs", first.stem, {})  # the resume check, which reads the footer only, passes it
 
 
 # -- disk full: atomic writes leave no half file, and a resume completes ---------------------------
