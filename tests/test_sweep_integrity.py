@@ -376,10 +376,14 @@ def loky_workers():
 
 def test_jobs_12_for_two_runs_starts_two_workers(tmp_path):
     spec = spec_with(top={"seeds": 1})
+    before = {child.pid for child in loky_workers()}
     sweeps.sweep(spec, tmp_path, jobs=12, progress=False)
-    assert 1 <= len(loky_workers()) <= 2  # the reusable pool stays up after the sweep, with its workers
-    manifest = json.loads((tmp_path / "manifest.json").read_text())
-    assert manifest["engine"] == f"joblib loky, {min(2, os.cpu_count())} jobs"
+    expected = min(2, len(os.sched_getaffinity(0)))  # runs, cores
+    engine = json.loads((tmp_path / "manifest.json").read_text())["engine"]
+    if expected == 1:  # one core: the two runs in this process
+        assert engine == "serial" and {child.pid for child in loky_workers()} <= before
+    else:  # the reusable pool stays up after the sweep, with its workers
+        assert engine == "joblib loky, 2 jobs" and 1 <= len(loky_workers()) <= 2
 
 
 def test_a_scheduler_without_dask_is_one_line_with_the_hint(tmp_path, monkeypatch, capsys):
@@ -425,7 +429,7 @@ def alive(processes):
 ], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_the_whole_sweep_and_a_resume_gives_the_clean_tables(tmp_path, signum, status, line):
     spec, out, process, children = start_sweep(tmp_path)
-    assert children, "the pool had not started"
+    assert children or len(os.sched_getaffinity(0)) == 1, "the pool had not started"  # one core: serial
     os.killpg(process.pid, signum)  # the whole group, as Ctrl-C at a terminal or a batch scheduler does
     _, err = process.communicate(timeout=60)
     assert process.returncode == status
@@ -442,6 +446,7 @@ def test_a_signal_stops_the_whole_sweep_and_a_resume_gives_the_clean_tables(tmp_
     pd.testing.assert_frame_equal(sorted_runs(out), sorted_runs(tmp_path / "clean"), check_exact=True)
 
 
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: --jobs 2 runs serially, with no worker")
 def test_a_killed_worker_is_one_line_and_the_pool_stops(tmp_path):
     spec, out, process, children = start_sweep(tmp_path)
     workers = [child for child in children if "popen_loky" in " ".join(child.cmdline())]
