@@ -480,3 +480,25 @@ def test_an_interrupt_in_the_caller_stops_the_pool_before_it_propagates(tmp_path
     started = [child for child in psutil.Process().children(recursive=True) if child not in before]
     assert alive([child for child in started if "resource_tracker" not in " ".join(child.cmdline())]) == []
     assert len(stored) == 1 and listing(tmp_path) == after
+
+
+def test_a_notebook_sweep_forgets_runs_made_by_other_code(tmp_path, monkeypatch):
+    monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path / "figures"))
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    (specs / "tiny.toml").write_text('name = "tiny"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
+                                     '[solver]\niterations = 3\n')
+    first, _, _ = sweeps.notebook_sweep("tiny", directory=specs)
+    cache = tmp_path / "figures" / ".sweeps" / "tiny"
+    record = next((cache / "runs").glob("*.json"))
+    kept = json.loads(record.read_text())
+    kept["objective"] = 123.0  # a result the current code would not give
+    record.write_text(json.dumps(kept))
+    again, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)  # same code: the kept run is resumed
+    assert runs.objective.iloc[0] == 123.0
+    import ipmd._core.paths as paths
+
+    monkeypatch.setattr(paths, "source_digest", lambda: "0" * 64)  # the package changed
+    fresh, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
+    assert runs.objective.iloc[0] != 123.0
+    pd.testing.assert_frame_equal(fresh, first)

@@ -5,9 +5,10 @@ directory, so a command run from elsewhere writes where it would from the root."
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
-__all__ = ["PACKAGE", "repository_root", "require_repository_root", "paper_figures", "scratch"]
+__all__ = ["PACKAGE", "repository_root", "require_repository_root", "paper_figures", "scratch", "source_digest"]
 
 PACKAGE = Path(__file__).resolve().parents[1]  # ipmd/, above ipmd/_core/
 
@@ -39,3 +40,13 @@ def paper_figures() -> Path:
 def scratch(name: str) -> Path:
     """``<root>/build/<name>``: output that is not the artifact (``build/`` is ignored by git)."""
     return require_repository_root("the default output directory") / "build" / name
+
+
+def source_digest() -> str:
+    """The SHA-256 of the package's sources (every ``ipmd/**/*.py``, path and bytes): what a
+    result computed by this code depends on, so a cache keyed by it is never stale."""
+    hasher = hashlib.sha256()
+    for source in sorted(PACKAGE.rglob("*.py")):
+        hasher.update(source.relative_to(PACKAGE).as_posix().encode())
+        hasher.update(source.read_bytes())
+    return hasher.hexdigest()

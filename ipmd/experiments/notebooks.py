@@ -30,7 +30,7 @@ from importlib import metadata
 from pathlib import Path
 
 from .._core.io import atomic_write_text, check_output_dir, sha256
-from .._core.paths import PACKAGE, paper_figures, repository_root, require_repository_root, scratch
+from .._core.paths import paper_figures, repository_root, require_repository_root, scratch, source_digest
 
 __all__ = ["notebook_paths", "default_output", "execute_notebook", "build", "environment", "provenance",
            "PROVENANCE"]
@@ -124,9 +124,7 @@ def _digest(notebook: Path, fast: bool, environment_: dict | None = None) -> str
     for source in _sweep_inputs(notebook):
         hasher.update(source.name.encode())
         hasher.update(source.read_bytes())
-    for source in sorted(PACKAGE.rglob("*.py")):
-        hasher.update(source.relative_to(PACKAGE).as_posix().encode())
-        hasher.update(source.read_bytes())
+    hasher.update(source_digest().encode())
     hasher.update(b"fast" if fast else b"full")
     hasher.update(json.dumps(environment_, sort_keys=True).encode())
     return hasher.hexdigest()

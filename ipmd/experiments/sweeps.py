@@ -1200,9 +1200,30 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
         spec = _fast_spec(spec, fast_seeds, fast_problem, fast_solver)
     record_sweep(name, spec)
     out = figures_dir() / ".sweeps" / (name + ("-fast" if fast else ""))
+    _forget_if_the_code_changed(out)
     # The fast variants are a few short runs: serially they finish before a process pool has started.
     results = sweep(spec, out, jobs=1 if fast else -1, progress=False)
     return results, pd.read_parquet(out / "runs.parquet"), spec
+
+
+def _forget_if_the_code_changed(out: Path) -> None:
+    """Empty a notebook sweep's cache ``out`` made by other package sources: a run id names a
+    setting and a seed, not the code, so runs kept from older code would be resumed as finished
+    and their numbers would outlive the change (they did: the aggregated tables kept SuperLU's
+    pivoting for a release after the solvers changed)."""
+    import shutil
+
+    from .._core.paths import source_digest
+
+    stamp, digest = out.with_name(out.name + ".sources.sha256"), source_digest()  # beside it: out is the sweep's
+    try:
+        kept = stamp.read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        kept = None
+    if kept != digest:
+        shutil.rmtree(out, ignore_errors=True)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(stamp, digest + "\n")
 
 
 def committed_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_problem: dict | None = None, *,
