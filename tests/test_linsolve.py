@@ -180,8 +180,8 @@ def test_the_factor_estimate_counts_the_cholesky_pattern():
 def test_a_problem_too_large_for_memory_is_refused_up_front(monkeypatch):
     if not linsolve.installed("umfpack"):
         pytest.skip("the estimate needs kvxopt's AMD ordering")
-    monkeypatch.setenv("IPMD_MEMORY_LIMIT", str(200_000))  # 200 kB
     mdp = gw.random_mazes(50, 2, seed=11)  # above GMRES_FROM; GMRES does not converge on a maze: a direct solver
+    monkeypatch.setenv("IPMD_MEMORY_LIMIT", str(200_000))  # 200 kB, once the maze (2 MiB to build) is built
     with pytest.raises(ValueError, match=r"GMRES did not converge .* estimated [\d,]+ entries in L \+ U .* more "
                                          r"than this machine's"):
         ipmd.ipmd(mdp, 2, 0.5)
