@@ -428,8 +428,10 @@ def test_stamps_vouch_for_their_outputs(tmp_path):
 # --- Ctrl-C -----------------------------------------------------------------------------------
 
 def _ipmd(*args, **kwargs):
+    from test_signals import as_a_terminal_job
+
     return subprocess.Popen([sys.executable, "-m", "ipmd", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT, **kwargs)
+                            text=True, cwd=ROOT, preexec_fn=as_a_terminal_job, **kwargs)
 
 
 def test_ctrl_c_during_run_exits_130_with_one_line(tmp_path):

@@ -29,10 +29,19 @@ def _catches_sigterm(pid: int) -> bool:
     return False
 
 
+def as_a_terminal_job() -> None:
+    """In the child, before exec: the signal state of a command typed at a terminal (SIGINT and
+    SIGTERM at their defaults, none blocked), whatever the test runner's process holds: a child
+    inherits ignored and blocked signals, and one that ignores SIGINT rightly never sees it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_SETMASK, set())
+
+
 def _start(tmp_path: Path) -> subprocess.Popen:
     return subprocess.Popen([str(IPMD), "run", "--tasks", "thesis:n=2", "--iterations", "100000000",
                              "--out", str(tmp_path / "run.csv")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=tmp_path)
+                            text=True, cwd=tmp_path, preexec_fn=as_a_terminal_job)
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads the signal mask from /proc")
@@ -46,7 +55,12 @@ def test_a_signal_at_any_moment_gives_one_line_and_its_status(tmp_path, signum, 
         time.sleep(0.001)
     time.sleep(moment)
     process.send_signal(signum)
-    _, err = process.communicate(timeout=60)
+    try:
+        _, err = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        state = Path(f"/proc/{process.pid}/status").read_text()  # its signal masks, for the report
+        process.kill()
+        raise AssertionError(f"still running 60 s after {signum.name}:\n{state}") from None
     status, line = STATUS[signum]
     assert (process.returncode, err.strip().splitlines()) == (status, [line]), err
     assert list(tmp_path.iterdir()) == []  # neither the table nor a temporary file

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import psutil
 import pytest
+from test_signals import as_a_terminal_job
 
 import ipmd
 from ipmd import steps
@@ -411,7 +412,7 @@ def start_sweep(tmp_path, *extra):
     out = tmp_path / "out"
     process = subprocess.Popen([sys.executable, "-m", "ipmd", "sweep", str(spec), "--out", str(out), "--quiet",
                                 "--jobs", "2", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               start_new_session=True)  # its own process group, as a terminal's job
+                               start_new_session=True, preexec_fn=as_a_terminal_job)  # a terminal's job
     deadline = time.time() + 60
     while time.time() < deadline and not list((out / "runs").glob("[!.]*.json")):
         time.sleep(0.01)
