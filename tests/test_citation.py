@@ -1,7 +1,9 @@
-"""LICENSE and CITATION.cff: present, consistent with pyproject.toml, and CITATION.cff shaped as
-the Citation File Format 1.2.0 requires (its required keys, types and enumerations, checked on
-the parsed YAML)."""
+"""LICENSE and CITATION.cff: present, consistent with pyproject.toml and the package's one version
+(ipmd/_core/version.py), and CITATION.cff shaped as the Citation File Format 1.2.0 requires (its
+required keys, types and enumerations, checked on the parsed YAML), with the thesis as its
+preferred citation."""
 
+import ast
 import re
 import tomllib
 from pathlib import Path
@@ -27,6 +29,16 @@ def _pyproject() -> dict:
     return tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 
+def _version_source() -> str:
+    """The string assigned to ``__version__`` in ipmd/_core/version.py, read as setuptools' ``attr:``
+    reads it (statically, from the module's syntax tree), independently of importing ipmd."""
+    tree = ast.parse((ROOT / "ipmd" / "_core" / "version.py").read_text())
+    values = [node.value.value for node in tree.body if isinstance(node, ast.Assign)
+              and [getattr(target, "id", None) for target in node.targets] == ["__version__"]]
+    assert len(values) == 1 and isinstance(values[0], str), "one __version__ = '…' in ipmd/_core/version.py"
+    return values[0]
+
+
 def _check_authors(authors, where):
     assert isinstance(authors, list) and authors, f"{where}: authors must be a non-empty list"
     for author in authors:
@@ -41,7 +53,10 @@ def test_the_license_is_mit_as_pyproject_says():
     assert text.splitlines()[0] == "MIT License"
     assert "Copyright (c) 2026 The ipmd developers" in text
     assert "THE SOFTWARE IS PROVIDED \"AS IS\"" in text
-    assert _pyproject()["project"]["license"] == {"text": "MIT"}
+    project = _pyproject()["project"]
+    # PEP 639: an SPDX expression and the licence file, and no License :: classifier beside them.
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
+    assert not [c for c in project["classifiers"] if c.startswith("License ::")]
 
 
 def test_citation_has_the_required_keys_of_cff_1_2_0():
@@ -52,15 +67,45 @@ def test_citation_has_the_required_keys_of_cff_1_2_0():
     assert isinstance(cff["title"], str) and cff["title"].strip()
     assert cff.get("type", "software") in {"software", "dataset"}
     _check_authors(cff["authors"], "software")
-    for key in ("version", "license", "abstract"):
+    for key in ("version", "license", "abstract", "date-released"):
         assert isinstance(cff[key], str), key
+    assert DATE.match(cff["date-released"]), "date-released is YYYY-MM-DD"
+
+
+def test_the_version_has_one_source():
+    project = _pyproject()
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "ipmd._core.version.__version__"}
+    assert ipmd.__version__ == _version_source()
+    assert re.fullmatch(r"\d+\.\d+\.\d+", ipmd.__version__)
 
 
 def test_citation_agrees_with_the_package():
-    cff = _cff()
-    assert cff["version"] == ipmd.__version__ == _pyproject()["project"]["version"]
+    cff, project = _cff(), _pyproject()["project"]
+    assert cff["version"] == _version_source() == ipmd.__version__
     assert cff["license"] == "MIT"
     assert cff["authors"] == [{"name": "The ipmd developers"}]
+    assert project["authors"] == [{"name": author["name"]} for author in cff["authors"]]
+    assert project["keywords"] == cff["keywords"]
+    assert "repository-code" not in cff and "urls" not in project  # no project URL exists yet
+
+
+def test_the_preferred_citation_is_the_thesis():
+    cff = _cff()
+    preferred = cff["preferred-citation"]
+    assert {"type", "title", "authors"} <= set(preferred)
+    assert preferred["type"] == "thesis" and preferred["type"] in REFERENCE_TYPES
+    _check_authors(preferred["authors"], "preferred-citation")
+    assert preferred["authors"] == [{"family-names": "Bai", "given-names": "Yitao"}]
+    assert " ".join(preferred["title"].split()) == THESIS
+    assert preferred["institution"] == {"name": "Virginia Tech"} and preferred["year"] == 2024
+    assert preferred["thesis-type"] == "Master of Science thesis"
+    # The README's "Citing, licence" section gives the same reference.
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"Yitao Bai, *{THESIS}*, Master of Science thesis, Virginia Tech, 2024" in readme
+    # The same entry as the thesis under references, field for field.
+    assert preferred == next(reference for reference in cff["references"] if reference["type"] == "thesis")
+    assert "doi" not in preferred
 
 
 def test_citation_cites_the_thesis_and_its_paper():
