@@ -7,11 +7,12 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip --disable-pip-version-check
 STAMP  := $(VENV)/.installed
 LOCK   := requirements.lock
-# uv installs the lock's wheels in seconds where pip takes over a minute (160 packages: 6–9 s
-# against 77 s, measured on this project's machine), so a fresh clone's make test spends its time
-# on the tests. It installs exactly the lock, with --no-deps, as pip did.
+# uv installs the lock's wheels, compiling their bytecode as pip does, in 41 s where pip took 77 s
+# (160 packages, measured on this project's machine; without the bytecode, 6–9 s, but then every
+# process of a fresh clone's tests compiles what it imports). It installs exactly the lock,
+# with --no-deps, as pip did.
 UV_VERSION := 0.13.15
-UV     := $(VENV)/bin/uv pip install --quiet --python $(PY) --no-deps
+UV     := $(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) --no-deps
 # Jupyter refuses to run as root without --allow-root (CI and containers run as root).
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 
