@@ -1,0 +1,206 @@
+"""The sdist and the wheel (issue 23), built here the way ``python -m build`` builds them: the sdist
+from a copy of the source tree with a checkout's usual junk planted in it, the wheel from the
+unpacked sdist, each by pyproject.toml's build backend installed apart (the venv's own setuptools
+may predate PEP 639, which needs 77).
+
+The sdist must hold every source file, so that ``make test`` runs from it (MANIFEST.in), and none
+of the junk; the wheel must hold the package, every subpackage and the ``py.typed`` marker, and
+nothing else; both must carry the one version of ipmd/_core/version.py. About 7 s, most of it
+pip installing the backend."""
+
+import email
+import email.message
+import fnmatch
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import tomllib
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+import ipmd
+
+ROOT = Path(__file__).parents[1]
+
+# What building or running a checkout leaves in it, planted in the copy the sdist is built from.
+JUNK = [
+    "build/lib/ipmd/__init__.py",
+    "dist/ipmd-0.0.0.tar.gz",
+    ".venv/bin/python",
+    ".git/HEAD",
+    ".pytest_cache/v/cache/nodeids",
+    ".hypothesis/examples/0/1",
+    ".ruff_cache/CACHEDIR.TAG",
+    "ipmd/__pycache__/cli.cpython-311.pyc",
+    "ipmd/_core/__pycache__/version.cpython-311.pyc",
+    "tests/__pycache__/conftest.cpython-311-pytest-9.0.pyc",
+    "notebooks/theory.ipynb",
+    "notebooks/.ipynb_checkpoints/theory-checkpoint.py",
+    "docs/notebooks/theory.ipynb",
+    "docs/_generated/cli_help.txt",
+    "notebooks/sweeps/scaling_tau/runs/0123abcd.parquet",
+    "notebooks/sweeps/scaling_tau/problems/0123abcd.npz",
+    "paper_figures/.stamps/theory.json",
+    "paper_figures/.sweeps/scaling_tau/manifest.json",
+    "reference/appendix_a/Results/f.png",
+    "reference/appendix_a/out/run.csv",
+]
+# The same, as patterns (fnmatch's * spans folders): a file matching one is never a source file.
+JUNK_PATTERNS = [
+    "build/*", "dist/*", ".venv/*", ".git/*", ".pytest_cache/*", ".hypothesis/*", ".ruff_cache/*",
+    "__pycache__/*", "*/__pycache__/*", "*.py[cod]", "*.ipynb", "*/.ipynb_checkpoints/*",
+    "docs/_generated/*", "notebooks/sweeps/*/runs/*", "notebooks/sweeps/*/problems/*",
+    "paper_figures/.stamps/*", "paper_figures/.sweeps/*",
+    "reference/appendix_a/Results/*", "reference/appendix_a/out/*",
+]
+# What the sdist build writes beside the sources.
+GENERATED = ["PKG-INFO", "setup.cfg", "ipmd.egg-info/*"]
+# The files make test needs from the sdist (every one a source file, so also checked above; named
+# here so that a change to the source listing cannot drop them unnoticed).
+KEY_FILES = [
+    "pyproject.toml", "MANIFEST.in", "Makefile", "requirements.lock", "README.md", "LICENSE",
+    "CITATION.cff", "CHANGELOG.md", ".ci/run", "ipmd/py.typed", "tests/conftest.py",
+    "benchmarks/bench_core.py", "reference/appendix_a/RL_brain.py", "reference/appendix_a/appendix_run.csv",
+    "docs/conf.py", "docs/index.md", "jupyter/overrides.json", "jupyter/jupyter_server_config.json",
+    "notebooks/theory.py", "notebooks/sweeps/scaling_tau/runs.parquet", "paper_figures/provenance.json",
+]
+SUBPACKAGES = ["_core", "schedules", "problems", "evaluation", "sampling", "solvers", "theory", "experiments"]
+
+
+def _is_junk(name: str) -> bool:
+    return any(fnmatch.fnmatch(name, pattern) for pattern in JUNK_PATTERNS)
+
+
+def _source_files() -> list[str]:
+    """Every source file: git's tracked files in a checkout; in an unpacked sdist (no .git), its files
+    less what the build and ``make test`` add."""
+    if (ROOT / ".git").exists() and shutil.which("git"):
+        listed = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+        names = [name for name in listed.decode().split("\0") if name]
+    else:
+        names = []
+        for folder, dirs, files in os.walk(ROOT):
+            here = Path(folder).relative_to(ROOT)
+            dirs[:] = [d for d in dirs if not _is_junk(f"{(here / d).as_posix()}/x")]
+            names += [(here / file).as_posix() for file in files]
+        names = [name for name in names if not any(fnmatch.fnmatch(name, g) for g in GENERATED)]
+    # a file deleted in the working tree but not yet in git is no longer a source
+    return sorted(name for name in names if (ROOT / name).is_file() and not _is_junk(name))
+
+
+def _version_source() -> str:
+    spec = importlib.util.spec_from_file_location("_version", ROOT / "ipmd" / "_core" / "version.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.__version__
+
+
+@dataclass(frozen=True)
+class Built:
+    sources: list[str]
+    version: str
+    sdist: list[str]  # names inside the sdist's top folder
+    sdist_top: set[str]  # the sdist's top folders
+    pkg_info: email.message.Message
+    wheel: list[str]
+    metadata: email.message.Message
+
+
+def _hook(backend: str, hook: str, path: Path, out: Path, backend_site: Path) -> str:
+    """Run one PEP 517 hook of ``backend`` in ``path``, seeing only ``backend_site`` (no site-packages,
+    as build's isolated environment); the file name it built."""
+    code = "import importlib, sys; print(getattr(importlib.import_module(sys.argv[1]), sys.argv[2])(sys.argv[3]))"
+    done = subprocess.run([sys.executable, "-S", "-c", code, backend, hook, str(out)], cwd=path,
+                          env={**os.environ, "PYTHONPATH": str(backend_site)}, capture_output=True, text=True)
+    assert done.returncode == 0, f"{hook} failed:\n{done.stdout}\n{done.stderr}"
+    return done.stdout.strip().splitlines()[-1]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Built:
+    tmp = tmp_path_factory.mktemp("packaging")
+    sources = _source_files()
+    source = tmp / "source"
+    for name in sources:
+        (source / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, source / name)
+    for name in JUNK:
+        assert _is_junk(name), name
+        (source / name).parent.mkdir(parents=True, exist_ok=True)
+        (source / name).write_text("junk\n")
+
+    system = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]
+    backend_site = tmp / "backend"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-compile",
+                    "--target", str(backend_site), *system["requires"]], check=True, capture_output=True)
+
+    out = tmp / "dist"
+    out.mkdir()
+    sdist = out / _hook(system["build-backend"], "build_sdist", source, out, backend_site)
+    with tarfile.open(sdist) as archive:
+        members = [member.name for member in archive.getmembers() if member.isfile()]
+        archive.extractall(tmp / "unpacked", filter="data")
+    top = {name.split("/", 1)[0] for name in members}
+    (unpacked,) = (tmp / "unpacked").iterdir()
+    wheel = out / _hook(system["build-backend"], "build_wheel", unpacked, out, backend_site)
+    with zipfile.ZipFile(wheel) as archive:
+        wheel_names = archive.namelist()
+        metadata = next(name for name in wheel_names if name.endswith(".dist-info/METADATA"))
+        metadata = email.message_from_bytes(archive.read(metadata))
+    return Built(sources=sources, version=_version_source(), sdist=sorted(name.split("/", 1)[1] for name in members),
+                 sdist_top=top, pkg_info=email.message_from_bytes((unpacked / "PKG-INFO").read_bytes()),
+                 wheel=wheel_names, metadata=metadata)
+
+
+def test_the_source_listing_sees_the_key_files_and_no_junk():
+    sources = _source_files()
+    assert set(KEY_FILES) <= set(sources), sorted(set(KEY_FILES) - set(sources))
+    assert not [name for name in sources if _is_junk(name)]
+    # a sweep's runs/ folder is junk, its committed tables beside it are not
+    assert _is_junk("notebooks/sweeps/scaling_tau/runs/x.parquet")
+    assert not _is_junk("notebooks/sweeps/scaling_tau/runs.parquet")
+
+
+def test_the_sdist_holds_every_source_file_and_no_junk(built):
+    assert built.sdist_top == {f"ipmd-{built.version}"}
+    generated = [name for name in built.sdist if any(fnmatch.fnmatch(name, g) for g in GENERATED)]
+    held = set(built.sdist) - set(generated)
+    assert sorted(set(built.sources) - held) == [], "source files missing from the sdist (MANIFEST.in)"
+    assert sorted(held - set(built.sources)) == [], "files in the sdist that are not sources"
+    assert not set(JUNK) & set(built.sdist)
+    assert set(KEY_FILES) <= held
+
+
+def test_the_wheel_holds_the_package_its_subpackages_and_py_typed(built):
+    dist_info = f"ipmd-{built.version}.dist-info/"
+    assert all(name.startswith(("ipmd/", dist_info)) for name in built.wheel), "only the package and its metadata"
+    modules = [name for name in built.sources if name.startswith("ipmd/") and name.endswith(".py")]
+    assert sorted(set(modules) - set(built.wheel)) == []
+    # every folder of the package is a package, the layers' among them (a folder without __init__.py
+    # would be left out of the wheel by packages.find)
+    folders = {Path(name).parent.as_posix() for name in modules}
+    assert {f"ipmd/{subpackage}" for subpackage in SUBPACKAGES} <= folders
+    for folder in sorted(folders):
+        assert f"{folder}/__init__.py" in built.wheel, folder
+    assert "ipmd/py.typed" in built.wheel
+    assert f"{dist_info}licenses/LICENSE" in built.wheel
+    assert not [name for name in built.wheel if _is_junk(name)]
+
+
+def test_the_metadata_carries_the_one_version_and_the_pep_639_licence(built):
+    for metadata in (built.pkg_info, built.metadata):
+        assert metadata["Version"] == built.version == ipmd.__version__
+        assert metadata["License-Expression"] == "MIT" and metadata.get_all("License-File") == ["LICENSE"]
+        classifiers = metadata.get_all("Classifier")
+        assert "Typing :: Typed" in classifiers and "Intended Audience :: Science/Research" in classifiers
+        assert not [c for c in classifiers if c.startswith("License ::")]
+        assert {f"Programming Language :: Python :: 3.{minor}" for minor in (11, 12, 13)} <= set(classifiers)
+        assert metadata["Author"] == "The ipmd developers" and metadata["Requires-Python"] == ">=3.11"
+        assert metadata.get_all("Project-URL") is None  # none exists yet
+        assert 'ipywidgets>=8; extra == "notebooks"' in metadata.get_all("Requires-Dist")
