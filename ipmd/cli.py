@@ -186,7 +186,10 @@ def _figures(args) -> int:
 
 def _parser():
     Parser = _parser_class()
+    from ._core.version import __version__
+
     parser = Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.")
+    parser.add_argument("--version", action="version", version=f"ipmd {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
@@ -211,17 +214,22 @@ def _parser():
                           "maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1,rho=uniform] "
                           "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K] (default thesis)")
     run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
-    run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd")
+    run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd",
+                     help="ipmd (Algorithm 3.1, one task's Q per iteration) or pmd (centralised, Algorithm 2.1 on "
+                          "the summed Q); default ipmd")
     run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded, block or e.g. 0,1,2,…")
     run.add_argument("--step", default="theorem",
                      help="theorem, thesis[:M] (1/√(⌊k/M⌋+1), M = N by default), constant:ALPHA or "
                           "geometric:ALPHA0,RATIO")
-    run.add_argument("--iterations", type=int, default=600)
+    run.add_argument("--iterations", type=int, default=600, help="number of updates K (default 600)")
     run.add_argument("--tau", type=int, default=None,
                      help="τ: required with --order bounded (the window) or block (the block length, a multiple of N); "
                           "for --step theorem (default N)")
-    run.add_argument("--seed", type=int, default=None)
-    run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact")
+    run.add_argument("--seed", type=int, default=None,
+                     help="seed of the task order's random draws (random, shuffled, bounded); a non-negative integer")
+    run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact",
+                     help="exact: the closed-form KL step; slsqp: Appendix A's SLSQP solve per state, to reproduce "
+                          "the thesis' own numbers (slow); default exact")
     run.add_argument("--solver", choices=LINEAR_SOLVERS, default="auto",
                      help="the linear solver of the exact evaluations in the sparse layout: auto (chosen per problem; "
                           "default), superlu, gmres, umfpack (ipmd[umfpack]) or pardiso (ipmd[pardiso])")

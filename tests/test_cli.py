@@ -138,3 +138,15 @@ def test_a_fast_build_writes_outside_paper_figures_by_default(tmp_path):
             provenance.unlink(missing_ok=True)
     assert sorted(p.name for p in (ROOT / "paper_figures").iterdir()) == committed
     assert not (ROOT / "paper_figures" / f"{name}.csv").exists() and not (tmp_path / "paper_figures").exists()
+
+
+def test_version_and_the_help_of_every_run_option():
+    import ipmd
+
+    done = subprocess.run([sys.executable, "-m", "ipmd", "--version"], capture_output=True, text=True)
+    assert (done.returncode, done.stdout.strip()) == (0, f"ipmd {ipmd.__version__}")
+    helped = subprocess.run([sys.executable, "-m", "ipmd", "run", "--help"], capture_output=True, text=True).stdout
+    options = [line.split()[0] for line in helped.splitlines() if line.startswith("  --")]
+    assert {"--method", "--seed", "--mirror", "--iterations", "--tasks"} <= set(options)
+    for block in helped.split("\n  --")[1:]:  # each option's entry: its flag, then words of help
+        assert len(block.split()) > 2, f"--{block.split()[0]} has no help text"
