@@ -93,8 +93,9 @@ def test_each_layer_is_one_folder():
     assert top == {"__init__.py", "__main__.py", "cli.py"}  # every other module lives in its layer's folder
 
 
-def _lint(package_root: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(LINT_IMPORTS), "--no-cache"], capture_output=True, text=True, cwd=package_root)
+def _lint(package_root: Path, **options) -> subprocess.CompletedProcess:
+    return subprocess.run([str(LINT_IMPORTS), "--no-cache"], capture_output=True, text=True, cwd=package_root,
+                          **options)
 
 
 def test_the_contracts_hold():
@@ -116,8 +117,7 @@ def test_an_import_that_breaks_a_contract_fails_with_the_import_named(tmp_path, 
     shutil.copytree(ROOT / "ipmd", copy / "ipmd", ignore=shutil.ignore_patterns("__pycache__"))
     source = copy / module
     source.write_text(source.read_text() + f"\n{line}  # the import under test\n")
-    done = subprocess.run([str(LINT_IMPORTS), "--no-cache"], capture_output=True, text=True, cwd=copy,
-                          env={"PYTHONPATH": str(copy), "PATH": "/usr/bin:/bin"})
+    done = _lint(copy, env={"PYTHONPATH": str(copy), "PATH": "/usr/bin:/bin"})  # the copy, not the installed package
     assert done.returncode == 1, done.stdout[-3000:]
     broken = done.stdout.split("Broken contracts")[1]
     assert contract in broken
