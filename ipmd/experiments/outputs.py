@@ -17,12 +17,15 @@ import os
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 import pandas as pd
+from matplotlib import colors as mcolors
 
 from .._core.io import atomic_path, atomic_write_text, json_plain
 from .._core.paths import repository_root, scratch
 
-__all__ = ["figures_dir", "fast", "save_figure", "save_table", "record_settings", "record_sweep"]
+__all__ = ["figures_dir", "fast", "save_figure", "save_table", "record_settings", "record_sweep", "check_figure",
+           "series_styles", "PALETTE", "LINESTYLES"]
 
 
 def figures_dir() -> Path:
@@ -58,7 +61,11 @@ def _record(path: Path) -> None:
 
 
 def save_figure(fig, name: str) -> list[Path]:
-    """Write ``name.pdf`` and ``name.png``, byte-for-byte reproducible, each atomically."""
+    """Write ``name.pdf`` and ``name.png``, byte-for-byte reproducible, each atomically.
+
+    The figure must stand alone: :func:`check_figure` runs first, and a figure it rejects is not
+    written (ValueError naming the figure, the axes and the series)."""
+    check_figure(fig, name=name)
     matplotlib.rcParams["svg.hashsalt"] = "ipmd"
     out = figures_dir()
     paths = [out / f"{name}.pdf", out / f"{name}.png"]
@@ -107,3 +114,277 @@ def save_table(frame: pd.DataFrame, name: str) -> Path:
     atomic_write_text(sidecar, json.dumps(record, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
     _record(sidecar)
     return path
+
+
+# --- figures that stand alone -------------------------------------------------------------------
+
+#: The Okabe–Ito colour-blind-safe palette, yellow last (faint on white): M. Okabe and K. Ito,
+#: *Color Universal Design (CUD): how to make figures and presentations that are friendly to
+#: colorblind people* (2008, https://jfly.uni-koeln.de/color/), as recommended by B. Wong, "Points
+#: of view: Color blindness", *Nature Methods* 8, 441 (2011). Blue, vermillion, bluish green,
+#: reddish purple, orange, sky blue, black, yellow.
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442")
+
+#: The line styles :func:`series_styles` cycles through once the colours of :data:`PALETTE` run out.
+LINESTYLES = ("-", "--", ":", "-.")
+
+
+def series_styles(n: int) -> list[dict]:
+    """``n`` distinct styles, ``{"color": …, "ls": …}``, to pass to ``ax.plot(…, **style)``.
+
+    Style i has colour ``PALETTE[i % 8]`` and line style ``LINESTYLES[i // 8]``: the first eight
+    series are told apart by colour alone, the next eight are dashed, and so on, up to 32."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise TypeError(f"series_styles: n must be an int, got {type(n).__name__}")
+    if not 0 <= n <= len(PALETTE) * len(LINESTYLES):
+        raise ValueError(f"series_styles: n must be in [0, {len(PALETTE) * len(LINESTYLES)}], got {n}")
+    return [{"color": PALETTE[i % len(PALETTE)], "ls": LINESTYLES[i // len(PALETTE)]} for i in range(n)]
+
+
+def _no_label(label) -> bool:
+    return not label or str(label).startswith("_")
+
+
+def _colour(colour, alpha=None) -> str:
+    rgba = mcolors.to_rgba(colour, alpha)
+    return mcolors.to_hex(rgba, keep_alpha=rgba[3] < 1)
+
+
+def _name(label) -> str:
+    return "(unlabelled)" if _no_label(label) else repr(str(label))
+
+
+def _marker(marker) -> str:
+    return "none" if marker in (None, "", " ", "None", "none") else str(marker)
+
+
+def _line_style(line) -> tuple:
+    return (_colour(line.get_color(), line.get_alpha()), line.get_linestyle(), _marker(line.get_marker()))
+
+
+def _collection_colour(collection) -> str:
+    face = collection.get_facecolor()
+    colours = face if len(face) else collection.get_edgecolor()
+    return _colour(tuple(colours[0])) if len(colours) else "none"
+
+
+def _collection_style(collection) -> tuple:
+    from matplotlib.collections import LineCollection, PathCollection
+
+    if isinstance(collection, PathCollection):
+        paths = collection.get_paths()
+        shape = str(hash(np.round(paths[0].vertices, 3).tobytes())) if paths else "none"
+        return (_collection_colour(collection), "None", f"scatter {shape}")
+    if isinstance(collection, LineCollection):
+        colours = collection.get_color()
+        offset, dashes = collection.get_linestyle()[0]
+        return (_colour(tuple(colours[0])) if len(colours) else "none", "-" if dashes is None else str(dashes),
+                "lines")
+    return (_collection_colour(collection), "fill", str(collection.get_hatch()))
+
+
+def _patch_style(patch) -> tuple:
+    return (_colour(patch.get_facecolor()), "patch", str(patch.get_hatch()))
+
+
+def _style_of(artist) -> tuple | None:
+    from matplotlib.collections import Collection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    if isinstance(artist, Line2D):
+        return _line_style(artist)
+    if isinstance(artist, Collection):
+        return _collection_style(artist)
+    if isinstance(artist, Patch):
+        return _patch_style(artist)
+    return None
+
+
+def _describe(style: tuple) -> str:
+    colour, line, marker = style
+    if line == "patch":
+        return f"patch colour {colour}" + ("" if marker == "None" else f", hatch {marker!r}")
+    if line == "fill":
+        return f"filled area colour {colour}"
+    if marker.startswith("scatter"):
+        return f"scatter colour {colour}"
+    if marker == "lines":
+        return f"line segments colour {colour}, dashes {line}"
+    return f"colour {colour}, line {line!r}, marker {marker!r}"
+
+
+def _legend_entries(fig) -> list[tuple[str, tuple | None]]:
+    """(text, style of the drawn handle) of every entry of every legend of the figure."""
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    entries = []
+    for legend in legends:
+        for handle, text in zip(legend.legend_handles, legend.get_texts()):
+            if text.get_text().strip():
+                entries.append((text.get_text(), None if handle is None else _style_of(handle)))
+    return entries
+
+
+def _axes_series(ax) -> tuple[list, list, list]:
+    """(series, reference lines, patch groups) of one axes, each item (label, style, what)."""
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    in_containers = set()
+    series, references, patches = [], [], {}
+    for container in ax.containers:
+        children = [child for child in container.get_children() if child is not None]
+        in_containers.update(id(child) for child in children)
+        styled = [child for child in children if _style_of(child) is not None]
+        if styled and any(child.get_visible() for child in styled):
+            series.append((container.get_label(), _style_of(styled[0]), type(container).__name__))
+    line_colours = set()
+    for line in ax.lines:
+        if id(line) in in_containers or not line.get_visible():
+            continue
+        style = _line_style(line)
+        drawn = line.get_linestyle() not in ("None", "", " ") or style[2] != "none"
+        points = len(np.atleast_1d(line.get_xdata()))
+        x_data, y_data = line.get_transform().contains_branch_seperately(ax.transData)
+        if not (x_data and y_data):  # axhline, axvline, axline: spans the axes
+            references.append((line.get_label(), style, "reference line"))
+        elif drawn and (points >= 2 or (points == 1 and style[2] != "none")):
+            series.append((line.get_label(), style, "line"))
+            line_colours.add(style[0][:7])
+    for collection in ax.collections:
+        if id(collection) in in_containers or not collection.get_visible():
+            continue
+        if collection.get_array() is not None:  # colour-mapped: its key is a colour bar
+            continue
+        style = _collection_style(collection)
+        if (isinstance(collection, PolyCollection) and _no_label(collection.get_label())
+                and style[0][:7] in line_colours):
+            continue  # a band (fill_between) in its line's colour
+        kind = "vertical/horizontal lines" if isinstance(collection, LineCollection) else type(collection).__name__
+        series.append((collection.get_label(), style, kind))
+    for patch in ax.patches:
+        if id(patch) in in_containers or not patch.get_visible():
+            continue
+        style = _patch_style(patch)
+        label = patch.get_label()
+        known = patches.get(style)
+        if known is None or (_no_label(known[0]) and not _no_label(label)):
+            patches[style] = (label, style, "patches")
+    return series, references, list(patches.values())
+
+
+def check_figure(fig, *, name: str | None = None) -> None:
+    """Check that a figure stands alone (issue 23): raise ValueError listing what does not.
+
+    What is checked, per axes of ``fig`` (``fig.axes``, twins included):
+
+    - **Series.** A series is a visible ``Line2D`` in data coordinates that is drawn (a line
+      style or a marker) and carries data (at least two points, or one point with a marker), a
+      container (``errorbar``, ``bar``, ``stem``: one series, its parts not counted apart), a
+      collection (``scatter``, ``vlines``/``hlines``, a ``fill_between`` with a label or in a
+      colour no line of the axes has), and the patches of one face colour and hatch, taken
+      together (the obstacles of a maze are one series however many squares they have). Exempt:
+      an unlabelled ``fill_between`` band in the colour of a line of its axes (it is that line's
+      spread), colour-mapped artists (images, meshes, ``scatter(c=…)``: their key is a colour
+      bar), text, and empty lines (``plot([], [])``, legend proxies).
+    - **Distinct styles.** No two series or reference lines of one axes share the style
+      (colour with alpha, line style, marker; for patches face colour and hatch). Line width
+      does not count. A custom dash pattern counts as ``"--"``. Reference lines of one style are
+      one group (say, "targets 1% and 0.1%") and need one label between them.
+    - **A legend entry for each.** Every series, patch group and reference line (``axhline``,
+      ``axvline``, ``axline``) is in a legend of the figure (an axes' legend or ``fig.legend``,
+      on any axes: one legend may serve all panels). A labelled one (a label not starting with
+      ``"_"``, matplotlib's "no label") needs an entry with its label and, where the entry is
+      drawn as a line or a patch, in its style; an unlabelled one an entry drawn in its style
+      (a proxy handle, ``plt.Line2D([], [], color=…)`` or ``Patch(color=…)``).
+    - **The setting in a title.** The figure has a suptitle, or every axes with series has a
+      title (its own or that of a twin at the same position); and some title states a parameter
+      as ``name = value`` (say ``γ = 0.99``): the setting must be on the figure.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure, fully drawn (call after the last ``legend``).
+    name : str, optional
+        The figure's name, for the message (``save_figure`` passes its ``name``).
+
+    Raises
+    ------
+    TypeError
+        If ``fig`` is not a matplotlib Figure.
+    ValueError
+        Listing every problem, each naming the axes (index and title) and the series (label and style).
+    """
+    from matplotlib.figure import Figure
+
+    if not isinstance(fig, Figure):
+        raise TypeError(f"check_figure: fig must be a matplotlib Figure, got {type(fig).__name__}")
+    entries = _legend_entries(fig)
+    texts = {text for text, _ in entries}
+    styles_by_text = {}
+    for text, style in entries:
+        styles_by_text.setdefault(text, []).append(style)
+    entry_styles = {style for _, style in entries if style is not None}
+    problems = []
+    titles = []
+    suptitle = fig.get_suptitle().strip()
+    if suptitle:
+        titles.append(suptitle)
+    positions_with_titles = set()
+    for ax in fig.axes:
+        title = " ".join(t for t in (ax.get_title(loc) for loc in ("left", "center", "right")) if t.strip())
+        if title:
+            titles.append(title)
+            positions_with_titles.add(tuple(np.round(ax.get_position().bounds, 6)))
+    for index, ax in enumerate(fig.axes):
+        title = " ".join(t for t in (ax.get_title(loc) for loc in ("left", "center", "right")) if t.strip())
+        where = f"axes {index}" + (f" ({title!r})" if title else "")
+        series, references, patches = _axes_series(ax)
+        items = series + patches + references
+        if items and not suptitle and tuple(np.round(ax.get_position().bounds, 6)) not in positions_with_titles:
+            problems.append(f"{where}: no title, and the figure has no suptitle")
+        seen = {}
+        for label, style, kind in series + patches:
+            if style in seen:
+                problems.append(f"{where}: {kind} {_name(seen[style])} and {_name(label)} share the style "
+                                f"{_describe(style)}")
+            else:
+                seen[style] = label
+        reference_groups = {}
+        for label, style, _ in references:
+            if style in seen and style not in reference_groups:
+                problems.append(f"{where}: reference line {_name(label)} has the style of series {_name(seen[style])}: "
+                                f"{_describe(style)}")
+            group = reference_groups.setdefault(style, [])
+            group.append(label)
+        for label, style, kind in series + patches:
+            problems.extend(_legend_problem(where, kind, label, style, texts, styles_by_text, entry_styles))
+        for style, labels in reference_groups.items():
+            named = [label for label in labels if not _no_label(label)]
+            if not named and style not in entry_styles:
+                problems.append(f"{where}: reference line ({_describe(style)}) has no label and no legend entry")
+            for label in named:
+                problems.extend(_legend_problem(where, "reference line", label, style, texts, styles_by_text,
+                                                entry_styles))
+    if any(ax.lines or ax.collections or ax.patches or ax.containers for ax in fig.axes) and not any(
+            "=" in title for title in titles):
+        problems.append("no title states the setting as 'name = value' (e.g. 'γ = 0.99'); titles: "
+                        + (", ".join(repr(t) for t in titles) or "none"))
+    if problems:
+        raise ValueError(f"figure {name or '(unnamed)'} does not stand alone:\n- " + "\n- ".join(problems))
+
+
+def _legend_problem(where, kind, label, style, texts, styles_by_text, entry_styles) -> list[str]:
+    if _no_label(label):
+        if style in entry_styles:
+            return []
+        return [f"{where}: unlabelled {kind} ({_describe(style)}) has no legend entry in its style"]
+    if label not in texts:
+        return [f"{where}: {kind} {label!r} ({_describe(style)}) has no legend entry"]
+    def family(s):  # entries are compared in style only with what they draw alike: lines, patches
+        return None if s is None or s[1] == "fill" or s[2] == "lines" or s[2].startswith("scatter") else s[1] == "patch"
+
+    comparable = [s for s in styles_by_text[label] if family(s) is not None and family(s) == family(style)]
+    if comparable and style not in comparable:
+        return [f"{where}: {kind} {label!r} is drawn in {_describe(style)}, its legend entry in "
+                f"{_describe(comparable[0])}"]
+    return []
