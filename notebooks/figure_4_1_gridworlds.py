@@ -11,7 +11,7 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from matplotlib.patches import Rectangle
+from matplotlib.patches import Patch, Rectangle
 
 import ipmd
 from ipmd import gridworld as gw
@@ -53,27 +53,37 @@ assert np.isclose(f_star, mdp.n_tasks * GAMMA ** (len(paths["union"]) - 2))
 print(f"common path: {len(paths['union']) - 1} moves, f* = {f_star:.6f} = 6·γ^{len(paths['union']) - 2}")
 
 # %%
+START_COLOR = "#5B9BD5"  # the start square (maze_env.py draws the agent there)
+
+
 def draw(ax, cells, path, title):
-    for x in range(11):
-        ax.plot([x, x], [0, 10], color=THESIS_COLORS["grid"], lw=0.6)
-        ax.plot([0, 10], [x, x], color=THESIS_COLORS["grid"], lw=0.6)
+    ax.set_xticks(range(11))  # the cell borders, as the grid
+    ax.set_yticks(range(11))
+    ax.tick_params(length=0, labelbottom=False, labelleft=False)
+    ax.grid(True, color=THESIS_COLORS["grid"], lw=0.6)
     for s in path[1:-1]:
         x, y = gw.coords_of(s)
         ax.add_patch(Rectangle((x + 0.03, y + 0.03), 0.94, 0.94, color=THESIS_COLORS["path"], lw=0))
     for x, y in cells:
         ax.add_patch(Rectangle((x + 0.12, y + 0.12), 0.76, 0.76, color=THESIS_COLORS["wall"], lw=0))
     sx, sy = gw.START_COORD
-    ax.add_patch(Rectangle((sx + 0.12, sy + 0.12), 0.76, 0.76, color="#5B9BD5", lw=0))
+    ax.add_patch(Rectangle((sx + 0.12, sy + 0.12), 0.76, 0.76, color=START_COLOR, lw=0))
     gx, gy = gw.GOAL_COORD
     ax.add_patch(Rectangle((gx + 0.12, gy + 0.12), 0.76, 0.76, color=THESIS_COLORS["goal"], lw=0))
-    ax.set(xlim=(0, 10), ylim=(10, 0), aspect="equal", xticks=[], yticks=[], title=title)
+    ax.set(xlim=(0, 10), ylim=(10, 0), aspect="equal", title=title)
 
 
-fig, axes = plt.subplots(1, 4, figsize=(14, 3.8))
+fig, axes = plt.subplots(1, 4, figsize=(14, 4.2))
 for ax, name in zip(axes, paths):
-    label = f"Task {name.split()[-1]}" if name != "union" else "All obstacles, common path"
+    label = (f"Task {name.split()[-1]} and its optimal path" if name != "union"
+             else "All obstacles, the common path of π*")
     draw(ax, obstacles[name], paths[name], label)
-fig.tight_layout()
+fig.legend(handles=[Patch(color=START_COLOR, label="start"), Patch(color=THESIS_COLORS["goal"], label="goal"),
+                    Patch(color=THESIS_COLORS["wall"], label="obstacle"),
+                    Patch(color=THESIS_COLORS["path"], label="path (greedy in the optimal policy)")],
+           loc="lower center", ncol=4, fontsize=9, bbox_to_anchor=(0.5, -0.02), frameon=False)
+fig.suptitle(f"The thesis GridWorlds (Figure 4.1): 10×10, N = {mdp.n_tasks} tasks, γ = {GAMMA}", fontsize=11)
+fig.tight_layout(rect=(0, 0.06, 1, 1))
 save_figure(fig, "figure_4_1")
 
 # %%

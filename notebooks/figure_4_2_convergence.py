@@ -82,13 +82,15 @@ for i, (name, run) in enumerate(runs.items()):
 shown = appendix[(appendix.k >= 0) & (appendix.k < ITERATIONS)].iloc[::20]
 left.plot(shown.k + 1, shown.objective, "k.", ms=3, label="Appendix A's code")
 right.semilogy(shown.k + 1, f_star - shown.objective, "k.", ms=3, label="Appendix A's code")
-left.axhline(f_star, color="0.5", lw=0.8)
+left.axhline(f_star, color="0.5", lw=0.8, label=f"f* = f(π*) = {f_star:.4f}, the optimum")
 left.set(xlabel="iteration k", ylabel="f(π_k)", title="Objective vs iteration", ylim=(-10, 5))
 right.set(xlabel="iteration k", ylabel="f(π*) − f(π_k)", title="Error vs iteration")
 right.text(0.98, 0.95,
            f"Theorem 3.6 bound ≥ {table.theorem_3_6.min():.2g}\ntrivial bound {trivial:.0f}\n(both off the chart)",
            transform=right.transAxes, ha="right", va="top", fontsize=8)
-left.legend(fontsize=8, loc="lower right")
+left.legend(fontsize=8, loc="lower right")  # serves both panels
+fig.suptitle(f"IPMD on the six GridWorlds (Figure 4.2): N = {N} tasks, γ = {mdp.gamma}, cyclic order, "
+             "π₀ uniform, exact Q", fontsize=11)
 fig.tight_layout()
 save_figure(fig, "figure_4_2")
 save_table(table, "figure_4_2")
