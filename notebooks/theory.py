@@ -18,7 +18,7 @@ import pandas as pd
 
 import ipmd
 from ipmd import bounds, steps, theory
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.outputs import PALETTE, fast, record_settings, save_figure, save_table
 
 claims = []  # (claim, value, what it is): written to theory_claims.csv at the end
 
@@ -70,18 +70,23 @@ for form in FORM_NAMES:
 assert errors["best"].iloc[-1] <= curves.repaired.min()
 
 # %%
-fig, ax = plt.subplots(figsize=(7, 4.5))
+fig, ax = plt.subplots(figsize=(7, 4.8))
 floor = 1e-17
-ax.loglog(errors.k, np.maximum(errors["last"], floor), color="#2F5597", label="last iterate f* − f(π_k)")
-ax.loglog(errors.k, np.maximum(errors["best"], floor), color="#70AD47", ls="--", label="best iterate min_t≤k")
-ax.loglog(k_grid, np.full(k_grid.shape, worst), color="#C00000", label="worst iterate max_t≤k (= f* − f(π₁))")
+blue, vermillion, green, purple = PALETTE[0], PALETTE[1], PALETTE[2], PALETTE[3]  # Okabe–Ito
+# the last and best iterates coincide where the error falls monotonically: the wide line shows under the dashed one
+ax.loglog(errors.k, np.maximum(errors["last"], floor), color=blue, lw=3.5, label="last iterate f* − f(π_k)")
+ax.loglog(errors.k, np.maximum(errors["best"], floor), color=green, ls="--", label="best iterate min_t≤k")
+ax.loglog(k_grid, np.full(k_grid.shape, worst), color=vermillion, label="worst iterate max_t≤k (= f* − f(π₁))")
 ax.loglog(curves.k, curves.theorem_3_6, color="k", label="Eq. (3.2) as printed")
 ax.loglog(curves.k, curves.corrected, color="0.5", ls=":",
           label="corrected form (false under Assumption 1, unproven for block orders)")
-ax.loglog(curves.k, curves.repaired, color="#7030A0", ls="-.", label="repaired form (proven, best iterate)")
-ax.axvline(k_fail, color="#C00000", lw=0.6)
+ax.loglog(curves.k, curves.repaired, color=purple, ls="-.", label="repaired form (proven, best iterate)")
+ax.axvline(k_fail, color=vermillion, lw=0.8, ls=":", label=f"k = {k_fail:,}: Eq. (3.2) < the worst iterate from here")
 ax.annotate(f"printed form fails\nfrom k = {k_fail:,}", (k_fail, worst), xytext=(k_fail * 1.5, worst * 30), fontsize=8)
-ax.set(xlabel="iteration k", ylabel="error", ylim=(floor, 1e4), title="Eq. (3.2) fails for the worst iterate it names")
+ax.set(xlabel="iteration k", ylabel="error under ρ* (floor 10⁻¹⁷)", ylim=(floor, 1e4))
+ax.set_title("Eq. (3.2) fails for the worst iterate it names\n"
+             f"two-state MDP, N = τ = {N} identical tasks, γ = 0.5, cyclic order, α_k = 2/√(k+τ+1), "
+             f"π₀ = {pi0[0, 0]:g} on the rewarded action", fontsize=9)
 ax.legend(fontsize=7, loc="lower left")
 save_figure(fig, "theory_iterates")
 save_table(curves.merge(errors, on="k", how="outer").sort_values("k"), "theory_iterates")
