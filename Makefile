@@ -16,7 +16,7 @@ UV     := $(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -
 # Jupyter refuses to run as root without --allow-root (CI and containers run as root).
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 
-.PHONY: test bench figures figures-fast lab lock appendix clean docs docs-serve
+.PHONY: test bench figures figures-fast check-figures lab lock appendix clean docs docs-serve
 
 # The venv's Jupyter set-up: the python3 kernel registered with this venv's interpreter (so that
 # `jupytext --execute` finds the kernel the sources expect), notebooks/*.py opening as notebooks
@@ -58,6 +58,12 @@ test: $(STAMP)
 # CSVs and provenance.json land in paper_figures/. Any failing assertion fails the target.
 figures: $(STAMP)
 	$(PY) -m ipmd figures
+
+# Where make figures cannot give the committed bytes (another architecture or BLAS, or a kernel
+# forced with OPENBLAS_CORETYPE): build into build/figures-check/ and compare every table with the
+# committed one within the tolerances of notebooks/tolerances.toml (docs/figures.md).
+check-figures: $(STAMP)
+	$(PY) -m ipmd figures --check
 
 # The fast setting, into build/figures-fast/ (never into paper_figures/).
 figures-fast: $(STAMP)

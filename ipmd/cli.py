@@ -170,18 +170,50 @@ def _figures(args) -> int:
     from pathlib import Path
 
     from ._core.io import check_output_dir
-    from ._core.paths import require_repository_root
+    from ._core.paths import paper_figures, require_repository_root, scratch
     from .experiments import notebooks as runner
 
     # Defaults come from the repository root, whatever the working directory; a fast build never
     # writes into the committed paper_figures/ unless --output names it.
     sources = Path(args.notebooks) if args.notebooks else require_repository_root("--notebooks") / "notebooks"
-    output = Path(args.output) if args.output else runner.default_output(args.fast)
+    if args.against is not None and not args.check:
+        raise ValueError("--against needs --check")
+    if args.check and args.fast:
+        raise ValueError("--check compares the full setting with the committed figures: leave out --fast")
+    if args.output:
+        output = Path(args.output)
+    else:
+        output = scratch("figures-check") if args.check else runner.default_output(args.fast)
     runner.notebook_paths(sources)  # refuses a missing or empty notebooks directory, before any output
+    against = None
+    if args.check:
+        from .experiments.comparison import load_tolerances
+
+        against = Path(args.against) if args.against else paper_figures()
+        if not against.is_dir():
+            raise ValueError(f"--against {str(against)!r} is not a directory")
+        if output.resolve() == against.resolve():
+            raise ValueError("--check builds into --output and compares it with --against: they must differ")
+        tolerances = load_tolerances(sources / "tolerances.toml")
     check_output_dir(output, "--output")
     print(f"ipmd figures: {sources} -> {output}{' (fast setting)' if args.fast else ''}", flush=True)
     runner.build(sources, output, fast=args.fast, force=args.force, progress=not args.quiet)
-    return 0
+    if against is None:
+        return 0
+    from ._core.io import atomic_path
+    from .experiments.comparison import compare_figures, summarise
+
+    report = compare_figures(output, against, tolerances)
+    destination = output.with_name(output.name + ".report.csv")
+    with atomic_path(destination) as temporary:
+        report.to_csv(temporary, index=False)
+    lines = summarise(report)
+    print("\n".join(lines))
+    failed = sum(line.startswith("EXCEEDS") for line in lines)
+    print(f"ipmd figures --check: {output} against {against}: "
+          + (f"{failed} table(s) beyond their tolerance" if failed else "every table within its tolerance")
+          + f"; the whole report in {destination}")
+    return 1 if failed else 0
 
 
 def _parser():
@@ -258,6 +290,11 @@ def _parser():
     figs.add_argument("--fast", action="store_true", help="the small setting used by the tests")
     figs.add_argument("--force", action="store_true", help="re-execute every notebook")
     figs.add_argument("--quiet", action="store_true", help="no progress bar")
+    figs.add_argument("--check", action="store_true",
+                      help="build into build/figures-check/ (or --output) and compare every table with the committed "
+                           "paper_figures/ within the tolerances of notebooks/tolerances.toml; exit 1 if one exceeds")
+    figs.add_argument("--against", default=None,
+                      help="with --check: the figures to compare with (default: paper_figures/ of the repository)")
     figs.set_defaults(handler=_figures)
     return parser
 

@@ -33,7 +33,7 @@ from .._core.io import atomic_write_text, check_output_dir, sha256
 from .._core.paths import paper_figures, repository_root, require_repository_root, scratch, source_digest
 
 __all__ = ["notebook_paths", "default_output", "execute_notebook", "build", "environment", "provenance",
-           "PROVENANCE"]
+           "pinned_kernels", "PINNED_KERNELS", "PROVENANCE"]
 
 #: The provenance file a build writes into its output directory.
 PROVENANCE = "provenance.json"
@@ -71,14 +71,72 @@ def _sweep_inputs(notebook: Path) -> list[Path]:
     return inputs
 
 
+#: The CPU kernels a figures build pins on x86-64 machines with AVX2 and FMA (docs/figures.md):
+#: OpenBLAS's Haswell kernels, which OpenBLAS picks by itself on AMD Zen and Intel Haswell to
+#: Broadwell but not on Intel's AVX-512 machines (SkylakeX, Cooper Lake, Sapphire Rapids), where
+#: the thesis' SLSQP line moved by up to 0.017 in f and the exact lines in their last bits; numpy's
+#: own loops without their AVX-512 variants (its dispatch groups X86_V4, AVX512_ICL, AVX512_SPR);
+#: and one BLAS thread, since a threaded reduction's sum depends on the number of threads.
+PINNED_KERNELS = {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+                  "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+def _has_avx2_fma() -> bool:
+    """Whether this CPU runs OpenBLAS's Haswell kernels (AVX2 and FMA3), as numpy detects it."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # pragma: no cover - a numpy without the runtime feature table
+        return False
+    return bool(features.get("AVX2") and features.get("FMA3"))
+
+
+def pinned_kernels(environ=None) -> dict[str, str]:
+    """The environment variables that pin the CPU kernels of a figures build: ``PINNED_KERNELS``
+    on an x86-64 machine with AVX2 and FMA3, none elsewhere (another architecture, or an x86-64
+    without AVX2, computes with its own kernels; ``make check-figures`` compares within
+    tolerances there). A variable already set in ``environ`` (``os.environ`` by default) is left
+    as the caller set it, so ``OPENBLAS_CORETYPE=Sandybridge make check-figures`` builds with
+    another kernel on purpose."""
+    environ = os.environ if environ is None else environ
+    if platform.machine().lower() not in ("x86_64", "amd64") or not _has_avx2_fma():
+        return {}
+    return {key: value for key, value in PINNED_KERNELS.items() if key not in environ}
+
+
+#: Run in a fresh interpreter with a build's environment: what the kernels will load.
+_KERNEL_PROBE = """
+import json, os
+import numpy, scipy.linalg
+from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+from threadpoolctl import threadpool_info
+keys = ("user_api", "internal_api", "prefix", "version", "threading_layer", "architecture", "num_threads")
+print(json.dumps({
+    "blas": [{key: library.get(key) for key in keys} for library in threadpool_info()],
+    "numpy_simd": [name for name in __cpu_dispatch__ if __cpu_features__.get(name)],
+}))
+"""
+
+
+def _kernels(variables: dict[str, str]) -> dict:
+    """The BLAS libraries (threadpoolctl: library, version, threading layer, CPU kernel,
+    threads) and numpy's SIMD dispatch groups that an interpreter started with ``variables``
+    loads, measured in one, since this process' own may already be loaded differently."""
+    import sys
+
+    completed = subprocess.run([sys.executable, "-c", _KERNEL_PROBE], capture_output=True, text=True, timeout=120,
+                               env={**os.environ, **variables})
+    if completed.returncode:
+        raise RuntimeError(f"could not read the BLAS and SIMD kernels of the notebooks' interpreter: "
+                           f"{completed.stderr.strip().splitlines()[-1:] or completed.returncode}")
+    return json.loads(completed.stdout)
+
+
 def environment() -> dict:
     """What the figures depend on besides the sources: Python, the platform, the versions of
-    ipmd's dependencies and of the notebook runner, and the BLAS that numpy and scipy load
-    (threadpoolctl: library, version, threading layer, CPU kernel, threads)."""
-    import numpy  # noqa: F401  (threadpoolctl sees only the libraries already loaded)
-    import scipy.linalg  # noqa: F401
+    ipmd's dependencies and of the notebook runner, the kernel variables a build pins
+    (:func:`pinned_kernels`, or those the caller set), and the BLAS and numpy SIMD kernels that
+    the notebooks' interpreter then loads."""
     from packaging.requirements import Requirement
-    from threadpoolctl import threadpool_info
 
     requirements = [Requirement(text) for text in metadata.requires("ipmd") or []]
     names = {requirement.name for requirement in requirements
@@ -89,12 +147,15 @@ def environment() -> dict:
             packages[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             packages[name] = None
-    blas = [{key: library.get(key) for key in ("user_api", "internal_api", "prefix", "version", "threading_layer",
-                                              "architecture", "num_threads")}
-            for library in threadpool_info()]
+    pinned = pinned_kernels()
+    kernels = _kernels(pinned)
+    variables = {key: os.environ.get(key, pinned.get(key)) for key in PINNED_KERNELS}
     return {"python": {"version": platform.python_version(), "implementation": platform.python_implementation()},
             "platform": {"system": platform.system(), "machine": platform.machine()},
-            "packages": packages, "blas": sorted(blas, key=lambda library: json.dumps(library, sort_keys=True))}
+            "packages": packages,
+            "kernel_variables": {key: value for key, value in variables.items() if value is not None},
+            "blas": sorted(kernels["blas"], key=lambda library: json.dumps(library, sort_keys=True)),
+            "numpy_simd": kernels["numpy_simd"]}
 
 
 def _git_revision() -> dict:
@@ -195,7 +256,7 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
         on_cell_executed=(lambda **_: bar.update()) if bar is not None else None,
     )
     variables = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
-                     SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1")
+                     SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1", **pinned_kernels())
     if manifest is not None:
         variables["IPMD_OUTPUT_MANIFEST"] = manifest
     log = open(kernel_log, "ab") if kernel_log is not None else subprocess.DEVNULL

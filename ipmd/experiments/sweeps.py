@@ -1206,16 +1206,42 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
     return results, pd.read_parquet(out / "runs.parquet"), spec
 
 
-def _forget_if_the_code_changed(out: Path) -> None:
-    """Empty a notebook sweep's cache ``out`` made by other package sources: a run id names a
-    setting and a seed, not the code, so runs kept from older code would be resumed as finished
-    and their numbers would outlive the change (they did: the aggregated tables kept SuperLU's
-    pivoting for a release after the solvers changed)."""
-    import shutil
+def _computation_digest() -> str:
+    """The SHA-256 of what a run's numbers depend on besides its setting and seed: the package's
+    sources, the versions of the numerical libraries, and the BLAS and numpy SIMD kernels this
+    process loaded (the sweep's workers inherit its environment, hence its kernels)."""
+    from importlib import metadata
+
+    from threadpoolctl import threadpool_info
 
     from .._core.paths import source_digest
 
-    stamp, digest = out.with_name(out.name + ".sources.sha256"), source_digest()  # beside it: out is the sweep's
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+        simd = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    except ImportError:  # pragma: no cover - a numpy without the runtime feature table
+        simd = None
+    versions = {}
+    for name in ("numpy", "scipy", "numba", "kvxopt", "pypardiso"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    blas = sorted(json.dumps({key: library.get(key) for key in ("internal_api", "version", "architecture")},
+                             sort_keys=True) for library in threadpool_info())
+    record = {"sources": source_digest(), "versions": versions, "blas": blas, "simd": simd}
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+
+
+def _forget_if_the_code_changed(out: Path) -> None:
+    """Empty a notebook sweep's cache ``out`` made by other package sources, other numerical
+    libraries or other CPU kernels (:func:`_computation_digest`): a run id names a setting and a
+    seed, not the code, so runs kept from older code would be resumed as finished and their
+    numbers would outlive the change (they did: the aggregated tables kept SuperLU's pivoting for
+    a release after the solvers changed)."""
+    import shutil
+
+    stamp, digest = out.with_name(out.name + ".sources.sha256"), _computation_digest()  # beside it: out is the sweep's
     try:
         kept = stamp.read_text().strip()
     except (OSError, UnicodeDecodeError):

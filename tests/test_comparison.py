@@ -1,0 +1,242 @@
+"""Figures across machines: the pinned kernels of a build, and ``ipmd figures --check``, which
+compares a build with the committed figures within stated tolerances."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ipmd.experiments import notebooks, sweeps
+from ipmd.experiments.comparison import Tolerance, compare_figures, load_tolerances, summarise
+
+ROOT = Path(__file__).parents[1]
+
+
+def _write(directory: Path, name: str, frame: pd.DataFrame) -> None:
+    directory.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(directory / name, index=False, float_format="%.12g")
+
+
+@pytest.fixture
+def committed(tmp_path):
+    frame = pd.DataFrame({"line": ["exact", "exact", "slsqp"], "k": [1, 2, 1], "error": [1.0, 1e-3, 0.5],
+                          "seed": [2**64 - 1, 2**63 + 1, 7], "passed": [True, False, True]})
+    _write(tmp_path / "committed", "figure.csv", frame)
+    (tmp_path / "committed" / "figure.png").write_bytes(b"png")
+    (tmp_path / "committed" / "figure.settings.json").write_text(json.dumps({"gamma": 0.9, "setting": "full"}))
+    return tmp_path / "committed", frame
+
+
+def _built(tmp_path, frame, png=b"png", settings=None):
+    built = tmp_path / "built"
+    _write(built, "figure.csv", frame)
+    (built / "figure.png").write_bytes(png)
+    (built / "figure.settings.json").write_text(json.dumps(settings or {"setting": "full", "gamma": 0.9}))
+    (built / "provenance.json").write_text("{}")  # records the machine: never compared
+    return built
+
+
+def _status(report, file, column=""):
+    return report.set_index(["file", "column"]).loc[(file, column), "status"]
+
+
+def test_the_same_tables_are_identical_and_a_redrawn_figure_is_reported_not_judged(tmp_path, committed):
+    reference, frame = committed
+    report = compare_figures(_built(tmp_path, frame, png=b"other pixels"), reference)
+    assert set(report[report.file == "figure.csv"].status) == {"identical"}
+    assert _status(report, "figure.png") == "redrawn"
+    assert _status(report, "figure.settings.json") == "identical"  # the same JSON, keys in another order
+    assert "provenance.json" not in set(report.file)
+    assert summarise(report) == ["same    figure.csv", "redrawn figure.png", "same    figure.settings.json"]
+
+
+def test_a_number_within_its_tolerance_passes_and_one_beyond_it_is_named(tmp_path, committed):
+    reference, frame = committed
+    moved = frame.assign(error=[1.0 + 3e-11, 1e-3, 0.5])  # printed with 12 digits: 1.00000000003
+    rules = [Tolerance(rtol=1e-10)]
+    report = compare_figures(_built(tmp_path, moved), reference, rules)
+    row = report.set_index(["file", "column"]).loc[("figure.csv", "error")]
+    assert row.status == "within" and row.max_abs == pytest.approx(3e-11, rel=1e-3)
+    assert summarise(report)[0].startswith("within  figure.csv: 1 column(s) moved, at most 3e-11")
+    report = compare_figures(_built(tmp_path, moved), reference, [Tolerance(rtol=1e-11)])
+    row = report.set_index(["file", "column"]).loc[("figure.csv", "error")]
+    assert row.status == "exceeds" and row.exceeding == 1 and "first at row 1" in row.detail
+    assert summarise(report)[0].startswith("EXCEEDS figure.csv column 'error': 1 of 3 cells")
+
+
+def test_a_rule_applies_to_the_rows_it_names_and_the_last_matching_rule_wins(tmp_path, committed):
+    reference, frame = committed
+    slsqp_moved = frame.assign(error=[1.0, 1e-3, 0.51])
+    rules = [Tolerance(rtol=1e-11), Tolerance(file="figure.csv", column="err*", where={"line": "slsqp"}, atol=0.02)]
+    assert _status(compare_figures(_built(tmp_path, slsqp_moved), reference, rules), "figure.csv", "error") == "within"
+    exact_moved = frame.assign(error=[1.01, 1e-3, 0.5])  # the SLSQP rule does not cover the exact line
+    assert _status(compare_figures(_built(tmp_path, exact_moved), reference, rules), "figure.csv", "error") == "exceeds"
+    rules.append(Tolerance(column="error", rtol=0.0))  # a later rule for every row replaces the SLSQP one
+    assert _status(compare_figures(_built(tmp_path, slsqp_moved), reference, rules), "figure.csv", "error") == "exceeds"
+
+
+def test_text_seeds_missing_values_infinities_and_shapes_are_compared_exactly(tmp_path, committed):
+    reference, frame = committed
+    tolerant = [Tolerance(rtol=1.0, atol=1.0)]
+    cases = {
+        "line": frame.assign(line=["exact", "exact", "SLSQP"]),
+        "seed": frame.assign(seed=[2**64 - 1, 2**63, 7]),  # one apart: equal as float64, not as seeds
+        "passed": frame.assign(passed=[True, True, True]),
+        "error": frame.assign(error=[1.0, float("nan"), 0.5]),
+    }
+    for column, changed in cases.items():
+        report = compare_figures(_built(tmp_path, changed), reference, tolerant)
+        assert _status(report, "figure.csv", column) == "exceeds", column
+    infinite = frame.assign(error=[float("inf"), 1e-3, 0.5])
+    _write(reference, "infinite.csv", infinite)
+    built = _built(tmp_path, frame)
+    _write(built, "infinite.csv", infinite)
+    assert _status(compare_figures(built, reference), "infinite.csv", "error") == "identical"
+    _write(built, "infinite.csv", frame)  # a finite number where the committed table has ∞
+    assert _status(compare_figures(built, reference, tolerant), "infinite.csv", "error") == "exceeds"
+    _write(built, "infinite.csv", infinite.iloc[:2])
+    report = compare_figures(built, reference, tolerant)
+    assert _status(report, "infinite.csv", "*") == "exceeds" and "shape 2×" in report.detail.iloc[-1]
+
+
+def test_a_file_on_one_side_only_and_other_settings_exceed(tmp_path, committed):
+    reference, frame = committed
+    built = _built(tmp_path, frame, settings={"setting": "full", "gamma": 0.99})
+    (built / "new.csv").write_text("a\n1\n")
+    (reference / "gone.pdf").write_bytes(b"pdf")
+    report = compare_figures(built, reference)
+    assert _status(report, "figure.settings.json") == "exceeds"
+    assert report.set_index("file").loc["new.csv", "detail"] == "not in the committed figures"
+    assert report.set_index("file").loc["gone.pdf", "detail"] == "missing from the build"
+    with pytest.raises(ValueError, match="built directory"):
+        compare_figures(tmp_path / "nowhere", reference)
+
+
+def test_tolerance_files_are_checked(tmp_path):
+    path = tmp_path / "tolerances.toml"
+    path.write_text('[[tolerance]]\nfile = "f.csv"\nwhere = {line = "slsqp"}\natol = 0.02\nreason = "measured"\n')
+    assert load_tolerances(path) == [Tolerance(file="f.csv", where={"line": "slsqp"}, atol=0.02, reason="measured")]
+    for text, message in [('[[tolerance]]\nrtol = -1\n', "rule 1: tolerance rtol must be a finite number ≥ 0"),
+                          ('[[tolerance]]\nrtol = "small"\n', "rtol must be a finite number"),
+                          ('[[tolerance]]\ncolumns = "x"\n', "rule 1: .*unexpected keyword argument 'columns'"),
+                          ('[tolerances]\nrtol = 1\n', r"unknown table\(s\) \['tolerances'\]"),
+                          ("[[tolerance]\n", "tolerances file")]:
+        path.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            load_tolerances(path)
+    with pytest.raises(ValueError, match="No such file"):
+        load_tolerances(tmp_path / "missing.toml")
+
+
+def test_the_committed_tolerances_load_and_state_their_reasons():
+    rules = load_tolerances(ROOT / "notebooks" / "tolerances.toml")
+    assert rules and all(rule.reason for rule in rules)
+    committed = {path.name for path in (ROOT / "paper_figures").glob("*.csv")}
+    for rule in rules:  # a rule naming a table that no longer exists would silently cover nothing
+        assert any(Path(name).match(rule.file) for name in committed), rule.file
+
+
+def test_kernels_are_pinned_on_x86_64_with_avx2_unless_the_caller_chose(monkeypatch):
+    monkeypatch.setattr(notebooks, "_has_avx2_fma", lambda: True)
+    monkeypatch.setattr(notebooks.platform, "machine", lambda: "x86_64")
+    assert notebooks.pinned_kernels({}) == notebooks.PINNED_KERNELS
+    chosen = notebooks.pinned_kernels({"OPENBLAS_CORETYPE": "Sandybridge"})
+    assert "OPENBLAS_CORETYPE" not in chosen and chosen["OPENBLAS_NUM_THREADS"] == "1"
+    monkeypatch.setattr(notebooks, "_has_avx2_fma", lambda: False)
+    assert notebooks.pinned_kernels({}) == {}
+    monkeypatch.setattr(notebooks, "_has_avx2_fma", lambda: True)
+    monkeypatch.setattr(notebooks.platform, "machine", lambda: "aarch64")
+    assert notebooks.pinned_kernels({}) == {}
+
+
+KERNELS = """# %%
+import os
+import pandas as pd
+from ipmd import outputs
+names = ["OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"]
+outputs.save_table(pd.DataFrame({"name": names, "value": [os.environ.get(n, "") for n in names]}), "kernels")
+"""
+
+
+def test_the_notebooks_kernel_runs_with_the_pinned_variables_and_the_provenance_records_them(tmp_path):
+    (tmp_path / "notebooks").mkdir()
+    (tmp_path / "notebooks" / "kernels.py").write_text(KERNELS)
+    notebooks.build(tmp_path / "notebooks", tmp_path / "out", log=lambda _: None)
+    seen = pd.read_csv(tmp_path / "out" / "kernels.csv", keep_default_na=False).set_index("name").value
+    pinned = notebooks.pinned_kernels()
+    for name in notebooks.PINNED_KERNELS:
+        assert seen[name] == pinned.get(name, os.environ.get(name, "")), name
+    record = json.loads((tmp_path / "out" / notebooks.PROVENANCE).read_text())
+    for name, value in pinned.items():
+        assert record["kernel_variables"][name] == value, name
+    if pinned.get("OPENBLAS_CORETYPE") == "Haswell":  # this machine pins: the kernels loaded say so
+        assert {library["architecture"] for library in record["blas"]} == {"Haswell"}
+        assert {library["num_threads"] for library in record["blas"]} == {1}
+        assert "X86_V4" not in record["numpy_simd"]
+
+
+def test_a_notebook_sweep_cache_is_forgotten_when_the_kernels_change(tmp_path, monkeypatch):
+    import threadpoolctl
+
+    monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path / "figures"))
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    (specs / "tiny.toml").write_text('name = "tiny"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
+                                     '[solver]\niterations = 3\n')
+    sweeps.notebook_sweep("tiny", directory=specs)
+    record = next((tmp_path / "figures" / ".sweeps" / "tiny" / "runs").glob("*.json"))
+    kept = json.loads(record.read_text())
+    kept["objective"] = 123.0  # a result these kernels would not give
+    record.write_text(json.dumps(kept))
+    _, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
+    assert runs.objective.iloc[0] == 123.0  # the same code and kernels: resumed
+    real = threadpoolctl.threadpool_info
+    monkeypatch.setattr(threadpoolctl, "threadpool_info",
+                        lambda: [{**library, "architecture": "SkylakeX"} for library in real()])
+    _, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
+    assert runs.objective.iloc[0] != 123.0
+
+
+TINY = """# %%
+import pandas as pd
+from ipmd import outputs
+outputs.save_table(pd.DataFrame({"x": [1.0, 2.0]}), "tiny")
+"""
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "ipmd", "figures", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_ipmd_figures_check_builds_compares_and_fails_on_a_difference(tmp_path):
+    sources = tmp_path / "notebooks"
+    sources.mkdir()
+    (sources / "tiny.py").write_text(TINY)
+    (sources / "tolerances.toml").write_text('[[tolerance]]\nrtol = 1e-11\nreason = "12 digits printed"\n')
+    reference = tmp_path / "committed"
+    notebooks.build(sources, reference, log=lambda _: None)
+    out = tmp_path / "check"
+    done = _cli("--check", "--notebooks", str(sources), "--output", str(out), "--against", str(reference), "--quiet")
+    assert done.returncode == 0, done.stderr
+    assert "same    tiny.csv" in done.stdout and "every table within its tolerance" in done.stdout
+    report = pd.read_csv(tmp_path / "check.report.csv")
+    assert set(report.status) == {"identical"}
+    (reference / "tiny.csv").write_text("x\n1\n2.5\n")  # the committed table says otherwise
+    done = _cli("--check", "--notebooks", str(sources), "--output", str(out), "--against", str(reference), "--quiet")
+    assert done.returncode == 1
+    assert "EXCEEDS tiny.csv column 'x': 1 of 2 cells" in done.stdout and "1 table(s) beyond" in done.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--against", "x"], "--against needs --check"),
+    (["--check", "--fast"], "leave out --fast"),
+])
+def test_ipmd_figures_check_refuses_bad_combinations_in_one_line(args, message):
+    done = _cli(*args)
+    assert done.returncode == 2 and message in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
