@@ -5,8 +5,10 @@
 # transitions of the same model: Monte Carlo from a generative model (geometric-length rollouts,
 # unbiased; or truncated at H steps), or the TD estimator of Algorithm 2.2 on one trajectory.
 # The actor-critic of Algorithm 2.3 takes one transition per update. The x-axis is transitions
-# sampled; the error is f(π*) − f(π_k) with f = Σᵢ Vⁱ(s₀), evaluated exactly. Median and
-# 10–90% band over 10 seeds, drawn from one master seed by the sweep engine.
+# sampled; the error is f(π*) − f(π_k) with f = Σᵢ Vⁱ(s₀), evaluated exactly. Over 10 seeds,
+# drawn from one master seed by the sweep engine: the interquartile mean (IQM, the mean of the
+# middle half of the seeds) with its 95% percentile-bootstrap confidence interval (Agarwal et al.,
+# NeurIPS 2021; `analysis.interval_estimate`, 2,000 resamples of the seeds from a fixed seed).
 
 # %%
 import matplotlib.pyplot as plt
@@ -16,12 +18,13 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, bounds, experiments, steps, theory
 from ipmd import gridworld as gw
-from ipmd.outputs import fast, save_figure, save_table
+from ipmd.outputs import fast, save_figure, save_table, series_styles
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
 # ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.
 SPECS = ("sample_mc_099", "sample_td_099", "sample_mc_09", "sample_mc_truncated_09", "sample_td_09")
 TARGET = {0.99: 1.0, 0.9: 0.1}  # the error whose cost in transitions the table reports
+BOOTSTRAP_SEED = 0  # seeds every bootstrap resampling of the seeds below
 
 
 def label(row) -> str:
@@ -96,56 +99,67 @@ assert bound_checks.held.all()
 # %%
 LONGEST = max(iterations_of.values())
 exact = {g: ipmd.ipmd(gw.thesis_tasks(g), LONGEST, steps.thesis_code(6)) for g in (0.9, 0.99)}
+def errors_by_seed(group: pd.DataFrame) -> pd.DataFrame:
+    """The errors of one (γ, method) as a (seed, k) table: every seed records every k."""
+    table = group.pivot(index="seed", columns="k", values="error")
+    assert not table.isna().any().any(), "a seed lacks some k"
+    return table
+
+
 summary = []
 for (gamma, method), group in runs.groupby(["gamma", "method"], sort=False):
-    tidy = group.rename(columns={"method": "group", "k": "x"})
-    bands = analysis.spread(tidy)
+    errors = errors_by_seed(group).to_numpy()
+    curve = analysis.iqm(errors, axis=0)  # the IQM over seeds at every k
     mean_samples = group.groupby("k").samples.mean().to_numpy()
-    final = bands.iloc[-1]
-    usable = bands["median"].to_numpy() > 0
+    final = analysis.interval_estimate(errors[:, -1], seed=BOOTSTRAP_SEED)
+    usable = curve > 0
     slope = theory.fitted_rate(mean_samples[usable][len(mean_samples) // 3:],
-                               bands["median"].to_numpy()[usable][len(mean_samples) // 3:]) \
-        if usable.sum() > 6 else float("nan")
+                               curve[usable][len(mean_samples) // 3:]) if usable.sum() > 6 else float("nan")
     target = TARGET[gamma]
-    reached = analysis.iterations_to_error(bands["median"].to_numpy(), target)
-    summary.append({"gamma": gamma, "method": method, "seeds": int(final.seeds),
-                    "transitions": float(mean_samples[-1]), "median final error": final["median"],
-                    "10%": final["low"], "90%": final["high"],
-                    "slope of log error vs log transitions (last 2/3)": slope,
+    reached = analysis.iterations_to_error(curve, target)
+    summary.append({"gamma": gamma, "method": method, "seeds": errors.shape[0],
+                    "transitions": float(mean_samples[-1]), "IQM final error": final.estimate,
+                    "IQM 95% CI low": final.low, "IQM 95% CI high": final.high,
+                    "median final error": float(np.median(errors[:, -1])),
+                    "slope of log IQM error vs log transitions (last 2/3)": slope,
                     "exact-Q error at the same k": optima[gamma] - exact[gamma].objective[len(mean_samples) - 1]
                     if method.startswith(("MC", "TD")) else np.nan,
                     "target error": target,
-                    "transitions to target": float(mean_samples[reached - 1]) if reached else np.nan})
+                    "transitions to target (IQM)": float(mean_samples[reached - 1]) if reached else np.nan})
 summary = pd.DataFrame(summary)
 print(summary.to_string(index=False))
 save_table(analysis.thin(runs, ["gamma", "method", "seed"], 150), "sample_complexity_runs")  # log-spaced rows
 save_table(summary, "sample_complexity")
 
 # %% [markdown]
-# What the measurement asserts: more transitions per estimate buy a lower final error for the
-# unbiased Monte Carlo estimator (up to 0.01 of seed noise), and at γ = 0.9 Monte Carlo with
+# What the measurement asserts: more transitions per estimate buy a lower final error (IQM) for
+# the unbiased Monte Carlo estimator (up to 0.01 of seed noise), and at γ = 0.9 Monte Carlo with
 # 40k transitions per estimate ends within 0.1 of the exact-Q run at the same iteration.
 
 # %%
-by = summary.set_index(["gamma", "method"])["median final error"]
+by = summary.set_index(["gamma", "method"])["IQM final error"]
 assert by[(0.9, "MC geometric, 40k/estimate")] <= by[(0.9, "MC geometric, 8k/estimate")] + 0.01
 same_k = summary.set_index(["gamma", "method"])["exact-Q error at the same k"]
 assert by[(0.9, "MC geometric, 40k/estimate")] < same_k[(0.9, "MC geometric, 40k/estimate")] + 0.1
 
 # %%
+FLOOR = 1e-6  # errors below are drawn at the floor (log axes)
 fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=False)
 for ax, gamma in zip(axes, (0.9, 0.99)):
-    for method, group in runs[runs.gamma == gamma].groupby("method", sort=False):
-        tidy = group.rename(columns={"method": "group", "k": "x"})
-        bands = analysis.spread(tidy)
-        x = group.groupby("k").samples.mean().to_numpy()
-        line, = ax.loglog(x, np.maximum(bands["median"], 1e-6), label=method)
-        ax.fill_between(x, np.maximum(bands["low"], 1e-6), np.maximum(bands["high"], 1e-6), color=line.get_color(),
+    methods = runs[runs.gamma == gamma].groupby("method", sort=False)
+    for (method, group), style in zip(methods, series_styles(len(methods))):
+        table = errors_by_seed(group)
+        drawn = analysis.log_spaced(table.shape[1], 150)  # the bootstrap at 150 log-spaced k of each curve
+        band = analysis.interval_estimate(table.to_numpy()[:, drawn], seed=BOOTSTRAP_SEED)
+        x = group.groupby("k").samples.mean().to_numpy()[drawn]
+        ax.loglog(x, np.maximum(band.estimate, FLOOR), label=method, **style)
+        ax.fill_between(x, np.maximum(band.low, FLOOR), np.maximum(band.high, FLOOR), color=style["color"],
                         alpha=0.2, lw=0)
     k_max = int(runs[(runs.gamma == gamma) & runs.method.str.startswith(("MC", "TD"))].k.max())
-    ax.axhline(optima[gamma] - exact[gamma].objective[k_max - 1], color="k", lw=0.7, ls="--",
-               label=f"exact-Q IPMD at k = {k_max}")
-    ax.set(xlabel="transitions sampled", ylabel="f(π*) − f(π_k)", title=f"thesis mazes, γ = {gamma}")
+    ax.axhline(optima[gamma] - exact[gamma].objective[k_max - 1], color="0.3", lw=0.9, ls=(0, (6, 3)),
+               label=f"exact-Q IPMD at k = {k_max} (reference)")
+    ax.set(xlabel="transitions sampled", ylabel="f(π*) − f(π_k) (IQM, floor 10⁻⁶)",
+           title=f"thesis mazes, N = 6, γ = {gamma}: IQM and 95% CI over {len(SEEDS)} seeds")
     ax.legend(fontsize=7)
 fig.tight_layout()
 save_figure(fig, "sample_complexity")

@@ -95,3 +95,93 @@ def test_a_changed_number_is_caught(monkeypatch):
     monkeypatch.setattr(pd, "read_csv", lambda path, *a, **k: slopes if Path(path).name ==
                         "sample_scaling_slopes.csv" else original(path, *a, **k))
     assert " ".join(slopes_table().split()) not in " ".join(section().split())
+
+
+# docs/sampling.md, "Learning from samples": the sample-complexity table of
+# notebooks/sample_complexity.py (paper_figures/sample_complexity.csv), IQM [95% CI] over seeds.
+
+COMPLEXITY_SECTION = "Learning from samples (`ipmd.sampling`)"
+#: (γ, the CSV's method) → the page's label of the row
+COMPLEXITY_ROWS = {
+    (0.9, "MC geometric, 8k/estimate"): "MC geometric, 8k budget per estimate, 3,000 its",
+    (0.9, "MC geometric, 40k/estimate"): "MC geometric, 40k budget per estimate",
+    (0.9, "MC truncated H=40, 16k/estimate"): "MC truncated H = 40, 16k per estimate",
+    (0.9, "TD (Alg. 2.2), 20k/estimate"): "TD (Alg. 2.2), 20k per estimate, 1,000 its",
+    (0.9, "actor-critic (Alg. 2.3, ε = 0.3)"): "actor-critic (Alg. 2.3), ε = 0.3",
+    (0.99, "MC geometric, 80k/estimate"): "MC geometric, 80k budget per estimate, 600 its",
+    (0.99, "MC geometric, 320k/estimate"): "MC geometric, 320k budget per estimate",
+    (0.99, "TD (Alg. 2.2), 20k/estimate"): "TD (Alg. 2.2), 20k per estimate, 300 its",
+}
+
+
+def complexity_section() -> str:
+    text = (ROOT / "docs" / "sampling.md").read_text()
+    start = text.index(f"## {COMPLEXITY_SECTION}")
+    return text[start:text.find("\n## ", start + 1)]
+
+
+def error(value: float) -> str:
+    """As the page rounds errors: three decimals below 1, three significant digits above; – for NaN."""
+    if not np.isfinite(value):
+        return "–"
+    return f"{value:.3f}" if abs(value) < 1 else f"{value:.3g}"
+
+
+def complexity_table() -> pd.DataFrame:
+    table = pd.read_csv(FIGURES / "sample_complexity.csv")
+    return table.set_index([table.gamma.round(2), table.method])
+
+
+def complexity_lines() -> list[str]:
+    table = complexity_table()
+    lines = []
+    for (gamma, method), label in COMPLEXITY_ROWS.items():
+        row = table.loc[(gamma, method)]
+        reached = row["transitions to target (IQM)"]
+        target = "not reached" if not np.isfinite(reached) else f"{sci(reached)} to {row['target error']:g}"
+        lines.append(f"| {gamma:g} | {label} | {sci(row.transitions)} | {error(row['IQM final error'])} "
+                     f"[{error(row['IQM 95% CI low'])}, {error(row['IQM 95% CI high'])}] | "
+                     f"{error(row['exact-Q error at the same k'])} | {target} |")
+    return lines
+
+
+def complexity_prose() -> list[str]:
+    """The fitted slopes of the IQM curves, the medians set against an earlier version's, and the
+    interval that the earlier median of the 320k run lies outside."""
+    table = complexity_table()
+    slope = "slope of log IQM error vs log transitions (last 2/3)"
+    mc = [(0.9, "MC geometric, 8k/estimate"), (0.9, "MC geometric, 40k/estimate"),
+          (0.9, "MC truncated H=40, 16k/estimate")]
+    slopes = [f"{table.loc[key, slope]:.2f}".replace("-", "−") for key in mc]
+    medians = [error(table.loc[key, "median final error"]) for key in
+               [(0.9, "MC geometric, 8k/estimate"), (0.99, "MC geometric, 320k/estimate")]]
+    wide = table.loc[(0.99, "MC geometric, 320k/estimate")]
+    return [f"fitted slopes of the IQM {slopes[0]}, {slopes[1]} and {slopes[2]} for the three Monte Carlo runs",
+            f"against medians of {medians[0]} and {medians[1]} here",
+            f"outside the IQM's [{error(wide['IQM 95% CI low'])}, {error(wide['IQM 95% CI high'])}]"]
+
+
+@pytest.mark.parametrize("render", [complexity_lines, complexity_prose])
+def test_sample_complexity_table_and_prose_match_the_csv(render):
+    text = " ".join(complexity_section().split())
+    for line in render():
+        assert " ".join(line.split()) in text, f"docs/sampling.md §{COMPLEXITY_SECTION} should contain {line!r}"
+
+
+def test_the_interval_ends_bracket_the_iqm_in_the_csv():
+    table = complexity_table()
+    assert len(table) == len(COMPLEXITY_ROWS) and set(COMPLEXITY_ROWS) == set(table.index)
+    assert (table["IQM 95% CI low"] <= table["IQM final error"]).all()
+    assert (table["IQM final error"] <= table["IQM 95% CI high"]).all()
+    assert (table.seeds >= 10).all()
+
+
+def test_a_changed_interval_is_caught(monkeypatch):
+    """One interval end moved by 0.01 is no longer found in the page."""
+    table = pd.read_csv(FIGURES / "sample_complexity.csv")
+    table.loc[0, "IQM 95% CI high"] += 0.01
+    original = pd.read_csv
+    monkeypatch.setattr(pd, "read_csv", lambda path, *a, **k: table if Path(path).name ==
+                        "sample_complexity.csv" else original(path, *a, **k))
+    text = " ".join(complexity_section().split())
+    assert not all(" ".join(line.split()) in text for line in complexity_lines())
