@@ -20,12 +20,22 @@ import importlib.util
 import math
 import os
 import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any, TypeAlias, TypeVar, cast, overload
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["COMPILED", "compile_kernels", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition",
            "td_chains", "actor_critic_steps", "cholesky_count"]
+
+#: What a kernel indexes: a contiguous numpy array when compiled, a flat Python list when
+#: interpreted (:func:`sequence`).
+Flat: TypeAlias = "npt.NDArray[Any] | list[Any]"
+#: What a kernel draws from (:func:`uniforms`): the Generator, or its PCG64 state as four uint64.
+Stream: TypeAlias = "np.random.Generator | npt.NDArray[np.uint64]"
+_Function = TypeVar("_Function", bound=Callable[..., Any])
 
 
 def _wanted() -> bool:
@@ -46,29 +56,36 @@ class _Kernel:
     resolves the kernels a kernel calls from the module's globals, which then hold the compiled
     dispatchers) and forwards the call. ``py_func`` is the Python function, as numba's."""
 
-    def __init__(self, function, inline: bool):
+    def __init__(self, function: Callable[..., Any], inline: bool) -> None:
         self.py_func = function
         self.inline = inline
-        self.compiled = None
+        self.compiled: Callable[..., Any] | None = None
         functools.update_wrapper(self, function)
 
-    def __call__(self, *args):
+    def __call__(self, *args: Any) -> Any:
         if self.compiled is None:
             compile_kernels()
+        assert self.compiled is not None  # compile_kernels() has set it
         return self.compiled(*args)
 
 
-def kernel(function=None, *, inline: bool = False):
+@overload
+def kernel(function: _Function, *, inline: bool = False) -> _Function: ...
+@overload
+def kernel(function: None = None, *, inline: bool = False) -> Callable[[_Function], _Function]: ...
+def kernel(function: _Function | None = None, *,
+           inline: bool = False) -> _Function | Callable[[_Function], _Function]:
     """A kernel compiled with ``numba.njit(cache=True)`` on first use when numba is in use (no
     fastmath: every operation rounds as in CPython), else the function itself. ``inline=True``
     (the small helpers the loops call once per transition) has numba inline it into its callers:
     a call between compiled functions is not free."""
     if function is None:
-        return functools.partial(kernel, inline=inline)
-    return _Kernel(function, inline) if COMPILED else function
+        return cast(Callable[[_Function], _Function], functools.partial(kernel, inline=inline))
+    # A _Kernel forwards every call to the compiled function: to its callers it is ``function``.
+    return cast(_Function, _Kernel(function, inline)) if COMPILED else function
 
 
-_READY = []
+_READY: list[bool] = []
 
 
 _LOCK = threading.Lock()
@@ -88,20 +105,22 @@ def compile_kernels() -> None:
         namespace = globals()
         for name, value in list(namespace.items()):
             if isinstance(value, _Kernel):
-                options = {"inline": "always"} if value.inline else {}
-                value.compiled = numba.njit(cache=True, nogil=True, **options)(value.py_func)
+                if value.inline:
+                    value.compiled = numba.njit(cache=True, nogil=True, inline="always")(value.py_func)
+                else:
+                    value.compiled = numba.njit(cache=True, nogil=True)(value.py_func)
                 namespace[name] = value.compiled
         _READY.append(True)
 
 
-def sequence(values, dtype=np.float64):
+def sequence(values: npt.ArrayLike, dtype: npt.DTypeLike = np.float64) -> Flat:
     """What a kernel takes: a contiguous numpy array of ``dtype`` when compiled, a flat Python
     list when interpreted (indexing a list is several times faster than indexing an array)."""
     flat = np.ascontiguousarray(values, dtype=dtype).ravel()
     return flat if COMPILED else flat.tolist()
 
 
-def array(values, dtype=np.float64) -> np.ndarray:
+def array(values: Flat, dtype: npt.DTypeLike = np.float64) -> npt.NDArray[Any]:
     """A kernel's sequence back as a numpy array (a copy when interpreted)."""
     return values if isinstance(values, np.ndarray) else np.array(values, dtype=dtype)
 
@@ -121,13 +140,16 @@ _MULTIPLIER = 0x2360ED051FC65DA44385DF649FCCF645  # PCG's default 128-bit multip
 _MASK64 = (1 << 64) - 1
 
 
-def six_uniforms(stream):
+def six_uniforms(stream: Stream) -> tuple[float, float, float, float, float, float]:
     """The next six uniforms on [0, 1) of ``stream`` (a Generator's ``random()``, six times)."""
-    return stream.random(), stream.random(), stream.random(), stream.random(), stream.random(), stream.random()
+    # Interpreted, the stream is always the Generator (uniforms() yields it); the compiled
+    # overload below takes the uint64 state.
+    rng = cast(np.random.Generator, stream)
+    return rng.random(), rng.random(), rng.random(), rng.random(), rng.random(), rng.random()
 
 
 @contextmanager
-def uniforms(rng: np.random.Generator):
+def uniforms(rng: np.random.Generator) -> Iterator[Stream]:
     """The stream the kernels draw from while the block runs: ``rng`` itself, or, compiled and on
     PCG64, its state as a uint64 array, written back to ``rng`` when the block ends."""
     bit_generator = rng.bit_generator
@@ -144,7 +166,7 @@ def uniforms(rng: np.random.Generator):
         bit_generator.state = state
 
 
-def _register_uniforms(numba) -> None:
+def _register_uniforms(numba: Any) -> None:  # the numba module, imported by the caller
     """The compiled ``six_uniforms``: PCG64 stepped inline on a uint64 state array, or the
     Generator's ``random()`` through numba for other bit generators."""
     from llvmlite import ir
@@ -156,19 +178,20 @@ def _register_uniforms(numba) -> None:
     TWO_M53 = 1.0 / 9007199254740992.0
 
     @intrinsic
-    def high_product(typingctx, a, b):
+    def high_product(typingctx: Any, a: Any, b: Any) -> Any:  # numba's typing and LLVM objects
         """The high 64 bits of the 128-bit product of two uint64 (one LLVM i128 multiply)."""
-        def codegen(context, builder, signature, args):
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
             wide = ir.IntType(128)
             product = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
             return builder.trunc(builder.lshr(product, ir.Constant(wide, 64)), ir.IntType(64))
         return types.uint64(types.uint64, types.uint64), codegen
 
     @numba.njit(inline="always")
-    def pcg64_step(hi, lo, inc_hi, inc_lo):
+    def pcg64_step(hi: np.uint64, lo: np.uint64, inc_hi: np.uint64,
+                   inc_lo: np.uint64) -> tuple[np.uint64, np.uint64, float]:
         """(hi, lo)·M + inc mod 2¹²⁸, and the double of its XSL-RR output: (hi, lo, u)."""
         low = lo * M_LO
-        high = high_product(lo, M_LO) + hi * M_LO + lo * M_HI
+        high = high_product(lo, M_LO) + hi * M_LO + lo * M_HI  # type: ignore[call-arg]  # @intrinsic drops typingctx
         new_lo = low + inc_lo
         new_hi = high + inc_hi + np.uint64(new_lo < low)
         value = new_hi ^ new_lo
@@ -176,10 +199,13 @@ def _register_uniforms(numba) -> None:
         value = (value >> rotation) | (value << ((S64 - rotation) & U63))
         return new_hi, new_lo, np.float64(value >> S11) * TWO_M53
 
+    # numba requires the implementations' parameters to match the typing function's, annotations
+    # included: every ``stream`` here is ``Any`` (the typing function sees a numba type, the
+    # implementations the array or the Generator).
     @overload(six_uniforms, inline="always")
-    def six_uniforms_overload(stream):
+    def six_uniforms_overload(stream: Any) -> Callable[..., Any]:
         if isinstance(stream, types.Array):
-            def pcg64(stream):
+            def pcg64(stream: Any) -> tuple[float, float, float, float, float, float]:
                 hi, lo, inc_hi, inc_lo = stream[0], stream[1], stream[2], stream[3]
                 hi, lo, u0 = pcg64_step(hi, lo, inc_hi, inc_lo)
                 hi, lo, u1 = pcg64_step(hi, lo, inc_hi, inc_lo)
@@ -190,12 +216,14 @@ def _register_uniforms(numba) -> None:
                 stream[0], stream[1] = hi, lo
                 return u0, u1, u2, u3, u4, u5
             return pcg64
-        return lambda stream: (stream.random(), stream.random(), stream.random(), stream.random(), stream.random(),
-                               stream.random())
+
+        def generator(stream: Any) -> tuple[float, float, float, float, float, float]:
+            return stream.random(), stream.random(), stream.random(), stream.random(), stream.random(), stream.random()
+        return generator
 
 
 @kernel(inline=True)
-def _bisect_right(a, lo, hi, x):
+def _bisect_right(a: Flat, lo: int, hi: int, x: float) -> int:
     """The number of entries of the sorted a[lo:hi] that are ≤ x (``bisect.bisect_right``), by a
     linear scan: the rows searched here are short (actions, next states) and end in +inf."""
     j = lo
@@ -205,7 +233,7 @@ def _bisect_right(a, lo, hi, x):
 
 
 @kernel(inline=True)
-def _logit_cdf(logits, state, n_actions, out, offset):
+def _logit_cdf(logits: Flat, state: int, n_actions: int, out: Flat, offset: int) -> None:
     """The CDF of the policy ∝ exp(logits[state·A : state·A + A]) into out[offset : offset + A]:
     weights exp(x − max), cumulated; entries from the first at the total on are +inf (so an action
     whose weight underflowed to 0 after the last positive one is never drawn)."""
@@ -228,8 +256,9 @@ def _logit_cdf(logits, state, n_actions, out, offset):
 
 
 @kernel(inline=True)
-def transition(cdf, logits, from_logits, scratch, n_actions, next_states, next_cdf, width, terminal, terminal_offset,
-               rho_cdf, n_states, uniform_restart, epsilon, state, rng):
+def transition(cdf: Flat, logits: Flat, from_logits: bool, scratch: Flat, n_actions: int, next_states: Flat,
+               next_cdf: Flat, width: int, terminal: Flat, terminal_offset: int, rho_cdf: Flat, n_states: int,
+               uniform_restart: bool, epsilon: float, state: int, rng: Stream) -> tuple[int, int, int, bool, int]:
     """One transition of Algorithms 2.2 and 2.3 from six uniforms u_explore, u_action, u_policy,
     u_next, u_target, u_restart, drawn in that order from ``rng`` (a ``numpy.random.Generator``:
     compiled code draws from its stream exactly as ``rng.random()`` does):
@@ -267,8 +296,10 @@ def transition(cdf, logits, from_logits, scratch, n_actions, next_states, next_c
 
 
 @kernel
-def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_states, next_cdf, width, terminal,
-              rho_cdf, n_states, uniform_restart, states, rounds, stream, most):
+def td_chains(q: Flat, visits: Flat, steps: Flat, reward: Flat, gamma: float, epsilon: float, cdf: Flat,
+              n_actions: int, next_states: Flat, next_cdf: Flat, width: int, terminal: Flat, rho_cdf: Flat,
+              n_states: int, uniform_restart: bool, states: Flat, rounds: int, stream: Stream,
+              most: int) -> tuple[int, int]:
     """Up to ``rounds`` rounds of Algorithm 2.2 on M chains that share one table q (S·A), in place.
 
     ``states`` (M) are the chains' states. In every round chain 0, 1, …, M − 1 in turn makes one
@@ -302,9 +333,10 @@ def td_chains(q, visits, steps, reward, gamma, epsilon, cdf, n_actions, next_sta
 
 
 @kernel
-def actor_critic_steps(first, last, tasks, alphas, critic, visits, betas, rewards, gamma, epsilon, log_pi, scratch,
-                       n_actions, next_states, next_cdf, width, terminal, n_states, rho_cdf, uniform_restart, state,
-                       rng, rebase, log_floor):
+def actor_critic_steps(first: int, last: int, tasks: Flat, alphas: Flat, critic: Flat, visits: Flat, betas: Flat,
+                       rewards: Flat, gamma: float, epsilon: float, log_pi: Flat, scratch: Flat, n_actions: int,
+                       next_states: Flat, next_cdf: Flat, width: int, terminal: Flat, n_states: int, rho_cdf: Flat,
+                       uniform_restart: bool, state: int, rng: Stream, rebase: int, log_floor: float) -> int:
     """Updates k = first, …, last − 1 of Algorithm 2.3 (:func:`ipmd.actor_critic`), in place.
 
     ``critic`` and ``rewards`` (N·S·A) hold task i's table at i·S·A, ``visits`` its visit counts,
@@ -339,7 +371,7 @@ def actor_critic_steps(first, last, tasks, alphas, critic, visits, betas, reward
 
 
 @kernel
-def _normalise(log_pi, n_states, n_actions, log_floor):
+def _normalise(log_pi: Flat, n_states: int, n_actions: int, log_floor: float) -> None:
     """Each state's row of log_pi shifted so that its logsumexp is 0, floored at ``log_floor``."""
     for s in range(n_states):
         start = s * n_actions
@@ -356,7 +388,8 @@ def _normalise(log_pi, n_states, n_actions, log_floor):
 
 
 @kernel
-def cholesky_count(indptr, indices, order, inverse, n, budget, parent, mark):
+def cholesky_count(indptr: Flat, indices: Flat, order: Flat, inverse: Flat, n: int, budget: int, parent: Flat,
+                   mark: Flat) -> int:
     """|L| (diagonal included) of the Cholesky factor of a symmetric pattern (CSC ``indptr``,
     ``indices``) under the ordering ``order`` (new position → old index; ``inverse`` its
     inverse), by row subtrees of the elimination tree: row i of L holds the nodes on the paths

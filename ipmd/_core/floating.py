@@ -31,6 +31,8 @@ import ctypes.util
 import functools
 import platform
 import sys
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
@@ -39,16 +41,16 @@ _FTZ_DAZ = (1 << 15) | (1 << 6)
 _ENV_BYTES = 64  # room beyond sizeof(fenv_t) = 32, in case a libc grows it
 
 
-def _mxcsr(env) -> int:
+def _mxcsr(env: ctypes.Array[ctypes.c_uint8]) -> int:
     return int.from_bytes(bytes(env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4]), "little")
 
 
-def _with_mxcsr(env, value: int) -> None:
+def _with_mxcsr(env: ctypes.Array[ctypes.c_uint8], value: int) -> None:
     env[_MXCSR_OFFSET:_MXCSR_OFFSET + 4] = list(value.to_bytes(4, "little"))
 
 
 @functools.cache
-def _blas():
+def _blas() -> Any:  # a threadpoolctl.ThreadpoolController (threadpoolctl has no annotations)
     """A threadpoolctl controller of the BLAS libraries loaded by now (numpy's and SciPy's)."""
     from threadpoolctl import ThreadpoolController
 
@@ -56,7 +58,7 @@ def _blas():
 
 
 @contextlib.contextmanager
-def _ftz_daz(libm):
+def _ftz_daz(libm: ctypes.CDLL) -> Iterator[bool]:
     """Set FTZ and DAZ on the calling thread, yield whether they were set, and put those two bits
     back as they were (the rest of MXCSR, sticky exception flags included, stays as it is then)."""
     env = (ctypes.c_uint8 * _ENV_BYTES)()
@@ -77,7 +79,7 @@ def _ftz_daz(libm):
 
 
 @functools.cache
-def _libm():
+def _libm() -> ctypes.CDLL | None:
     """The C maths library if FTZ/DAZ can be set through it here, else None (checked once)."""
     if sys.platform != "linux" or platform.machine() != "x86_64":
         return None
@@ -102,7 +104,7 @@ def rescan_blas() -> None:
     _blas.cache_clear()
 
 
-def single_threaded_blas():
+def single_threaded_blas() -> contextlib.AbstractContextManager[Any]:
     """A context in which every BLAS library loaded so far runs on the calling thread."""
     return _blas().limit(limits=1, user_api="blas")
 
@@ -113,7 +115,7 @@ def supported() -> bool:
 
 
 @contextlib.contextmanager
-def flush_subnormals():
+def flush_subnormals() -> Iterator[bool]:
     """Within the block, the calling thread flushes subnormal operands and results to zero and
     BLAS runs on that thread alone.
 

@@ -8,14 +8,18 @@ import hashlib
 import os
 import secrets
 import stat
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
+
+from .types import PathLike
 
 __all__ = ["atomic_path", "atomic_write_text", "check_output_file", "check_output_dir", "sha256", "json_plain"]
 
 
 @contextmanager
-def atomic_path(path, suffix: str | None = None):
+def atomic_path(path: PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically, on any
     exception it is removed and ``path`` is untouched. ``suffix`` defaults to ``path``'s own
     (writers such as matplotlib choose the format by it).
@@ -61,7 +65,7 @@ def _create_beside(path: Path, suffix: str) -> tuple[Path, int]:
     raise FileExistsError(f"no free temporary name beside {str(path)!r}")  # pragma: no cover
 
 
-def json_plain(value):
+def json_plain(value: object) -> Any:
     """A ``json.dumps`` ``default``: numpy scalars and arrays as their Python values, TypeError
     for anything else."""
     import numpy as np
@@ -73,13 +77,13 @@ def json_plain(value):
     raise TypeError(f"{value!r} ({type(value).__name__}) is not JSON-serialisable")
 
 
-def atomic_write_text(path, text: str) -> None:
+def atomic_write_text(path: PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as temporary:
         temporary.write_text(text)
 
 
-def sha256(path) -> str:
+def sha256(path: PathLike) -> str:
     """The SHA-256 of a file's bytes."""
     digest = hashlib.sha256()
     with open(path, "rb") as stream:
@@ -88,7 +92,7 @@ def sha256(path) -> str:
     return digest.hexdigest()
 
 
-def check_output_file(path, flag: str = "path") -> Path:
+def check_output_file(path: PathLike, flag: str = "path") -> Path:
     """Refuse, before any work is done, an output file that cannot be written: a directory, a
     missing or unwritable parent directory. Returns the path."""
     path = Path(path)
@@ -104,7 +108,7 @@ def check_output_file(path, flag: str = "path") -> Path:
     return path
 
 
-def check_output_dir(path, flag: str = "directory") -> Path:
+def check_output_dir(path: PathLike, flag: str = "directory") -> Path:
     """Refuse an output directory that is a file or cannot be created or written."""
     path = Path(path)
     if path.exists() and not path.is_dir():

@@ -4,24 +4,27 @@ from __future__ import annotations
 
 import os
 from numbers import Integral, Real
+from typing import Any
 
 import numpy as np
+
+from .types import Seed
 
 __all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "random_seed", "memory_limit",
            "check_memory", "format_bytes"]
 
 
-def is_integer(value) -> bool:
+def is_integer(value: object) -> bool:
     """True for Python and numpy integers, False for bools (which Python counts as integers)."""
     return isinstance(value, (Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def is_real(value) -> bool:
+def is_real(value: object) -> bool:
     """True for Python and numpy reals (integers included), False for bools."""
     return isinstance(value, (Real, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
+def integer(name: str, value: Any, minimum: int | None = None, maximum: int | None = None) -> int:
     """``value`` as an int, refusing bools, floats and strings (TypeError) and values out of
     [minimum, maximum] (ValueError)."""
     if not is_integer(value):
@@ -34,7 +37,7 @@ def integer(name: str, value, minimum: int | None = None, maximum: int | None = 
     return value
 
 
-def real(name: str, value, minimum: float | None = None, maximum: float | None = None, *,
+def real(name: str, value: Any, minimum: float | None = None, maximum: float | None = None, *,
          open_minimum: bool = False, open_maximum: bool = False) -> float:
     """``value`` as a finite float (TypeError for non-numbers, ValueError for NaN, inf or out of
     range)."""
@@ -53,7 +56,7 @@ def real(name: str, value, minimum: float | None = None, maximum: float | None =
     return value
 
 
-def positive(name: str, value) -> float:
+def positive(name: str, value: Any) -> float:
     """``value`` as a finite float > 0 (TypeError for non-numbers, ValueError otherwise)."""
     if not is_real(value):
         raise TypeError(f"{name} must be a real number, got {value!r}")
@@ -63,14 +66,14 @@ def positive(name: str, value) -> float:
     return value
 
 
-def boolean(name: str, value) -> bool:
+def boolean(name: str, value: object) -> bool:
     """``value`` as a bool, refusing anything but ``bool`` and ``numpy.bool_`` (TypeError)."""
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{name} must be a bool, got {value!r}")
     return bool(value)
 
 
-def random_seed(name: str, value):
+def random_seed(name: str, value: Any) -> Seed:
     """``value`` as a source of randomness for ``numpy.random.default_rng``: None (fresh entropy),
     a non-negative integer (returned as an int), or a ``numpy.random.Generator``,
     ``BitGenerator`` or ``SeedSequence`` (returned as given). Bools, floats, strings and
