@@ -19,7 +19,8 @@ ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 .PHONY: test bench figures figures-fast check-figures lab lock appendix clean docs docs-serve
 
 # The venv's Jupyter set-up: the python3 kernel registered with this venv's interpreter (so that
-# `jupytext --execute` finds the kernel the sources expect), notebooks/*.py opening as notebooks
+# `jupytext --execute` finds the kernel the sources expect; its provisioner, ipmd.experiments.kernel,
+# gives every kernel CurveZMQ keys, so jupytext's route does not warn of plain-text TCP), notebooks/*.py opening as notebooks
 # in JupyterLab (jupyter/overrides.json), and the server's kernels on 127.0.0.1 with
 # manager-provisioned CurveZMQ keys (jupyter/jupyter_server_config.json).
 $(STAMP): pyproject.toml $(LOCK) jupyter/overrides.json jupyter/jupyter_server_config.json
@@ -29,6 +30,7 @@ $(STAMP): pyproject.toml $(LOCK) jupyter/overrides.json jupyter/jupyter_server_c
 	$(UV) -e .
 	$(PIP) check
 	$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (ipmd)" > /dev/null
+	$(PY) -m ipmd.experiments.kernel $(VENV)/share/jupyter/kernels/python3
 	mkdir -p $(VENV)/share/jupyter/lab/settings $(VENV)/etc/jupyter
 	cp jupyter/overrides.json $(VENV)/share/jupyter/lab/settings/overrides.json
 	cp jupyter/jupyter_server_config.json $(VENV)/etc/jupyter/jupyter_server_config.json

@@ -120,7 +120,7 @@ async def _run_cells(port: int, token: str, kernel_id: str, cells: list[str], ti
                 "content": {"code": code, "silent": False, "store_history": False, "user_expressions": {},
                             "allow_stdin": False, "stop_on_error": True},
             }))
-            printed, reply, idle = [], None, False
+            printed, errors, reply, idle = [], [], None, False
             while reply is None or not idle:
                 raw = await asyncio.wait_for(connection.read_message(), timeout)
                 assert raw is not None, "the kernel's websocket closed"
@@ -130,13 +130,15 @@ async def _run_cells(port: int, token: str, kernel_id: str, cells: list[str], ti
                 kind = message["header"]["msg_type"]
                 if kind == "stream":
                     printed.append(message["content"]["text"])
+                    if message["content"]["name"] == "stderr":
+                        errors.append(message["content"]["text"])
                 elif kind == "error":
                     printed.append("\n".join(message["content"]["traceback"]))
                 elif kind == "execute_reply":
                     reply = message["content"]
                 elif kind == "status" and message["content"]["execution_state"] == "idle":
                     idle = True
-            replies.append({**reply, "printed": "".join(printed)})
+            replies.append({**reply, "printed": "".join(printed), "stderr": "".join(errors)})
             if reply["status"] != "ok":
                 break
     finally:
@@ -171,6 +173,8 @@ def test_lab_opens_sources_as_notebooks_and_runs_one_through_a_kernel(server, tm
     cells = [probe] + [cell["source"] for cell in model["content"]["cells"] if cell["cell_type"] == "code"]
     replies = asyncio.run(_run_cells(server.port, server.token, session["kernel"]["id"], cells))
     assert [reply["status"] for reply in replies] == ["ok"] * len(cells), replies[-1]["printed"]
+    # A clean lab: no cell writes to stderr (a TqdmWarning without ipywidgets, a deprecation, …)
+    assert [reply["stderr"] for reply in replies] == [""] * len(cells), [r["stderr"] for r in replies]
     cwd, transport, encrypted, executable = replies[0]["printed"].split()
     assert Path(cwd) == ROOT / "notebooks"  # the kernel runs beside the notebook, as in make figures
     assert Path(executable).resolve() == Path(sys.executable).resolve()
@@ -205,7 +209,13 @@ def test_jupytext_execute_finds_the_kernel_every_source_expects(tmp_path):
     done = subprocess.run([str(jupytext_cli), "--to", "notebook", "--execute", str(source)], capture_output=True,
                           text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
+    # No warning on this route either: the kernelspec's provisioner (ipmd.experiments.kernel) gives
+    # the kernel CurveZMQ keys, so ipykernel has no plain-text TCP to warn about.
+    assert "WARNING" not in done.stderr and "Warning" not in done.stderr, done.stderr[-3000:]
     executed = json.loads(source.with_suffix(".ipynb").read_text())
+    streams = [output for cell in executed["cells"] for output in cell.get("outputs", [])
+               if output["output_type"] == "stream" and output["name"] == "stderr"]
+    assert streams == [], streams
     assert executed["metadata"]["kernelspec"]["name"] == "python3"
     assert all(cell.get("execution_count") for cell in executed["cells"] if cell["cell_type"] == "code")
     assert (tmp_path / "figures" / "figure_4_1.png").stat().st_size > 0
