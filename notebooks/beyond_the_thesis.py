@@ -3,7 +3,9 @@
 #
 # 1. IPMD against centralised PMD, counting the cost in task Q-evaluations: PMD evaluates all N
 #    tasks per iteration, IPMD one.
-# 2. Task orders: cyclic against random against shuffled, over 20 seeds.
+# 2. Task orders: cyclic against random against shuffled, over 20 seeds: the interquartile mean
+#    (IQM) over the seeds with its 95% percentile-bootstrap confidence interval (Agarwal et al.,
+#    NeurIPS 2021; `analysis.interval_bands`).
 # 3. A sweep over γ and N: iterations IPMD needs to reach a given error.
 #
 # All on the thesis mazes (the first N of them for the sweep), exact Q, π₀ uniform, f(π) =
@@ -17,7 +19,7 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.outputs import fast, record_settings, save_figure, save_table, series_styles
 from ipmd.problems.specs import parse_task_spec
 
 mdp = gw.thesis_tasks(0.99)
@@ -64,11 +66,16 @@ results, _, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seed
 K = orders_spec["solver"]["iterations"]
 orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
 SEEDS = sorted(orders.seed.unique())
-bands = analysis.spread(orders)
+BOOTSTRAP_SEED = 0  # seeds the bootstrap resampling of the seeds
+ks = np.sort(orders.x.unique())
+drawn = ks[analysis.log_spaced(ks.size, 300)]  # the intervals at about 300 log-spaced k, the last included
+bands = analysis.interval_bands(orders[orders.x.isin(drawn)], seed=BOOTSTRAP_SEED)
+record_settings(orders_bootstrap={"statistic": "iqm", "confidence": 0.95, "reps": analysis.BOOTSTRAP_REPS,
+                                  "seed": BOOTSTRAP_SEED})
 at_end = bands[bands.x == K].set_index("group")
 print(at_end.to_string())
-assert (bands["low"] <= bands["median"]).all() and (bands["median"] <= bands["high"]).all()
-save_table(analysis.thin(bands, "group", 300), "beyond_orders")
+assert (bands["ci_low"] <= bands["iqm"]).all() and (bands["iqm"] <= bands["ci_high"]).all()
+save_table(bands, "beyond_orders")
 
 # %% [markdown]
 # ## 3. Iterations to reach 1% of the initial error, over γ and N
@@ -93,19 +100,23 @@ save_table(sweep, "beyond_sweep")
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
-for label, group in cost.groupby("method", sort=False):
-    axes[0].semilogy(group.q_evaluations, np.maximum(group.error, 1e-16), label=label)
-axes[0].set(xlabel="task Q-evaluations", ylabel="f(π*) − f(π)", title="IPMD vs centralised PMD")
+methods = cost.groupby("method", sort=False)
+for (label, group), style in zip(methods, series_styles(len(methods))):
+    axes[0].semilogy(group.q_evaluations, np.maximum(group.error, 1e-16), label=label, **style)
+axes[0].set(xlabel="task Q-evaluations", ylabel="f(π*) − f(π) (floor 10⁻¹⁶)",
+            title=f"IPMD vs centralised PMD, thesis mazes, N = {N}, γ = 0.99")
 axes[0].legend(fontsize=7)
-for group, colour in (("cyclic", "k"), ("random", "#2F5597"), ("shuffled", "#C55A11")):
+for group, style in zip(("cyclic", "random", "shuffled"), series_styles(3)):
     band = bands[bands.group == group]
-    axes[1].loglog(band.x, band["median"], color=colour, label=f"{group} (median)" if group != "cyclic" else group)
-    if group != "cyclic":
-        axes[1].fill_between(band.x, band["low"], band["high"], color=colour, alpha=0.2, lw=0)
-axes[1].set(xlabel="iteration k", ylabel="f(π*) − f(π_k)", title=f"orders, {len(SEEDS)} seeds (10–90% band)")
+    axes[1].loglog(band.x, band["iqm"], label=group if group == "cyclic" else f"{group} (IQM, 95% CI)", **style)
+    if group != "cyclic":  # the cyclic order draws no random numbers: every seed gives the same run
+        axes[1].fill_between(band.x, band["ci_low"], band["ci_high"], color=style["color"], alpha=0.2, lw=0)
+axes[1].set(xlabel="iteration k", ylabel="f(π*) − f(π_k)",
+            title=f"orders, N = {N}, γ = 0.99, {len(SEEDS)} seeds (IQM, 95% CI)")
 axes[1].legend(fontsize=7)
-for n, group in sweep.groupby("n_tasks"):
-    axes[2].plot(group.gamma, group.iterations, "o-", label=f"N = {n}")
+n_values = sweep.groupby("n_tasks")
+for (n, group), style in zip(n_values, series_styles(len(n_values))):
+    axes[2].plot(group.gamma, group.iterations, marker="o", label=f"N = {n}", **style)
 axes[2].set(xlabel="γ", ylabel="iterations to 1% of the initial error", yscale="log", title="sweep over γ and N")
 axes[2].legend(fontsize=7)
 fig.tight_layout()

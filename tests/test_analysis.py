@@ -140,6 +140,14 @@ def test_interval_is_deterministic_in_its_seed():
 def test_interval_of_constant_values_is_the_value():
     interval = analysis.interval_estimate(np.full(6, 0.25), seed=0)
     assert (interval.estimate, interval.low, interval.high) == (0.25, 0.25, 0.25)
+    # a column of equal values among varying ones, at a value whose mean of six copies rounds
+    values = np.column_stack([np.full(5, 2.766921428836095), np.arange(5.0), np.full(5, 0.1)])
+    curve = analysis.interval_estimate(np.tile(values, (1, 40)), seed=0)
+    constant = np.tile([True, False, True], 40)
+    np.testing.assert_allclose(curve.estimate[constant], np.tile(values[0], 40)[constant], rtol=1e-15)
+    assert np.array_equal(curve.low[constant], curve.estimate[constant])
+    assert np.array_equal(curve.high[constant], curve.estimate[constant])
+    assert np.all(curve.low[~constant] < curve.high[~constant])
 
 
 @pytest.mark.parametrize("kwargs, error, message", [

@@ -222,6 +222,10 @@ def interval_estimate(values, *, seed: int, statistic: str = "iqm", strata=None,
                                    axis=0, confidence_level=float(confidence), method="percentile",
                                    rng=np.random.default_rng(seed))
     low, high = result.confidence_interval
+    # Where every seed gives the same value the interval is that value exactly (the resampled
+    # statistic can differ from the point estimate in its last bit: other summation orders).
+    constant = np.all(array == array[:1], axis=0)
+    low, high = np.where(constant, point, low), np.where(constant, point, high)
     as_output = (lambda a: float(a)) if array.ndim == 1 else (lambda a: np.asarray(a, dtype=np.float64))
     return IntervalEstimate(as_output(point), as_output(low), as_output(high), statistic, float(confidence), int(reps))
 
