@@ -93,9 +93,13 @@ docs: $(STAMP)
 docs-serve: $(STAMP)
 	$(PY) -m http.server --bind 127.0.0.1 --directory build/docs $(DOCS_PORT)
 
-# Appendix A's own code (Tk, SLSQP): outside CI, needs Xvfb (apt-get install xvfb).
+# Appendix A's own code (Tk, SLSQP; 600 updates): outside CI, needs Xvfb (apt-get install xvfb).
+# It takes about 10 minutes. It writes build/appendix/appendix_run.csv and .log; only
+# `make appendix UPDATE=1` rewrites the committed reference/appendix_a/appendix_run.csv and .log.
+APPENDIX_OUT := $(if $(UPDATE),$(CURDIR)/reference/appendix_a,$(CURDIR)/build/appendix)
 appendix: $(STAMP)
-	cd reference/appendix_a && xvfb-run -a ../../$(PY) run_appendix.py 100 appendix_run.csv
+	mkdir -p $(APPENDIX_OUT)
+	cd reference/appendix_a && xvfb-run -a $(CURDIR)/$(PY) run_appendix.py 100 $(APPENDIX_OUT)/appendix_run.csv
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis build

@@ -6,7 +6,10 @@
     ipmd sweep SPEC.toml --out DIR [--jobs N] [--scheduler ADDRESS]
     ipmd figures [--fast] [--force] [--output DIR] [--notebooks DIR]
 
-Mistakes in the arguments print one line and exit with status 2.
+Mistakes in the arguments print one line and exit with status 2. A bare ``ipmd`` (no command)
+prints the usage and the list of commands on stderr and exits with status 2 too: nothing was
+asked for, so a script that calls it should not read success (git exits 1 there, its generic
+failure; 2 is this command line's status for a usage mistake, and argparse's).
 """
 
 from __future__ import annotations
@@ -35,7 +38,25 @@ def _raise_terminated(signum, frame):
 def _parser_class():
     import argparse  # here, not at the top: main() installs its signal handler before any import
 
+    class DefaultsFormatter(argparse.HelpFormatter):
+        """Appends "(default: …)" to an option's help, as argparse.ArgumentDefaultsHelpFormatter
+        does, except where there is nothing to show: no default (None; such options say in their
+        own words what leaving them out does), an on/off flag, or a help text that already
+        names its default."""
+
+        def _get_help_string(self, action):
+            text = action.help or ""
+            if "%(default)" in text or not action.option_strings or action.default in (None, argparse.SUPPRESS):
+                return text
+            if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+                return text
+            return text + " (default: %(default)s)"
+
     class Parser(argparse.ArgumentParser):
+        def __init__(self, *args, **kwargs):
+            kwargs.setdefault("formatter_class", DefaultsFormatter)
+            super().__init__(*args, **kwargs)
+
         def error(self, message):  # argparse would print the usage too; one line is the contract
             raise UsageError(f"{self.prog}: {message}")
 
@@ -145,9 +166,30 @@ def _run(args) -> int:
             frame.to_csv(temporary, index=False, float_format="%.12g")
     against = "" if optimum is None else f"f(π*) = {optimum:.6f}, error {optimum - run.objective[-1]:.3e}, "
     print(f"{run.method}: f(π_0) = {run.objective0:.6f}, f(π_{run.iterations}) = {run.objective[-1]:.6f}, "
-          f"{against}τ = {run.tau}, {run.wall_time:.3f} s, solver {run.settings['solver']}"
-          + (f"; wrote {args.out}" if args.out else ""))
+          f"{against}{_realised_tau_text(run.tau, run.tasks, mdp.n_tasks)}, {run.wall_time:.3f} s, "
+          f"solver {run.settings['solver']}" + (f"; wrote {args.out}" if args.out else ""))
     return 0
+
+
+def _realised_tau_text(tau: int, tasks, n_tasks: int) -> str:
+    """What the summary line of ``ipmd run`` says about ``Run.tau``: the τ this run's task order
+    *realised*, not the τ given to ``--tau`` or assumed by ``--step theorem``.
+
+    It is the smallest τ for which the drawn order meets Assumption 1 (every task drawn at least
+    once in every window [k − τ, k)) over the run's K updates, as
+    :func:`ipmd.schedules.orders.realised_tau` computes it: one more than the longest stretch of
+    consecutive updates that miss some task, counting the run's start and end, so a task never
+    drawn gives K + 1. Centralised PMD (``tasks`` all −1) uses every task at every update: τ = 1.
+    """
+    tasks = [int(task) for task in tasks]
+    if all(task < 0 for task in tasks):
+        return f"realised τ = {tau} (centralised: every task's Q at every update)"
+    text = (f"realised τ = {tau} (the smallest τ of Assumption 1 that this task order meets: "
+            f"no task missed for more than {tau - 1} update{'s' if tau != 2 else ''} in a row")
+    never = n_tasks - len(set(tasks))
+    if never:
+        text += f"; {never} of {n_tasks} tasks never drawn in {len(tasks)} update{'s' if len(tasks) != 1 else ''}"
+    return text + ")"
 
 
 def _sweep(args) -> int:
@@ -220,21 +262,22 @@ def _parser():
     Parser = _parser_class()
     from ._core.version import __version__
 
-    parser = Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.")
+    parser = Parser(prog="ipmd", description="Incremental Policy Mirror Descent (IPMD) for multi-task RL.",
+                    epilog="`ipmd COMMAND --help` gives each command's options.")
     parser.add_argument("--version", action="version", version=f"ipmd {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    sub = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND", parser_class=Parser)
 
     bound = sub.add_parser("bound", help="evaluate the bound of Theorem 3.6",
                            description="Evaluate every form of Theorem 3.6 with its verdict: Eq. (3.2), the proof's "
                                        "last display, the corrected chain and the repaired (proven) bound.")
-    bound.add_argument("--N", type=int, required=True, help="number of tasks")
-    bound.add_argument("--tau", type=int, required=True, help="τ of Assumption 1 (≥ N)")
-    bound.add_argument("--gamma", type=float, required=True, help="discount factor in (0, 1)")
-    bound.add_argument("--k", type=int, required=True, help="iteration count (≥ 1)")
-    bound.add_argument("--gap0", type=float, default=0.0, help="f(π*) − f(π0) (default 0)")
-    bound.add_argument("--D0", type=float, default=0.0, help="E_ρ*[D_π0^π*] (default 0)")
-    bound.add_argument("--r-min", type=float, default=0.0, help="smallest reward, for the trivial bound (default 0)")
-    bound.add_argument("--r-max", type=float, default=1.0, help="largest reward (default 1)")
+    bound.add_argument("--N", type=int, required=True, help="number of tasks (required)")
+    bound.add_argument("--tau", type=int, required=True, help="τ of Assumption 1, ≥ N (required)")
+    bound.add_argument("--gamma", type=float, required=True, help="discount factor in (0, 1) (required)")
+    bound.add_argument("--k", type=int, required=True, help="iteration count, ≥ 1 (required)")
+    bound.add_argument("--gap0", type=float, default=0.0, help="the initial gap f(π*) − f(π0)")
+    bound.add_argument("--D0", type=float, default=0.0, help="the initial divergence E_ρ*[D_π0^π*] from π*")
+    bound.add_argument("--r-min", type=float, default=0.0, help="smallest reward, for the trivial bound")
+    bound.add_argument("--r-max", type=float, default=1.0, help="largest reward")
     bound.add_argument("--order", default="cyclic", choices=("cyclic", "shuffled", "block", "random", "bounded"),
                        help="the task order, for the repaired bound (proven for cyclic, shuffled, block)")
     bound.set_defaults(handler=_bound)
@@ -244,28 +287,31 @@ def _parser():
     run.add_argument("--tasks", default="thesis",
                      help="thesis, thesis-continuing (either with :n=K for the first K mazes), union, "
                           "maze:side=S,tasks=N[,density=D,seed=K,slip=P,continuing=1,rho=uniform] "
-                          "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K] (default thesis)")
-    run.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
+                          "or garnet:states=S,actions=A,branching=B,tasks=N[,seed=K]")
+    run.add_argument("--gamma", type=float, default=0.99, help="discount factor in (0, 1)")
     run.add_argument("--method", choices=("ipmd", "pmd"), default="ipmd",
                      help="ipmd (Algorithm 3.1, one task's Q per iteration) or pmd (centralised, Algorithm 2.1 on "
-                          "the summed Q); default ipmd")
+                          "the summed Q)")
     run.add_argument("--order", default="cyclic", help="cyclic, random, shuffled, bounded, block or e.g. 0,1,2,…")
     run.add_argument("--step", default="theorem",
-                     help="theorem, thesis[:M] (1/√(⌊k/M⌋+1), M = N by default), constant:ALPHA or "
-                          "geometric:ALPHA0,RATIO")
-    run.add_argument("--iterations", type=int, default=600, help="number of updates K (default 600)")
+                     help="theorem (Theorem 3.6's 2/√(k+τ+1)), thesis[:M] (1/√(⌊k/M⌋+1), M = N by default), "
+                          "constant:ALPHA or geometric:ALPHA0,RATIO")
+    run.add_argument("--iterations", type=int, default=600, help="number of updates K")
     run.add_argument("--tau", type=int, default=None,
                      help="τ: required with --order bounded (the window) or block (the block length, a multiple of N); "
-                          "for --step theorem (default N)")
+                          "used by --step theorem (default: N)")
     run.add_argument("--seed", type=int, default=None,
-                     help="seed of the task order's random draws (random, shuffled, bounded); a non-negative integer")
+                     help="seed of the task order's random draws (random, shuffled, bounded, block), a non-negative "
+                          "integer (default: none, fresh entropy from the operating system, so a random order is not "
+                          "repeatable; the table's task column still records the order drawn)")
     run.add_argument("--mirror", choices=("exact", "slsqp"), default="exact",
                      help="exact: the closed-form KL step; slsqp: Appendix A's SLSQP solve per state, to reproduce "
-                          "the thesis' own numbers (slow); default exact")
+                          "the thesis' own numbers (slow)")
     run.add_argument("--solver", choices=LINEAR_SOLVERS, default="auto",
-                     help="the linear solver of the exact evaluations in the sparse layout: auto (chosen per problem; "
-                          "default), superlu, gmres, umfpack (ipmd[umfpack]) or pardiso (ipmd[pardiso])")
-    run.add_argument("--out", default=None, help="CSV file for the per-iteration table")
+                     help="the linear solver of the exact evaluations in the sparse layout: auto (chosen per problem), "
+                          "superlu, gmres, umfpack (ipmd[umfpack]) or pardiso (ipmd[pardiso])")
+    run.add_argument("--out", default=None,
+                     help="CSV file for the per-iteration table (default: none, only the summary line is printed)")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.add_argument("--no-optimum", action="store_true",
                      help="skip computing f(π*) (policy iteration) and the error column: for very large problems")
@@ -274,9 +320,11 @@ def _parser():
     swp = sub.add_parser("sweep", help="run a sweep spec (TOML) on joblib or Dask, resumable",
                          description="Run every setting × seed of a sweep spec; finished runs are kept in --out.")
     swp.add_argument("spec", help="the sweep spec, a TOML file")
-    swp.add_argument("--out", required=True, help="the sweep's directory")
-    swp.add_argument("--jobs", type=int, default=1, help="worker processes (-1: every core; default 1)")
-    swp.add_argument("--scheduler", default=None, help="a Dask scheduler address tcp://host:port, or 'local'")
+    swp.add_argument("--out", required=True, help="the sweep's directory (required)")
+    swp.add_argument("--jobs", type=int, default=1, help="worker processes on this machine (-1: every core)")
+    swp.add_argument("--scheduler", default=None,
+                     help="a Dask scheduler address tcp://host:port, or 'local' for a local Dask cluster "
+                          "(default: none, joblib with --jobs workers)")
     swp.add_argument("--quiet", action="store_true", help="no progress bar")
     swp.set_defaults(handler=_sweep)
 
@@ -308,7 +356,11 @@ def main(argv=None) -> int:
     main_thread = threading.current_thread() is threading.main_thread()  # where signal handlers can be set
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
     try:
-        args = _parser().parse_args(argv)
+        parser = _parser()
+        args = parser.parse_args(argv)
+        if args.command is None:  # a bare `ipmd`: the usage and the commands, not one line
+            print(parser.format_help(), end="", file=sys.stderr)
+            return 2
         return args.handler(args)
     except UsageError as error:
         print(error, file=sys.stderr)

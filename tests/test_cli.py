@@ -1,5 +1,8 @@
+import argparse
 import math
 import os
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -54,7 +57,6 @@ def test_run_writes_the_tidy_table(tmp_path, capsys):
         (["run", "--order", "0,1,x"], "comma-separated task indices"),
         (["run", "--iterations", "0"], "iterations must be >= 1"),
         (["teleport"], "invalid choice"),
-        ([], "required"),
     ],
 )
 def test_bad_arguments_are_one_line_and_status_2(argv, message, capsys):
@@ -150,3 +152,140 @@ def test_version_and_the_help_of_every_run_option():
     assert {"--method", "--seed", "--mirror", "--iterations", "--tasks"} <= set(options)
     for block in helped.split("\n  --")[1:]:  # each option's entry: its flag, then words of help
         assert len(block.split()) > 2, f"--{block.split()[0]} has no help text"
+
+
+def test_a_bare_ipmd_prints_the_usage_and_the_commands():
+    done = subprocess.run([sys.executable, "-m", "ipmd"], capture_output=True, text=True)
+    assert done.returncode == 2 and done.stdout == ""  # nothing asked for: a usage mistake, as the docstring says
+    assert done.stderr.startswith("usage: ipmd ") and "Traceback" not in done.stderr
+    for command in ("bound", "run", "sweep", "figures"):
+        assert re.search(rf"^ +{command} +\S", done.stderr, flags=re.M), command  # each listed with its help
+
+
+def _subparsers():
+    from ipmd.cli import _parser
+
+    parser = _parser()
+    (commands,) = [action for action in parser._actions if isinstance(action, argparse._SubParsersAction)]
+    return parser, commands.choices
+
+
+def test_every_option_of_every_command_has_help_showing_its_default():
+    parser, commands = _subparsers()
+    assert {"bound", "run", "sweep", "figures"} <= set(commands)
+    checked = 0
+    for name, command in {"ipmd": parser, **commands}.items():
+        shown = " ".join(command.format_help().split())
+        for action in command._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
+                continue
+            flag = action.option_strings[0] if action.option_strings else action.dest
+            assert action.help and len(action.help.split()) >= 2, f"ipmd {name} {flag} has no help text"
+            help_text = " ".join(command._get_formatter()._expand_help(action).split())
+            assert "".join(help_text.split()) in "".join(shown.split())  # as printed, whatever the wrapping
+            if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+                assert "(default:" not in help_text, f"ipmd {name} {flag}: an on/off flag needs no default"
+            elif action.required or not action.option_strings:
+                assert "(default:" not in help_text, f"ipmd {name} {flag} is required"
+            elif action.default is None:  # no value to show: the help says what leaving it out does
+                assert "(default: " in help_text and "None" not in help_text, f"ipmd {name} {flag}"
+            else:
+                assert f"(default: {action.default})" in help_text, f"ipmd {name} {flag}"
+            checked += 1
+    assert checked >= 30  # bound 9, run 13, sweep 5, figures 7 when this was written: the loop did look
+
+
+def _realised_tau_by_brute_force(tasks, n_tasks):
+    """Assumption 1 read literally: the smallest τ for which every task is drawn in every window
+    [k − τ, k) with τ ≤ k ≤ K (K + 1 when no such window exists, so none is violated)."""
+    K = len(tasks)
+    for tau in range(1, K + 2):
+        if all(set(range(n_tasks)) <= set(tasks[k - tau:k]) for k in range(tau, K + 1)):
+            return tau
+    raise AssertionError("unreachable: tau = K + 1 has no window")
+
+
+@pytest.mark.parametrize("argv, n_tasks", [
+    (["--iterations", "1"], 6),
+    (["--iterations", "12"], 6),
+    (["--tasks", "thesis:n=3", "--order", "random", "--seed", "3", "--iterations", "20"], 3),
+    (["--tasks", "thesis:n=3", "--order", "bounded", "--tau", "5", "--seed", "1", "--iterations", "15"], 3),
+])
+def test_the_summary_line_says_the_tau_is_the_realised_one(argv, n_tasks, tmp_path, capsys):
+    out = tmp_path / "run.csv"
+    assert main(["run", *argv, "--no-optimum", "--out", str(out)]) == 0
+    line = capsys.readouterr().out
+    tasks = pd.read_csv(out).task.tolist()
+    tau = _realised_tau_by_brute_force(tasks, n_tasks)
+    assert f"realised τ = {tau} (the smallest τ of Assumption 1 that this task order meets" in line
+    assert f"no task missed for more than {tau - 1} update" in line
+    never = n_tasks - len(set(tasks))
+    assert (f"{never} of {n_tasks} tasks never drawn in {len(tasks)} update" in line) == (never > 0)
+    assert line.count("τ") == 2 and "\n" not in line.rstrip("\n")  # one line, and no bare "τ = "
+
+
+def test_the_first_update_realises_tau_2_with_five_tasks_never_drawn(capsys):
+    """The case of issue 23: one cyclic update of the six mazes draws task 0 only; the other five
+    miss the one update there is, so the realised τ is K + 1 = 2."""
+    assert main(["run", "--iterations", "1", "--no-optimum"]) == 0
+    line = capsys.readouterr().out
+    assert "realised τ = 2" in line and "5 of 6 tasks never drawn in 1 update)" in line
+    assert main(["run", "--method", "pmd", "--iterations", "2", "--no-optimum"]) == 0
+    assert "realised τ = 1 (centralised: every task's Q at every update)" in capsys.readouterr().out
+
+
+def test_run_without_out_writes_nothing(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "ipmd", "run", "--tasks", "thesis:n=2", "--iterations", "2"],
+                          cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "wrote" not in done.stdout and list(tmp_path.iterdir()) == []
+
+
+def test_run_outputs_landing_in_the_repository_root_are_ignored():
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git clone (an unpacked sdist): .gitignore has nothing to ignore against")
+    for name in ("run.csv", "three.csv", "run.npz", "build/run.csv"):
+        done = subprocess.run(["git", "check-ignore", "--quiet", name], cwd=ROOT)
+        assert done.returncode == 0, f"{name} written in the repository root would show in git status"
+    tracked = subprocess.run(["git", "ls-files", "*.csv"], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert tracked.stdout and not [path for path in tracked.stdout.split() if "/" not in path]
+
+
+def test_make_appendix_writes_to_build_unless_asked_to_update():
+    """make -n: the command lines the appendix target would run, without running them."""
+    if shutil.which("make") is None:
+        pytest.skip("no make on this machine")
+    def dry(*variables):
+        done = subprocess.run(["make", "--no-print-directory", "-n", "appendix", *variables], cwd=ROOT,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        (command,) = [line for line in done.stdout.splitlines() if "run_appendix.py" in line]
+        return command.split()[-1]
+
+    assert dry() == str(ROOT / "build" / "appendix" / "appendix_run.csv")
+    assert dry("UPDATE=1") == str(ROOT / "reference" / "appendix_a" / "appendix_run.csv")
+    makefile = (ROOT / "Makefile").read_text()
+    comment = makefile[makefile.index("# Appendix A's own code"):makefile.index("\nappendix:")]
+    assert "about 10 minutes" in " ".join(comment.replace("#", " ").split())
+
+
+def test_the_quick_start_command_realises_tau_n():
+    """docs/guide/quickstart.md: its command (three mazes, cyclic) realises τ = N = 3."""
+    page = (ROOT / "docs" / "guide" / "quickstart.md").read_text()
+    command = next(line for line in page.splitlines() if line.startswith("ipmd run "))
+    argv = command.split()[1:]
+    del argv[argv.index("--out"):argv.index("--out") + 2]  # the page's run, printing only
+    done = subprocess.run([sys.executable, "-m", "ipmd", *argv], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "thesis:n=3" in command and "realised τ = 3 " in done.stdout
+    assert "N = 3 here, and K + 1 while some task has not yet been drawn (2 after one update)" in " ".join(page.split())
+
+
+def test_the_appendix_duration_the_docs_state_is_the_committed_runs():
+    """docs/reproduction.md's "600 updates alone took 68 s": the sum of appendix_run.csv's seconds."""
+    run = pd.read_csv(ROOT / "reference" / "appendix_a" / "appendix_run.csv")
+    updates = run[run.k >= 0]
+    assert len(updates) == 600
+    page = " ".join((ROOT / "docs" / "reproduction.md").read_text().split())
+    assert f"600 updates alone took {updates.seconds.sum():.0f} s" in page
+    assert "about 10 minutes" in page and "make appendix UPDATE=1" in page

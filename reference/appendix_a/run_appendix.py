@@ -2,10 +2,14 @@
 
 Needs Tk and a display: ``xvfb-run -a python run_appendix.py [episodes] [out.csv]``.
 Each row: k (update index), f = f(pi_{k+1}) as IPMD.py's cum_f, seconds spent on update k
-(compute_Qi + learn + the evaluation over all tasks, as IPMD.py does them).
+(compute_Qi + learn + the evaluation over all tasks, as IPMD.py does them). What it prints also
+goes to the .log beside out.csv (appendix_run.log for appendix_run.csv). ``out.csv`` may be
+anywhere (``make appendix`` gives build/appendix/appendix_run.csv); both files are written
+whole or not at all (a temporary file beside each, renamed into place).
 """
 
 import csv
+import os
 import sys
 import time
 import warnings
@@ -28,9 +32,33 @@ HELL_COORD = [
 GOAL_COORD = [[9, 9]] * 6
 GAMMA = 0.99
 
+
+
+def _replace(path, write):
+    """Write ``path`` through ``write(handle)`` into a temporary file beside it, then rename."""
+    temporary = f"{path}.{os.getpid()}.part"
+    try:
+        with open(temporary, "w", newline="") as handle:
+            write(handle)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
 if __name__ == "__main__":
     num_episode = int(sys.argv[1]) if len(sys.argv) > 1 else 100
-    out = sys.argv[2] if len(sys.argv) > 2 else "appendix_run.csv"
+    out = os.path.abspath(sys.argv[2] if len(sys.argv) > 2 else "appendix_run.csv")
+    if num_episode < 1:
+        sys.exit(f"run_appendix.py: episodes must be >= 1, got {num_episode}")
+    if not os.path.isdir(os.path.dirname(out)):
+        sys.exit(f"run_appendix.py: directory {os.path.dirname(out)!r} of {out!r} does not exist")
+    log = []
+
+    def say(line):
+        print(line, flush=True)
+        log.append(line)
+
     env_list = [
         Maze(name="Maze " + str(n), MAZE_H=10, MAZE_W=10, UNIT=40, hell_coord=HELL_COORD[n], goal_coord=[GOAL_COORD[n]])
         for n in range(len(HELL_COORD))
@@ -47,7 +75,7 @@ if __name__ == "__main__":
             for env1 in env_list:
                 f += env1.compute_Vi(GAMMA, Theta_RL.theta_table, env1)[0, 0]
             rows.append((episode * len(env_list) + i, f, time.perf_counter() - start))
-        print(f"episode {episode}: f = {f:.10f}", flush=True)
+        say(f"episode {episode}: f = {f:.10f}")
 
     # The hand-coded optimum of IPMD.py (optimal_state_actions, 1e-10 off-path mass).
     optimal_theta = np.zeros((100, 4))
@@ -65,11 +93,15 @@ if __name__ == "__main__":
         if np.sum(optimal_theta[s]) == 0:
             optimal_theta[s] = np.ones(4) * 0.25
     f_opt = sum(env.compute_Vi(GAMMA, optimal_theta, env)[0, 0] for env in env_list)
-    with open(out, "w", newline="") as handle:
+
+    def write_rows(handle):
         writer = csv.writer(handle)
         writer.writerow(["k", "objective", "seconds"])
         writer.writerow([-1, repr(float(f0)), 0.0])
         for k, f, seconds in rows:
             writer.writerow([k, repr(float(f)), seconds])
-    print(f"f(pi_0) = {float(f0)!r}; f(pi_{len(rows)}) = {float(rows[-1][1])!r}; f_opt (IPMD.py) = {float(f_opt)!r}")
-    print(f"mean seconds per update: {np.mean([r[2] for r in rows]):.4f}")
+
+    _replace(out, write_rows)
+    say(f"f(pi_0) = {float(f0)!r}; f(pi_{len(rows)}) = {float(rows[-1][1])!r}; f_opt (IPMD.py) = {float(f_opt)!r}")
+    say(f"mean seconds per update: {np.mean([r[2] for r in rows]):.4f}")
+    _replace(os.path.splitext(out)[0] + ".log", lambda handle: handle.write("\n".join(log) + "\n"))
