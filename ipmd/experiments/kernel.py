@@ -22,7 +22,7 @@ __all__ = ["EncryptedProvisioner", "PROVISIONER_NAME", "use_in_kernelspec"]
 PROVISIONER_NAME = "ipmd-encrypted-provisioner"
 
 
-class EncryptedProvisioner(LocalProvisioner):  # type: ignore[misc]  # jupyter_client's classes are untyped
+class EncryptedProvisioner(LocalProvisioner):
     """A :class:`jupyter_client.provisioning.LocalProvisioner` whose kernels get CurveZMQ keys
     from the kernel manager unless the client chose a transport-encryption policy itself."""
 

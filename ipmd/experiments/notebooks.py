@@ -83,9 +83,11 @@ PINNED_KERNELS = {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": "X
 
 def _has_avx2_fma() -> bool:
     """Whether this CPU runs OpenBLAS's Haswell kernels (AVX2 and FMA3), as numpy detects it."""
+    import importlib
+
     try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
-    except ImportError:  # pragma: no cover - a numpy without the runtime feature table
+        features = importlib.import_module("numpy._core._multiarray_umath").__cpu_features__
+    except (ImportError, AttributeError):  # pragma: no cover - a numpy without the runtime feature table
         return False
     return bool(features.get("AVX2") and features.get("FMA3"))
 

@@ -1210,16 +1210,18 @@ def _computation_digest() -> str:
     """The SHA-256 of what a run's numbers depend on besides its setting and seed: the package's
     sources, the versions of the numerical libraries, and the BLAS and numpy SIMD kernels this
     process loaded (the sweep's workers inherit its environment, hence its kernels)."""
+    import importlib
     from importlib import metadata
 
     from threadpoolctl import threadpool_info
 
     from .._core.paths import source_digest
 
+    simd: list[str] | None
     try:
-        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-        simd = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
-    except ImportError:  # pragma: no cover - a numpy without the runtime feature table
+        umath = importlib.import_module("numpy._core._multiarray_umath")  # numpy's runtime SIMD table
+        simd = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
+    except (ImportError, AttributeError):  # pragma: no cover - a numpy without the runtime feature table
         simd = None
     versions = {}
     for name in ("numpy", "scipy", "numba", "kvxopt", "pypardiso"):
