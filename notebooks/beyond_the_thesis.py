@@ -75,6 +75,9 @@ record_settings(orders_bootstrap={"statistic": "iqm", "confidence": 0.95, "reps"
 at_end = bands[bands.x == K].set_index("group")
 print(at_end.to_string())
 assert (bands["ci_low"] <= bands["iqm"]).all() and (bands["iqm"] <= bands["ci_high"]).all()
+# docs/figures.md: at k = K the cyclic order's error lies within the other orders' 95% CIs
+for group in ("random", "shuffled"):
+    assert at_end.loc[group, "ci_low"] <= at_end.loc["cyclic", "iqm"] <= at_end.loc[group, "ci_high"], group
 save_table(bands, "beyond_orders")
 
 # %% [markdown]
