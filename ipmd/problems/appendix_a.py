@@ -35,7 +35,7 @@ THESIS_COLORS = {
 }
 
 
-def _appendix_objective(x, a, b, c):
+def _appendix_objective(x: np.ndarray, a: float, b: np.ndarray, c: np.ndarray) -> float:
     # Appendix A, RL_brain.py, ``rosen_with_args``: −a⟨b, x⟩ + ⟨x, log(x / c)⟩.
     return -a * np.inner(b, x) + np.inner(x, np.log(np.divide(x, c)))
 

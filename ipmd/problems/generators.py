@@ -9,15 +9,17 @@ mazes at any size are :func:`ipmd.gridworld.random_mazes`.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 
+from .._core.types import Seed
 from .._core.validate import check_memory, integer, random_seed, real
 from .mdp import MultiTaskMDP
 
 __all__ = ["garnet"]
 
 
-def garnet(n_states: int, n_actions: int, branching: int, n_tasks: int, seed=None, *,
+def garnet(n_states: int, n_actions: int, branching: int, n_tasks: int, seed: Seed = None, *,
            gamma: float = 0.9) -> MultiTaskMDP:
     """A Garnet multi-task MDP: ``branching`` distinct successors per (s, a), chosen uniformly,
     with probabilities from a flat Dirichlet; rewards ℛⁱ(s, a) uniform in [0, 1] (the thesis'
@@ -41,7 +43,8 @@ def garnet(n_states: int, n_actions: int, branching: int, n_tasks: int, seed=Non
     successors = rng.integers(n_states, size=(rows, branching))
     while True:  # redraw the rows that picked a successor twice (rare unless branching ~ S)
         ordered = np.sort(successors, axis=1)
-        repeated = np.flatnonzero((ordered[:, 1:] == ordered[:, :-1]).any(axis=1)) if branching > 1 else []
+        repeated: npt.NDArray[np.intp] | list[int] = (
+            np.flatnonzero((ordered[:, 1:] == ordered[:, :-1]).any(axis=1)) if branching > 1 else [])
         if len(repeated) == 0:
             break
         successors[repeated] = np.stack([rng.choice(n_states, branching, replace=False) for _ in repeated])

@@ -20,10 +20,13 @@ the stationary distribution ρ* of Theorem 3.6 is informative.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 
+from .._core.types import Seed
 from .._core.validate import boolean, check_memory, integer, random_seed, real
 from .mdp import MultiTaskMDP
 
@@ -75,7 +78,7 @@ def coords_of(state: int, width: int = THESIS_SIZE) -> tuple[int, int]:
     return state % width, state // width
 
 
-def _cells(name: str, cells: Iterable, width: int, height: int) -> tuple[tuple[int, int], ...]:
+def _cells(name: str, cells: Iterable[Sequence[int]], width: int, height: int) -> tuple[tuple[int, int], ...]:
     out = []
     for cell in cells:
         try:
@@ -89,10 +92,10 @@ def _cells(name: str, cells: Iterable, width: int, height: int) -> tuple[tuple[i
 
 
 def multitask(
-    size,
-    obstacles: Sequence[Iterable],
-    goals: Iterable = (GOAL_COORD,),
-    start=START_COORD,
+    size: int | tuple[int, int],
+    obstacles: Sequence[Iterable[Sequence[int]]],
+    goals: Iterable[Sequence[int]] = (GOAL_COORD,),
+    start: Sequence[int] = START_COORD,
     gamma: float = 0.99,
     continuing: bool = False,
 ) -> MultiTaskMDP:
@@ -112,7 +115,10 @@ def multitask(
         If true the goal returns the agent to the start instead of absorbing it.
     """
     continuing = boolean("continuing", continuing)
-    width, height = (size, size) if np.ndim(size) == 0 else tuple(size)
+    if np.ndim(size) == 0:  # an int (numpy's too)
+        width = height = cast(int, size)
+    else:
+        width, height = tuple(cast(Sequence[int], size))
     if width < 1 or height < 1:
         raise ValueError(f"size must be positive, got {size!r}")
     goals = _cells("goals", goals, width, height)
@@ -199,7 +205,7 @@ def _grid(side: int, obstacles: np.ndarray, slip: float, continuing: bool, gamma
     return MultiTaskMDP(P, R, gamma, distribution)
 
 
-def random_mazes(side: int, n_tasks: int, density: float = 0.15, seed=None, slip: float = 0.0,
+def random_mazes(side: int, n_tasks: int, density: float = 0.15, seed: Seed = None, slip: float = 0.0,
                  continuing: bool = False, *, gamma: float = 0.99, rho: str = "start") -> MultiTaskMDP:
     """N random mazes on a side×side grid with the thesis' semantics, in the sparse layout.
 
@@ -233,7 +239,8 @@ def random_mazes(side: int, n_tasks: int, density: float = 0.15, seed=None, slip
     return _grid(side, obstacles, slip, continuing, gamma, rho)
 
 
-def greedy_path(mdp: MultiTaskMDP, pi, start: int | None = None, max_steps: int | None = None) -> list[int]:
+def greedy_path(mdp: MultiTaskMDP, pi: npt.ArrayLike, start: int | None = None,
+                max_steps: int | None = None) -> list[int]:
     """States visited from ``start`` (default: the mode of ρ) following argmax π and the most
     likely next state, until a state repeats or an absorbing state is reached."""
     pi = np.asarray(pi)

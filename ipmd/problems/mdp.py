@@ -16,10 +16,13 @@ from __future__ import annotations
 import weakref
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 
+from .._core.types import BoolArray, FloatArray
 from .._core.validate import is_real
 
 __all__ = ["MultiTaskMDP", "PROBABILITY_ATOL", "multitask_mdp"]
@@ -28,7 +31,7 @@ __all__ = ["MultiTaskMDP", "PROBABILITY_ATOL", "multitask_mdp"]
 PROBABILITY_ATOL = 1e-9
 
 
-def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
+def _as_float_array(name: str, value: npt.ArrayLike, ndim: int) -> FloatArray:
     try:
         raw = np.asarray(value)
     except (TypeError, ValueError) as error:
@@ -56,14 +59,14 @@ def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
 #: The read-only CSR matrices :func:`_as_sparse_transitions` returned, by id: a problem built from
 #: another's P (``with_rho``, ``with_rewards``) keeps the same object, so exact evaluation's
 #: per-problem solver and analysis (:func:`ipmd.evaluation.sparse_system`) are shared.
-_VALIDATED: dict[int, weakref.ref] = {}
+_VALIDATED: dict[int, weakref.ref[Any]] = {}
 
 
-def _as_sparse_transitions(P, n_states: int, n_actions: int) -> sps.csr_array:
+def _as_sparse_transitions(P: Any, n_states: int, n_actions: int) -> Any:  # a scipy.sparse matrix -> csr_array
     """Validate a sparse (S·A, S) transition matrix without densifying it; a read-only CSR copy
     (or ``P`` itself, if it is such a copy already)."""
     known = _VALIDATED.get(id(P))
-    if known is not None and known() is P and P.shape == (n_states * n_actions, n_states):
+    if known is not None and P.shape == (n_states * n_actions, n_states) and known() is P:
         return P
     if P.dtype.kind not in "iuf":
         raise TypeError(f"P must hold real numbers, got dtype {P.dtype}")
@@ -91,7 +94,7 @@ def _as_sparse_transitions(P, n_states: int, n_actions: int) -> sps.csr_array:
     for array in (flat.data, flat.indices, flat.indptr):
         array.setflags(write=False)
     key = id(flat)
-    _VALIDATED[key] = weakref.ref(flat, lambda _, key=key: _VALIDATED.pop(key, None))
+    _VALIDATED[key] = weakref.ref(flat, lambda _, key=key: _VALIDATED.pop(key, None))  # type: ignore[misc]  # the key bound by default
     return flat
 
 
@@ -130,10 +133,16 @@ class MultiTaskMDP:
     6.0
     """
 
-    P: np.ndarray
-    R: np.ndarray
+    # After construction: P a read-only float64 array (S, A, S), or a read-only scipy.sparse
+    # csr_array (S·A, S) (Any: scipy has no annotations in the lock); R (N, S, A) and rho (S,)
+    # read-only float64 arrays; gamma a float.
+    P: Any
+    R: FloatArray
     gamma: float
-    rho: np.ndarray
+    rho: FloatArray
+
+    if TYPE_CHECKING:  # what the constructor takes (any array-like; __post_init__ converts)
+        def __init__(self, P: npt.ArrayLike | Any, R: npt.ArrayLike, gamma: float, rho: npt.ArrayLike) -> None: ...
 
     def __post_init__(self) -> None:
         R = _as_float_array("R", self.R, 3)
@@ -167,7 +176,7 @@ class MultiTaskMDP:
             )
         self._finish(P, R, rho, n_states, n_actions)
 
-    def _finish(self, P, R, rho, n_states: int, n_actions: int) -> None:
+    def _finish(self, P: Any, R: FloatArray, rho: FloatArray, n_states: int, n_actions: int) -> None:
         if rho.shape != (n_states,):
             raise ValueError(f"rho must have shape ({n_states},) to match P, got {rho.shape}")
         if np.any(rho < 0) or abs(rho.sum() - 1.0) > PROBABILITY_ATOL:
@@ -215,7 +224,7 @@ class MultiTaskMDP:
         return sps.issparse(self.P)
 
     @cached_property
-    def P_flat(self):
+    def P_flat(self) -> Any:  # FloatArray (S·A, S), or the csr_array
         """P as (S·A, S): row s·A + a is 𝒫(·|s, a). CSR in the sparse layout, a read-only dense
         view otherwise."""
         if self.is_sparse:
@@ -223,7 +232,7 @@ class MultiTaskMDP:
         return self.P.reshape(self.n_states * self.n_actions, self.n_states)
 
     @cached_property
-    def absorbing(self) -> np.ndarray:
+    def absorbing(self) -> BoolArray:
         """(S,) bool: states that every action leaves with probability 0 (P(s|s, a) = 1 ∀a)."""
         S, A = self.n_states, self.n_actions
         if self.is_sparse:
@@ -236,7 +245,7 @@ class MultiTaskMDP:
         flags.setflags(write=False)
         return flags
 
-    def terminal(self, task: int | None = None) -> np.ndarray:
+    def terminal(self, task: int | None = None) -> BoolArray:
         """(S,) bool: where an episode ends, the states :attr:`absorbing` with reward 0 under
         every action, for task ``task`` or (None) in every task (the GridWorld goal)."""
         rewards = self.R if task is None else self.R[task][None]
@@ -256,17 +265,17 @@ class MultiTaskMDP:
         return MultiTaskMDP(sps.csr_array(self.P_flat), self.R, self.gamma, self.rho)
 
     @cached_property
-    def reward_sum(self) -> np.ndarray:
+    def reward_sum(self) -> FloatArray:
         """Σᵢ ℛⁱ, (n_states, n_actions): the reward of the summed objective (read-only)."""
         total = self.R.sum(axis=0)
         total.setflags(write=False)
         return total
 
-    def with_rewards(self, R) -> MultiTaskMDP:
+    def with_rewards(self, R: npt.ArrayLike) -> MultiTaskMDP:
         """The same dynamics, discount and ρ with other task rewards ``R``."""
         return MultiTaskMDP(self.P, R, self.gamma, self.rho)
 
-    def with_rho(self, rho) -> MultiTaskMDP:
+    def with_rho(self, rho: npt.ArrayLike) -> MultiTaskMDP:
         """The same problem with another initial distribution ``rho``."""
         return MultiTaskMDP(self.P, self.R, self.gamma, rho)
 
@@ -278,7 +287,7 @@ class MultiTaskMDP:
         )
 
 
-def multitask_mdp(value, name: str = "mdp") -> MultiTaskMDP:
+def multitask_mdp(value: object, name: str = "mdp") -> MultiTaskMDP:
     """``value`` if it is a :class:`MultiTaskMDP`, else a TypeError naming ``name``."""
     if not isinstance(value, MultiTaskMDP):
         raise TypeError(f"{name} must be a MultiTaskMDP, got {type(value).__name__}")

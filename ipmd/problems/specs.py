@@ -26,6 +26,7 @@ what was expected; the command line prefixes the flag (``ipmd run: --tasks …``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..schedules import steps
 from . import generators, gridworld
@@ -35,7 +36,7 @@ __all__ = ["SpecError", "TaskSpec", "parse_task_spec", "parse_tasks", "parse_ste
            "SEED_PLACEHOLDER"]
 
 #: The generated families: key of the string → (argument of the generator, its type), and the keys required.
-FAMILIES = {
+FAMILIES: dict[str, tuple[dict[str, tuple[str, type]], tuple[str, ...]]] = {
     "maze": ({"side": ("side", int), "tasks": ("n_tasks", int), "density": ("density", float), "seed": ("seed", int),
               "slip": ("slip", float), "continuing": ("continuing", int), "rho": ("rho", str)},
              ("side", "tasks")),
@@ -63,7 +64,7 @@ class TaskSpec:
     values. ``str(spec)`` gives the string back; :meth:`build` makes the problem."""
 
     family: str
-    parameters: dict = field(default_factory=dict)
+    parameters: dict[str, Any] = field(default_factory=dict)  # int, float or str values, as FAMILIES says
 
     def __str__(self) -> str:
         if not self.parameters:
@@ -91,9 +92,9 @@ class TaskSpec:
         return gridworld.thesis_tasks(gamma, continuing=continuing)
 
 
-def _family_parameters(family: str, text: str) -> dict:
+def _family_parameters(family: str, text: str) -> dict[str, Any]:
     keys, required = FAMILIES[family]
-    parameters = {}
+    parameters: dict[str, Any] = {}
     for item in filter(None, text.split(",")):
         key, equals, value = item.partition("=")
         if not equals or key not in keys:

@@ -9,7 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
+from .._core.types import IntArray
 from .._core.validate import integer
 
 __all__ = ["ORDERS", "TAU_ORDERS", "task_sequence", "realised_tau"]
@@ -19,7 +21,8 @@ ORDERS = ("cyclic", "random", "shuffled", "bounded", "block")
 TAU_ORDERS = ("bounded", "block")
 
 
-def task_sequence(order, n_tasks: int, iterations: int, rng: np.random.Generator, tau=None) -> np.ndarray:
+def task_sequence(order: str | Sequence[int] | npt.ArrayLike, n_tasks: int, iterations: int,
+                  rng: np.random.Generator, tau: int | None = None) -> IntArray:
     """The task drawn at each iteration k = 0, …, K − 1, as an int array (K,).
 
     ``order`` is one of
@@ -74,7 +77,7 @@ def task_sequence(order, n_tasks: int, iterations: int, rng: np.random.Generator
     raise TypeError(f"order must be a string or a sequence of task indices, got {type(order).__name__}")
 
 
-def _bounded(n_tasks: int, iterations: int, rng: np.random.Generator, tau) -> np.ndarray:
+def _bounded(n_tasks: int, iterations: int, rng: np.random.Generator, tau: int | None) -> IntArray:
     if tau is None:
         raise ValueError("order='bounded' needs tau, the window of Assumption 1")
     tau = integer("tau", tau)
@@ -99,7 +102,7 @@ def _bounded(n_tasks: int, iterations: int, rng: np.random.Generator, tau) -> np
     return tasks
 
 
-def _block(n_tasks: int, iterations: int, rng: np.random.Generator, tau) -> np.ndarray:
+def _block(n_tasks: int, iterations: int, rng: np.random.Generator, tau: int | None) -> IntArray:
     if tau is None:
         raise ValueError("order='block' needs tau, the block length (a multiple of n_tasks)")
     tau = integer("tau", tau, minimum=n_tasks)

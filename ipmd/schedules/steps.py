@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeAlias, overload
 
 import numpy as np
+import numpy.typing as npt
 
+from .._core.types import FloatArray
 from .._core.validate import integer, is_real, positive
 
 __all__ = ["StepSize", "theorem", "thesis_code", "constant", "geometric", "resolve"]
@@ -22,9 +25,13 @@ class StepSize:
     """A vectorised step-size schedule: ``schedule(k)`` for an int or an array of ints."""
 
     formula: str
-    function: Callable[[np.ndarray], np.ndarray]
+    function: Callable[[FloatArray], Any]
 
-    def __call__(self, k):
+    @overload
+    def __call__(self, k: int | np.integer[Any]) -> float: ...
+    @overload
+    def __call__(self, k: npt.ArrayLike) -> float | FloatArray: ...
+    def __call__(self, k: npt.ArrayLike) -> float | FloatArray:
         try:
             k = np.asarray(k, dtype=np.float64)
         except (TypeError, ValueError):
@@ -65,14 +72,19 @@ def geometric(alpha0: float, ratio: float) -> StepSize:
     alpha0 = positive("alpha0", alpha0)
     ratio = positive("ratio", ratio)
 
-    def function(k):
+    def function(k: FloatArray) -> FloatArray:
         with np.errstate(over="ignore"):
             return alpha0 * np.power(ratio, k)
 
     return StepSize(f"{alpha0:g}*{ratio:g}^k", function)
 
 
-def resolve(step, iterations: int) -> np.ndarray:
+#: What the solvers take as a step size: a :class:`StepSize`, a positive number (a constant step)
+#: or any callable k -> α_k > 0.
+StepLike: TypeAlias = StepSize | float | Callable[[int], float]
+
+
+def resolve(step: StepLike, iterations: int) -> FloatArray:
     """The steps α_0, …, α_{K−1} of a schedule as a float array, checked finite and > 0."""
     if isinstance(step, StepSize):
         alphas = np.asarray(step(np.arange(iterations)), dtype=np.float64).reshape(iterations)
