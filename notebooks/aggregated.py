@@ -31,7 +31,7 @@ import pandas as pd
 
 import ipmd
 from ipmd import analysis, experiments, theory
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.outputs import PALETTE, fast, record_settings, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 LABELS = {
@@ -55,7 +55,7 @@ TUNED = {"ipmd": "constant:0.6", "aggregated_ipmd": "constant:10"}
 # the constant-step lines of §§1–2: aggregated IPMD, its fair partner IPMD with α = Nα, and the tuned steps
 CONSTANT = [("aggregated_ipmd", "constant:1"), ("ipmd", "constant:6"), ("aggregated_ipmd", "constant:10"),
             ("ipmd", "constant:0.6")]
-RELATIVE = "relative error (f* − f(π_k)) / (f* − f(π₀))"
+RELATIVE = "error relative to the initial error:\n(f* − f(π_k)) / (f* − f(π₀))"
 # the window in which linear rates are fitted, as fractions of the initial error
 LOW, HIGH = 1e-10, 1e-2
 
@@ -249,63 +249,105 @@ sampled_results, sampled_runs, _ = experiments.notebook_sweep("aggregated_sample
 sampled = sampled_results
 sampled["group"] = [LABELS[(m, s)] for m, s in zip(sampled.method, sampled.step)]
 sampled["x"] = sampled.k  # seeds sample slightly different numbers of transitions: band over k
-bands = analysis.spread(sampled[["group", "seed", "x", "error"]])
-bands["transitions"] = bands.merge(sampled.groupby(["group", "x"]).transitions.median().reset_index(),
+# Over the seeds: the IQM and its 95% percentile-bootstrap CI (analysis.interval_bands, seed 0), at
+# about 200 log-spaced k of each method, the last included.
+ks = np.sort(sampled.x.unique())
+drawn = sampled[sampled.x.isin(ks[analysis.log_spaced(ks.size, 200)])]
+bands = analysis.interval_bands(drawn[["group", "seed", "x", "error"]], seed=0)
+bands["transitions"] = bands.merge(drawn.groupby(["group", "x"]).transitions.median().reset_index(),
                                    on=["group", "x"]).transitions.to_numpy()
 final = bands[bands.x == bands.groupby("group").x.transform("max")].set_index("group")
 print(final.to_string())
-save_table(analysis.thin(bands, "group", 200), "aggregated_sampled")
+save_table(bands, "aggregated_sampled")
 
 # %%
+# One style per method, the same in every panel (the sampled panel's groups included): the colour
+# is the method's family (Okabe–Ito), the line style its step; solid lines are drawn wide and under
+# the others, so a dashed or dotted line that coincides with one (aggregated IPMD with α = 1 and
+# IPMD with α = 6 = N·1 nearly do) stays visible on top of it.
+BLUE, VERMILLION, GREEN, PURPLE, ORANGE, SKY, BLACK = PALETTE[:7]
+METHOD_STYLES = {
+    ("ipmd", "theorem"): (BLUE, "-"), ("ipmd", "thesis"): (BLUE, "--"),
+    ("ipmd", "constant:6"): (SKY, "--"), ("ipmd", "constant:1.8"): (SKY, "-."), ("ipmd", "constant:0.6"): (SKY, ":"),
+    ("aggregated_ipmd", "constant:1"): (VERMILLION, "-"),
+    ("aggregated_ipmd", "geometric:1,1.001677"): (VERMILLION, "--"),
+    ("aggregated_ipmd", "constant:0.3"): (VERMILLION, "-."), ("aggregated_ipmd", "constant:0.1"): (VERMILLION, ":"),
+    ("aggregated_ipmd", "constant:10"): (ORANGE, "-"),
+    ("pmd", "thesis:1"): (GREEN, "-"), ("pmd", "geometric:1,1.010101"): (GREEN, "--"),
+    ("adaptive_pmd", "adaptive"): (BLACK, "-"),
+}
+assert set(METHOD_STYLES) | {("federated_npg", "constant:1")} == set(LABELS), "a method without a style"
+styles = {LABELS[key]: dict(color=color, ls=ls) for key, (color, ls) in METHOD_STYLES.items()}
+for graph, ls in (("ring", "-"), ("complete", "--")):
+    styles[f"{LABELS[('federated_npg', 'constant:1')]}, {graph}"] = dict(color=PURPLE, ls=ls)
+for style in styles.values():
+    style.update(dict(lw=1.8, zorder=2) if style["ls"] == "-" else dict(lw=1.3, zorder=3))
+names = list(dict.fromkeys([*curves.label.unique(), *sampled.group.unique()]))
+assert set(names) <= set(styles), f"methods without a style: {set(names) - set(styles)}"
+assert len({(s["color"], s["ls"]) for s in styles.values()}) == len(styles), "two methods share a style"
+FLOOR_RELATIVE = 1e-16  # relative errors below are drawn at the floor
+
 panels = list(curves.problem.unique())
 problem_rows = -(-(len(panels) + 1) // 3)  # one panel per problem and the random order's, three to a row
 fig, axes = plt.subplots(problem_rows + 1, 3, figsize=(16, 4.2 * (problem_rows + 1)))
-# one colour per method, the same in every panel (the sampled panel's groups included)
-PALETTE = [f"C{i}" for i in range(10)] + ["black", "lime", "gold", "magenta", "maroon", "navy"]
-names = list(dict.fromkeys([*curves.label.unique(), *sampled.group.unique()]))
-assert len(names) <= len(PALETTE), "more methods than colours"
-colors = dict(zip(names, PALETTE))
 for ax, name in zip(axes[:problem_rows].ravel(), panels, strict=False):
-    for method, group in curves[curves.problem == name].groupby("label", sort=False):
-        ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, 1e-16), label=method, lw=1,
-                    color=colors[method])
-    ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE, title=f"{name}, cyclic order")
+    shown = curves[curves.problem == name]
+    for method, group in shown.groupby("label", sort=False):
+        ax.semilogy(group.q_evaluations, np.maximum(group.relative_error, FLOOR_RELATIVE), label=method,
+                    **styles[method])
+    gammas = ", ".join(f"{g:g}" for g in sorted(shown.gamma.unique()))
+    ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE, title=f"{name}, cyclic order, γ = {gammas}")
 ax = axes[:problem_rows].ravel()[len(panels)]
 showcase = random_curves.problem.unique()[-1]  # the GARNET of 200 states (the last small problem)
 for method in [LABELS[key] for key in CONSTANT]:
     cyclic = curves[(curves.problem == showcase) & (curves.label == method)]
-    ax.semilogy(cyclic.q_evaluations, np.maximum(cyclic.relative_error, 1e-16), color=colors[method], lw=1,
-                label=f"{method}, cyclic")
+    ax.semilogy(cyclic.q_evaluations, np.maximum(cyclic.relative_error, FLOOR_RELATIVE), label=f"{method}, cyclic",
+                **styles[method])
     drawn = random_curves[(random_curves.problem == showcase) & (random_curves.label == method)]
     median = drawn.groupby("q_evaluations").relative_error.median()
-    ax.semilogy(median.index, np.maximum(median.to_numpy(), 1e-16), color=colors[method], lw=1, ls="--",
-                label=f"{method}, random (median)")
-ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE, title=f"{showcase}: cyclic (solid), i.i.d. random (dashed)")
-ax.legend(fontsize=5)
+    ax.semilogy(median.index, np.maximum(median.to_numpy(), FLOOR_RELATIVE), marker="o", ms=3,
+                markevery=max(1, median.size // 12), label=f"{method}, random (median of {drawn.seed.nunique()} seeds)",
+                **styles[method] | dict(lw=0.9, zorder=4))
+gammas = ", ".join(f"{g:g}" for g in sorted(random_curves.gamma.unique()))
+ax.set(xlabel="task Q-evaluations", ylabel=RELATIVE,
+       title=f"{showcase}, γ = {gammas}: cyclic, i.i.d. random (circles)")
+ax.legend(fontsize=5.5, loc="center right")
 for ax in axes[:problem_rows].ravel()[len(panels) + 1:]:
     ax.axis("off")
-handles = [plt.Line2D([], [], color=colors[method], lw=1.5) for method in curves.label.unique()]
-fig.legend(handles, list(curves.label.unique()), loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, 1.0),
-           title="method (one colour in every panel); errors below 10⁻¹⁶ are drawn at 10⁻¹⁶")
+main = list(curves.label.unique())
+fig.legend([plt.Line2D([], [], **styles[method]) for method in main], main, loc="lower center", ncol=4, fontsize=8,
+           bbox_to_anchor=(0.5, 1.0), title="method (one style in every panel); N = 6 tasks; relative errors below "
+           "10⁻¹⁶ are drawn at 10⁻¹⁶")
+# §3: colour is γ, line style and marker the order; the orders' points nearly coincide, so the
+# cyclic one is drawn wide and hollow under the others
 medians = rates.groupby(["order", "gamma", "n_tasks"]).factor_per_pass.median().reset_index()
+ORDER_STYLES = {"cyclic": dict(marker="o", ms=10, mfc="none", ls="-", lw=3, zorder=2),
+                "shuffled": dict(marker="s", ms=6, mfc="none", ls="--", lw=1.6, zorder=3),
+                "random": dict(marker="^", ms=4, ls=":", lw=1, zorder=4)}
+gamma_colors = dict(zip(sorted(medians.gamma.unique()), PALETTE))
 ax = axes[-1, 0]
 for (order, gamma), group in medians.groupby(["order", "gamma"]):
-    ax.plot(group.n_tasks, group.factor_per_pass, "o-", label=f"{order}, γ = {gamma}")
-ax.set(xlabel="tasks N", ylabel="error factor per pass of N iterations", title="aggregated IPMD, α = 1: against N")
-ax.legend(fontsize=6)
+    ax.plot(group.n_tasks, group.factor_per_pass, color=gamma_colors[gamma], label=f"{order}, γ = {gamma}",
+            **ORDER_STYLES[order])
+ax.set(xlabel="tasks N", ylabel="error factor per pass of N iterations",
+       title="aggregated IPMD, α = 1, thesis mazes: against N")
+ax.legend(fontsize=6, ncol=3)
 ax = axes[-1, 1]
+task_colors = dict(zip(sorted(medians.n_tasks.unique()), PALETTE))
 for (order, N), group in medians.groupby(["order", "n_tasks"]):
-    ax.semilogx(1 / (1 - group.gamma), group.factor_per_pass, "o-", label=f"{order}, N = {N}")
-ax.set( xlabel="1/(1 − γ)", ylabel="error factor per pass", title="against the horizon")
-ax.legend(fontsize=6, ncol=2)
+    ax.semilogx(1 / (1 - group.gamma), group.factor_per_pass, color=task_colors[N], label=f"{order}, N = {N}",
+                **ORDER_STYLES[order])
+ax.set(xlabel="1/(1 − γ)", ylabel="error factor per pass", title="aggregated IPMD, α = 1: against the horizon")
+ax.legend(fontsize=6, ncol=3)
 ax = axes[-1, 2]
 FLOOR = 1e-12  # the band's lower edge is 0 where a tenth of the seeds found π* exactly: drawn at the floor
 for group, band in bands.groupby("group", sort=False):
-    ax.semilogy(band.transitions, np.maximum(band["median"], FLOOR), label=group, color=colors[group], lw=1.2)
-    ax.fill_between(band.transitions, np.maximum(band["low"], FLOOR), np.maximum(band["high"], FLOOR), alpha=0.08,
-                    color=colors[group])
+    ax.semilogy(band.transitions, np.maximum(band["iqm"], FLOOR), label=group, **styles[group])
+    ax.fill_between(band.transitions, np.maximum(band["ci_low"], FLOOR), np.maximum(band["ci_high"], FLOOR), alpha=0.06,
+                    color=styles[group]["color"], lw=0)
 ax.set(xlabel="transitions sampled", ylabel="absolute error f(π*) − f(π_k) (floor 10⁻¹²)",
-       title="thesis mazes, Monte Carlo Q, γ = 0.9 (median, 10–90%)")
-ax.legend(fontsize=5)
+       title=f"thesis mazes, Monte Carlo Q, γ = {sampled.gamma.iloc[0]:g} (IQM, 95% CI over "
+             f"{sampled.seed.nunique()} seeds)")
+ax.legend(fontsize=5.5)
 fig.tight_layout()
 save_figure(fig, "aggregated")

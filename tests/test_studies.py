@@ -129,10 +129,19 @@ def tuning_values() -> dict:
     return {name: relative(table.relative_error[key]) for name, key in TUNING.items()}
 
 
+def sampled_error(value: float) -> str:
+    """An error as the README gives it: 0.248; 5.8 × 10⁻³ below 0.01; 0 for an exact 0."""
+    if value == 0:
+        return "0"
+    return fixed(3)(value) if value >= 0.01 else sci(value, 2)
+
+
 def sampled_values() -> dict:
+    """Per method, the IQM of the error over the seeds after the last iteration and its 95% CI,
+    "0.248 [0.181, 0.322]" (aggregated_sampled.csv's iqm, ci_low and ci_high)."""
     bands = pd.read_csv(FIGURES / "aggregated_sampled.csv")
     last = bands[bands.x == bands.groupby("group").x.transform("max")].set_index("group")
-    return {group: fixed(3)(row["median"]) if row["median"] >= 0.01 else sci(row["median"], 2)
+    return {group: f"{sampled_error(row['iqm'])} [{sampled_error(row['ci_low'])}, {sampled_error(row['ci_high'])}]"
             for group, row in last.iterrows()}
 
 
@@ -205,7 +214,8 @@ def test_the_exponents_are_the_slopes_of_the_medians():
 # Settings, not results: the study's parameters as the specs state them.
 STRUCTURAL = {"0", "1", "2", "3", "4", "5", "6", "10", "16", "100", "200", "0.1", "0.3", "0.9", "0.99", "0.15", "1%",
               "0.1%", "10²", "10⁴", "10⁵", "10⁶", "3.1", "3.2", "3.6", "2.1", "2.2", "600", "1,000", "6,000",
-              "8,000", "1,500", "20,000", "100,000", "2023", "2024", "2022", "2007", "2012", "10⁻¹⁰", "10⁻²", "25",
+              "8,000", "1,500", "20,000", "100,000", "2021", "2023", "2024", "2022", "2007", "2012", "10⁻¹⁰", "10⁻²",
+              "25",
               "0.8", "0.95", "0.98", "0.995", "12", "24", "48", "96", "32", "64", "8", "316", "1,024", "99,856",
               "10,000", "1,000,000", "2τ", "2.3", "10⁻¹⁵", "10⁻¹²", "10³", "1000", "60", "3,000", "90", "1.8"}
 
@@ -220,3 +230,18 @@ def test_no_untested_number_in_the_study_sections(title):
         token = token.rstrip(",")
         assert token in STRUCTURAL or any(token in r for r in numbers), (
             f"README §{title}: {token!r} is not read from a CSV by tests/test_studies.py")
+
+
+def test_the_sampled_claims_hold_in_the_csv():
+    """What the README says of the intervals: IPMD with Appendix A's step ends above every constant
+    step (its interval above all of theirs), and each pair of IPMD with Nα and aggregated IPMD with
+    α has overlapping intervals."""
+    bands = pd.read_csv(FIGURES / "aggregated_sampled.csv")
+    last = bands[bands.x == bands.groupby("group").x.transform("max")].set_index("group")
+    appendix = "IPMD, α = 1/√(⌊k/N⌋+1) (Appendix A)"
+    assert last.loc[appendix, "ci_low"] > last.drop(appendix).ci_high.max()
+    for alpha, n_alpha in (("0.1", "0.6 = N·0.1 (constant, tuned)"), ("0.3", "1.8 = N·0.3 (constant)"),
+                           ("1", "6 = N·1 (constant)")):
+        ipmd, aggregated = last.loc[f"IPMD, α = {n_alpha}"], last.loc[f"aggregated IPMD, α = {alpha}"]
+        assert ipmd.ci_low <= aggregated.ci_high and aggregated.ci_low <= ipmd.ci_high, alpha
+    assert ((last.ci_low <= last.iqm) & (last.iqm <= last.ci_high)).all()
