@@ -13,6 +13,7 @@ import email.message
 import fnmatch
 import importlib.util
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -204,3 +205,15 @@ def test_the_metadata_carries_the_one_version_and_the_pep_639_licence(built):
         assert metadata["Author"] == "The ipmd developers" and metadata["Requires-Python"] == ">=3.11"
         assert metadata.get_all("Project-URL") is None  # none exists yet
         assert 'ipywidgets>=8; extra == "notebooks"' in metadata.get_all("Requires-Dist")
+
+
+def test_the_readme_as_a_package_index_shows_it_links_only_files_the_sdist_holds(built):
+    """The long description is the README; its relative links and images resolve in the unpacked sdist
+    (which holds docs/ and paper_figures/). A package index shows them broken: there is no public
+    repository to make them absolute against yet (no [project.urls])."""
+    description = built.pkg_info.get_payload(decode=True).decode("utf-8")
+    assert description.strip() == (ROOT / "README.md").read_text().strip()
+    targets = re.findall(r"!?\[[^\]]*\]\(([^)\s]+)\)", description)
+    relative = [t.split("#", 1)[0] for t in targets if not re.match(r"^([a-z][a-z0-9+.-]*:|#)", t)]
+    assert "paper_figures/figure_4_2.png" in relative and "docs/theory.md" in relative
+    assert sorted(set(relative) - set(built.sdist)) == []
