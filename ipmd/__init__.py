@@ -73,7 +73,7 @@ MODULES = {
     "steps": "schedules.steps", "orders": "schedules.orders",
     "policy": "evaluation.policy", "linsolve": "evaluation.linsolve", "mirror": "evaluation.mirror",
     "descent": "solvers.descent", "baselines": "solvers.baselines", "run": "solvers.run",
-    "bounds": "theory.bounds",
+    "bounds": "theory.bounds", "gym": "sampling.gym",
     "analysis": "experiments.analysis", "notebooks": "experiments.notebooks", "outputs": "experiments.outputs",
 }
 
