@@ -16,6 +16,11 @@ from __future__ import annotations
 
 import sys
 
+TYPE_CHECKING = False  # typing itself is not imported: the command line starts before any heavy import
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+    from typing import Any
+
 __all__ = ["main"]
 
 #: ``--solver``'s choices: :data:`ipmd.linsolve.SOLVERS` (not imported here, to keep the start quick).
@@ -44,7 +49,7 @@ def _parser_class():
         own words what leaving them out does), an on/off flag, or a help text that already
         names its default."""
 
-        def _get_help_string(self, action):
+        def _get_help_string(self, action: argparse.Action) -> str:
             text = action.help or ""
             if "%(default)" in text or not action.option_strings or action.default in (None, argparse.SUPPRESS):
                 return text
@@ -53,7 +58,7 @@ def _parser_class():
             return text + " (default: %(default)s)"
 
     class Parser(argparse.ArgumentParser):
-        def __init__(self, *args, **kwargs):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
             kwargs.setdefault("formatter_class", DefaultsFormatter)
             super().__init__(*args, **kwargs)
 
@@ -171,7 +176,7 @@ def _run(args) -> int:
     return 0
 
 
-def _realised_tau_text(tau: int, tasks, n_tasks: int) -> str:
+def _realised_tau_text(tau: int, tasks: Iterable[int], n_tasks: int) -> str:
     """What the summary line of ``ipmd run`` says about ``Run.tau``: the τ this run's task order
     *realised*, not the τ given to ``--tau`` or assumed by ``--step theorem``.
 
