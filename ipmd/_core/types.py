@@ -10,7 +10,7 @@ from typing import Any, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["FloatArray", "IntArray", "BoolArray", "AnyArray", "PathLike", "Seed"]
+__all__ = ["FloatArray", "IntArray", "BoolArray", "AnyArray", "PathLike", "Seed", "Sparse"]
 
 #: A float64 array (values, policies, rewards, …).
 FloatArray: TypeAlias = npt.NDArray[np.float64]
@@ -25,3 +25,6 @@ PathLike: TypeAlias = str | os.PathLike[str]
 #: What ``numpy.random.default_rng`` takes: None (fresh entropy), a non-negative integer, or a
 #: Generator, BitGenerator or SeedSequence.
 Seed: TypeAlias = int | np.integer[Any] | np.random.Generator | np.random.BitGenerator | np.random.SeedSequence | None
+#: A scipy.sparse matrix or array. scipy ships no annotations and its stub package is not in the
+#: lock (pyproject's [tool.mypy]), so to a type checker it is Any: the name says what is meant.
+Sparse: TypeAlias = Any

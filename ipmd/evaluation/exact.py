@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import threading
 import weakref
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
 
+from .._core.types import FloatArray, Sparse
 from .._core.validate import integer
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
 from . import linsolve
@@ -36,7 +39,7 @@ SPARSE_SOLVERS = linsolve.SOLVERS
 GMRES_RTOL = linsolve.GMRES_RTOL
 
 
-def sparse_solve(system, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
+def sparse_solve(system: Sparse, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
     """Solve one sparse system I − γP_π for one or more right-hand sides with ``solver``
     (:mod:`ipmd.linsolve`: ``"auto"``, ``"superlu"``, ``"gmres"``, ``"umfpack"``, ``"pardiso"``),
     analysing it afresh. Exact evaluation of a problem goes through :func:`sparse_system`
@@ -52,7 +55,7 @@ class SparseSystem:
     serves every π: built once per problem, from I − γP of the uniform policy.
     """
 
-    def __init__(self, mdp: MultiTaskMDP, solver: str = "auto"):
+    def __init__(self, mdp: MultiTaskMDP, solver: str = "auto") -> None:
         S, A = mdp.n_states, mdp.n_actions
         P = mdp.P
         self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
@@ -79,7 +82,8 @@ class SparseSystem:
     def values(self, pi: np.ndarray) -> np.ndarray:
         """The entries of I − γP_π on the pattern, in CSC order."""
         weights = self.nz_p * pi.ravel()[self.nz_sa]
-        values = np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size)
+        # With weights, bincount counts in float64.
+        values = cast(FloatArray, np.bincount(self.nz_position, weights=weights, minlength=self.pattern_size))
         values *= -self.gamma
         values[self.diagonal_position] += 1.0
         return values
@@ -94,7 +98,7 @@ class SparseSystem:
         return self.solver.solve(self.values(pi), rhs)
 
 
-_SYSTEMS: dict = {}
+_SYSTEMS: dict[tuple[int, float, str], SparseSystem] = {}
 _SYSTEMS_LOCK = threading.Lock()
 
 
@@ -130,7 +134,7 @@ def _policy_weights(pi: np.ndarray) -> sps.csr_array:
                          shape=(S, S * A))
 
 
-def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray):
+def transition_matrix(mdp: MultiTaskMDP, pi: np.ndarray) -> FloatArray | Sparse:
     """P_π[s, s'] = Σₐ π(a|s) P[s, a, s'], (n_states, n_states): dense for a dense MDP, CSR for a
     sparse one; ``pi`` is not validated."""
     if mdp.is_sparse:
@@ -159,7 +163,7 @@ def solve_values(mdp: MultiTaskMDP, pi: np.ndarray, rewards: np.ndarray, solver:
     return lu_solve(lu_factor(system, check_finite=False), r_pi, check_finite=False).T
 
 
-def evaluate(mdp: MultiTaskMDP, pi, solver: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+def evaluate(mdp: MultiTaskMDP, pi: npt.ArrayLike, solver: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """Exact Vⁱ_π and Qⁱ_π of every task (Eq. 2.2).
 
     Parameters
@@ -182,7 +186,7 @@ def evaluate(mdp: MultiTaskMDP, pi, solver: str = "auto") -> tuple[np.ndarray, n
     return V, Q
 
 
-def objective(mdp: MultiTaskMDP, pi, solver: str = "auto") -> float:
+def objective(mdp: MultiTaskMDP, pi: npt.ArrayLike, solver: str = "auto") -> float:
     """f(π) = Σᵢ ρᵀ Vⁱ_π, the multi-task objective of Eq. (2.5) with ρ = ``mdp.rho``.
 
     P is shared, so Σᵢ Vⁱ_π is the value of the summed reward Σᵢ ℛⁱ: one solve, whatever N is.

@@ -52,12 +52,15 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sps
 from scipy.sparse.linalg import gmres, splu
 
 from .._core.floating import flush_subnormals, rescan_blas, single_threaded_blas
+from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
 
 __all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
@@ -96,7 +99,7 @@ def installed(name: str) -> bool:
     return package is None or importlib.util.find_spec(package[0]) is not None
 
 
-def requested_solver(solver) -> str:
+def requested_solver(solver: object) -> str:
     """``solver`` checked: one of :data:`SOLVERS`, and installed; ``"auto"`` is replaced by
     ``IPMD_SPARSE_SOLVER`` when that is set."""
     if not isinstance(solver, str):
@@ -138,7 +141,7 @@ class PatternSolver:
         Why, in a few words (for ``"auto"``, the rule that decided).
     """
 
-    def __init__(self, matrix, rhs: np.ndarray, solver: str = "auto"):
+    def __init__(self, matrix: Sparse, rhs: np.ndarray, solver: str = "auto") -> None:
         matrix = sps.csc_matrix(matrix)
         matrix.sort_indices()
         name = requested_solver(solver)
@@ -157,7 +160,7 @@ class PatternSolver:
         return self._backend.solve(values, np.asarray(rhs, dtype=np.float64))
 
 
-def solve(matrix, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
+def solve(matrix: Sparse, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
     """One solve of a sparse system I − γP_π with the solver ``solver`` (no analysis kept)."""
     rhs = np.asarray(rhs, dtype=np.float64)
     matrix = sps.csc_matrix(matrix)
@@ -166,7 +169,7 @@ def solve(matrix, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
     return PatternSolver(matrix, probe, solver).solve(matrix.data, rhs)
 
 
-def _choose(matrix, rhs: np.ndarray) -> tuple[str, str]:
+def _choose(matrix: Sparse, rhs: np.ndarray) -> tuple[str, str]:
     """The automatic rule of the module docstring, on ``matrix`` and ``rhs``."""
     if matrix.nnz < GMRES_FROM:
         return "superlu", f"below {GMRES_FROM:,} non-zeros"
@@ -189,7 +192,7 @@ def _choose(matrix, rhs: np.ndarray) -> tuple[str, str]:
 _BYTES_PER_ENTRY = 12
 
 
-def factor_entries(matrix, budget: int | None = None) -> int | None:
+def factor_entries(matrix: Sparse, budget: int | None = None) -> int | None:
     """Entries of L + U for I − γP_π = LU without pivoting under an approximate minimum degree
     ordering of A + Aᵀ: 2|L| − n, with |L| the symbolic Cholesky count of A + Aᵀ (row
     subtrees of the elimination tree, O(|L|) work). Stops counting above ``budget`` entries of L
@@ -197,7 +200,8 @@ def factor_entries(matrix, budget: int | None = None) -> int | None:
     approximate minimum degree ordering comes with ``kvxopt``)."""
     if not installed("umfpack"):
         return None
-    from kvxopt import amd, spmatrix
+    # kvxopt's stubs do not export spmatrix and give amd.order one parameter (it takes two).
+    from kvxopt import amd, spmatrix  # type: ignore[attr-defined]
 
     from .._core.compiled import cholesky_count, sequence
 
@@ -207,7 +211,7 @@ def factor_entries(matrix, budget: int | None = None) -> int | None:
     n = symmetric.shape[0]
     coo = symmetric.tocoo()
     lower = coo.row >= coo.col
-    order = np.array(amd.order(spmatrix(1.0, coo.row[lower].tolist(), coo.col[lower].tolist(), (n, n)), "L"),
+    order = np.array(amd.order(spmatrix(1.0, coo.row[lower].tolist(), coo.col[lower].tolist(), (n, n)), "L"),  # type: ignore[call-arg]
                      dtype=np.int64).ravel()
     inverse = np.empty(n, dtype=np.int64)
     inverse[order] = np.arange(n)
@@ -218,7 +222,7 @@ def factor_entries(matrix, budget: int | None = None) -> int | None:
     return 2 * int(count) - n
 
 
-def check_factor_memory(matrix, name: str, context: str = "") -> None:
+def check_factor_memory(matrix: Sparse, name: str, context: str = "") -> None:
     """Refuse, before factorising, a matrix whose LU factors would not fit in memory."""
     budget = memory_limit() // (2 * _BYTES_PER_ENTRY) + matrix.shape[0]
     entries = factor_entries(matrix, budget)
@@ -235,10 +239,16 @@ def check_factor_memory(matrix, name: str, context: str = "") -> None:
 
 # -- the solvers --------------------------------------------------------------------------------
 
+class _Backend(Protocol):
+    """What a solver of :data:`_BACKENDS` does: x with A x = ``rhs`` for the values of A."""
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray: ...
+
+
 class _Pattern:
     """A CSC sparsity pattern, and the matrix of given values on it."""
 
-    def __init__(self, matrix):
+    def __init__(self, matrix: Sparse) -> None:
         self.indices, self.indptr, self.shape = matrix.indices, matrix.indptr, matrix.shape
 
     def matrix(self, values: np.ndarray) -> sps.csc_matrix:
@@ -250,7 +260,7 @@ class _SuperLU:
 
     OPTIONS = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
 
-    def __init__(self, matrix):
+    def __init__(self, matrix: Sparse) -> None:
         with flush_subnormals():
             first = splu(matrix, permc_spec="MMD_AT_PLUS_A", **self.OPTIONS)
         self.order = np.argsort(first.perm_c)  # new position j holds old index order[j]
@@ -272,12 +282,15 @@ class _SuperLU:
 class _UMFPACK:
     """UMFPACK through kvxopt: symbolic analysis once, numeric factorisation per solve."""
 
-    def __init__(self, matrix):
-        from kvxopt import matrix as dense
-        from kvxopt import spmatrix, umfpack
+    def __init__(self, matrix: Sparse) -> None:
+        # kvxopt's stubs export neither matrix nor spmatrix, and refuse the numpy arrays that matrix()
+        # takes (through the buffer protocol): its objects are Any here.
+        from kvxopt import matrix as dense  # type: ignore[attr-defined]
+        from kvxopt import spmatrix, umfpack  # type: ignore[attr-defined]
 
         rescan_blas()  # so that the BLAS limit reaches kvxopt's own OpenBLAS too
-        self._dense, self._umfpack = dense, umfpack
+        self._dense: Any = dense
+        self._umfpack = umfpack
         columns = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
         self.system = spmatrix(matrix.data.tolist(), matrix.indices.tolist(), columns.tolist(), matrix.shape)
         with flush_subnormals():
@@ -307,15 +320,15 @@ class _GMRES(_Pattern):
     """Restarted GMRES per right-hand side; SuperLU (analysed on first need) where it does not
     converge."""
 
-    def __init__(self, matrix):
+    def __init__(self, matrix: Sparse) -> None:
         super().__init__(matrix)
-        self.fallback = None
+        self.fallback: _SuperLU | None = None
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         matrix = self.matrix(values)
         columns = rhs.reshape(rhs.shape[0], -1)
         solution = np.empty(columns.shape)
-        missed = []
+        missed: list[int] = []
         for j in range(columns.shape[1]):
             solution[:, j], info = gmres(matrix, columns[:, j], rtol=GMRES_RTOL, atol=0.0, restart=GMRES_RESTART,
                                          maxiter=GMRES_CYCLES)
@@ -328,4 +341,5 @@ class _GMRES(_Pattern):
         return solution.reshape(rhs.shape)
 
 
-_BACKENDS = {"superlu": _SuperLU, "umfpack": _UMFPACK, "pardiso": _PARDISO, "gmres": _GMRES}
+_BACKENDS: dict[str, Callable[[Sparse], _Backend]] = {"superlu": _SuperLU, "umfpack": _UMFPACK, "pardiso": _PARDISO,
+                                                      "gmres": _GMRES}

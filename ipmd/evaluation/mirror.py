@@ -17,6 +17,7 @@ thesis' own numbers and is slow: one scipy minimisation per state per iteration.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .._core.validate import positive
 from .policy import bregman_kl
@@ -50,7 +51,7 @@ def unchecked_log_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[
     return z, weights
 
 
-def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+def log_mirror_step(log_pi: npt.ArrayLike, q: npt.ArrayLike, step: float) -> tuple[np.ndarray, np.ndarray]:
     """One exact KL mirror step in log space.
 
     Parameters
@@ -81,7 +82,7 @@ def log_mirror_step(log_pi: np.ndarray, q: np.ndarray, step: float) -> tuple[np.
     return unchecked_log_step(np.maximum(log_pi, LOG_FLOOR), q, step)
 
 
-def mirror_step(pi, q, step: float) -> np.ndarray:
+def mirror_step(pi: npt.ArrayLike, q: npt.ArrayLike, step: float) -> np.ndarray:
     """π_{k+1} from π_k by the closed form π_{k+1}(a|s) ∝ π_k(a|s)·exp(α_k Q(s, a)) (Eq. 3.1)."""
     pi = np.asarray(pi, dtype=np.float64)
     if pi.ndim != 2 or np.any(~np.isfinite(pi)) or np.any(pi < 0):

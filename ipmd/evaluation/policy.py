@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from ..problems.mdp import PROBABILITY_ATOL, MultiTaskMDP, multitask_mdp
 
 __all__ = ["check_policy", "uniform_policy", "bregman_kl"]
 
 
-def check_policy(pi, mdp: MultiTaskMDP, name: str = "pi", strictly_positive: bool = False) -> np.ndarray:
+def check_policy(pi: npt.ArrayLike, mdp: MultiTaskMDP, name: str = "pi", strictly_positive: bool = False) -> np.ndarray:
     """Validate a policy for ``mdp`` and return it as a float64 array (n_states, n_actions).
 
     Every row must lie on the simplex: entries non-negative and summing to 1 within
