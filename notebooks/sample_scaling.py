@@ -33,13 +33,13 @@ from matplotlib.ticker import NullFormatter
 from ipmd import bounds, experiments
 from ipmd import gridworld as gw
 from ipmd._core.paths import require_repository_root
-from ipmd.outputs import fast, save_figure, save_table
+from ipmd.outputs import PALETTE, fast, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.3, 0.1, 0.03)
 METHODS = {"mc": "MC geometric, 4 rounds", "mct": "MC truncated, 2 rounds", "td": "TD (Alg. 2.2)",
            "ac": "actor-critic (Alg. 2.3)"}
-COLORS = dict(zip(METHODS.values(), ("tab:blue", "tab:orange", "tab:green", "tab:red")))
+COLORS = dict(zip(METHODS.values(), PALETTE))  # Okabe–Ito, colour-blind safe
 DELTA = 0.1  # the bound's failure probability
 BOOTSTRAP = 200 if fast() else 1000
 
@@ -286,6 +286,8 @@ for ax, (name, (dimension, keep, along, transform)) in zip(axes, LINES.items()):
         handles = ax.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
         ax.legend(handles=handles, fontsize=7, loc="upper left")
 fig.suptitle("Sample complexity on random 10×10 mazes: transitions until the best iterate is within ε of its "
-             "initial error (20 mazes per point; 12 against N)", fontsize=10)
+             "initial error (20 mazes per point; 12 against N)\ncyclic order, ρ uniform; the three estimators in "
+             "sample-based IPMD with the theorem's step α_k = 2/√(k+τ+1); the bound with probability ≥ 0.9",
+             fontsize=10)
 fig.tight_layout()
 save_figure(fig, "sample_scaling")

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from ipmd import bounds, experiments
-from ipmd.outputs import fast, save_figure, save_table
+from ipmd.outputs import PALETTE, fast, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
 TARGETS = (0.01, 0.001)
@@ -172,31 +172,45 @@ print(f"S = {int(largest.n_states.iloc[0]):,}: relative error {largest.relative_
 save_table(curves, "scaling_curves")
 
 # %%
-fig, axes = plt.subplots(2, 3, figsize=(16, 8.4))
-ax = axes[0, 0]
-for n_states, group in curves.groupby("n_states"):
-    ax.loglog(group.k, np.maximum(group.relative_error, 1e-16), label=f"S = {n_states:,}")
-for target in TARGETS:
-    ax.axhline(target, color="0.6", lw=0.8, ls=":")
-ax.set(xlabel="iteration k", ylabel="(f* − f(π_k)) / (f* − f(π₀)), median", title="error against k (N = 6, γ = 0.9)")
-ax.legend(fontsize=7)
+def fixed(frame: pd.DataFrame, skip: tuple = ()) -> str:
+    """The parameters a panel holds fixed, as 'S = 100, N = 6, γ = 0.9' (those with one value in ``frame``)."""
+    names = {"n_states": "S", "n_tasks": "N", "block": "τ", "gamma": "γ"}
+    return ", ".join(f"{symbol} = {frame[column].iloc[0]:,g}" for column, symbol in names.items()
+                     if column not in skip and frame[column].nunique() == 1)
+
+
+blue, vermillion, green, purple, orange = PALETTE[:5]  # Okabe–Ito
+fig, axes = plt.subplots(2, 3, figsize=(16, 8.8))
 by_size = table[table.dimension == "S"]
+ax = axes[0, 0]
+for (n_states, group), color in zip(curves.groupby("n_states"), PALETTE, strict=False):
+    ax.loglog(group.k, np.maximum(group.relative_error, 1e-16), color=color, label=f"S = {n_states:,}")
+for target, ls in zip(TARGETS, (":", "-.")):
+    ax.axhline(target, color="0.6", lw=0.8, ls=ls, label=f"target {target:.1%}".replace(".0%", "%"))
+ax.set(xlabel="iteration k", ylabel="(f* − f(π_k)) / (f* − f(π₀)), median",
+       title=f"error against k ({fixed(by_size, skip=('n_states',))})")
+ax.legend(fontsize=7)
 ax = axes[0, 1]
-for column, style in (("k_to_0.01", "o-"), ("k_to_0.001", "s--")):
-    ax.loglog(by_size.x, by_size[column], style, label=QUANTITIES[column])
-ax.set(xlabel="states S", ylabel="iterations", title="iterations against S")
+for column, style, color in (("k_to_0.01", "o-", blue), ("k_to_0.001", "s--", vermillion)):
+    ax.loglog(by_size.x, by_size[column], style, color=color, label=QUANTITIES[column])
+ax.set(xlabel="states S", ylabel="iterations", title=f"iterations against S ({fixed(by_size)})")
 ax.legend(fontsize=7)
 ax = axes[0, 2]
-ax.loglog(by_size.x, by_size.seconds_per_iteration, "o-")
-ax.set(xlabel="states S", ylabel="seconds per exact iteration (one core)", title="cost per iteration")
+ax.loglog(by_size.x, by_size.seconds_per_iteration, "o-", color=blue, label=QUANTITIES["seconds_per_iteration"])
+ax.set(xlabel="states S", ylabel="seconds per exact iteration (one core)",
+       title=f"cost per iteration ({fixed(by_size)})")
+ax.legend(fontsize=7)
 for ax, dimension in zip(axes[1], ("N", "τ", "1/(1−γ)")):
     frame = table[table.dimension == dimension]
-    for column, style in (("k_to_0.01", "o-"), ("k_to_0.001", "s-"), ("theorem_3_6_k_to_0.01", "^:"),
-                          ("corrected_k_to_0.01", "v:"), ("repaired_k_to_0.01", "d--")):
+    for column, style, color in (("k_to_0.01", "o-", blue), ("k_to_0.001", "s-", vermillion),
+                                 ("theorem_3_6_k_to_0.01", "^:", green), ("corrected_k_to_0.01", "v:", purple),
+                                 ("repaired_k_to_0.01", "d--", orange)):
         values = frame[column] / frame[column].iloc[0]  # relative to the smallest setting
-        ax.loglog(frame.x, values, style, label=QUANTITIES[column])
+        ax.loglog(frame.x, values, style, color=color, label=QUANTITIES[column])
     ax.set(xlabel=dimension, ylabel="iterations ÷ iterations at the smallest setting",
-           title=f"iterations against {dimension}")
+           title=f"iterations against {dimension} ({fixed(frame)})")
     ax.legend(fontsize=6)
+fig.suptitle("Exact IPMD (Algorithm 3.1, α_k = 2/√(k+τ+1)) on random mazes, ρ uniform: medians over the "
+             "replicates (a new maze each); τ = N for cyclic order", fontsize=11)
 fig.tight_layout()
 save_figure(fig, "scaling")
