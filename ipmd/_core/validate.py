@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from numbers import Integral, Real
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -14,12 +14,12 @@ __all__ = ["is_integer", "is_real", "integer", "real", "positive", "boolean", "r
            "check_memory", "format_bytes"]
 
 
-def is_integer(value: object) -> bool:
+def is_integer(value: object) -> TypeGuard[int | np.integer[Any]]:
     """True for Python and numpy integers, False for bools (which Python counts as integers)."""
     return isinstance(value, (Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def is_real(value: object) -> bool:
+def is_real(value: object) -> TypeGuard[float | np.floating[Any] | np.integer[Any]]:
     """True for Python and numpy reals (integers included), False for bools."""
     return isinstance(value, (Real, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_))
 

@@ -11,12 +11,16 @@ number it did; Q is (n_states, n_actions). Pass one to ``ipmd.ipmd(..., q_estima
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from functools import cached_property
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
-from .._core.compiled import COMPILED, sequence, td_chains, transition, uniforms
+from .._core.compiled import COMPILED, Flat, sequence, td_chains, transition, uniforms
 from .._core.compiled import array as as_array
+from .._core.types import FloatArray, Seed, Sparse
 from .._core.validate import check_memory, integer, is_integer, is_real, random_seed, real
 from ..evaluation.policy import check_policy
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
@@ -25,6 +29,21 @@ __all__ = [
     "Simulator", "as_gymnasium", "monte_carlo_q", "monte_carlo_rounds", "td_q", "truncation_bias_bound", "ESTIMATORS",
     "resolve_estimator", "TransitionModel", "td_transition", "StepTable", "check_exploration", "visit_schedule",
 ]  # fmt: skip
+
+if TYPE_CHECKING:
+    import gymnasium
+
+#: An estimator of Qⁱ_π: ``estimator(mdp, pi, task, budget, seed=None, **options) -> (Q, transitions)``.
+Estimator: TypeAlias = Callable[..., tuple[FloatArray, int]]
+
+
+class VisitSchedule(Protocol):
+    """A TD step size α(n) of the visit count n (:func:`visit_schedule`), with ``constant`` the
+    step of a constant schedule, else None."""
+
+    constant: float | None
+
+    def __call__(self, n: int) -> float: ...
 
 
 def _cdf(probabilities: np.ndarray) -> np.ndarray:
@@ -41,7 +60,7 @@ def _cdf(probabilities: np.ndarray) -> np.ndarray:
 class _Sampler:
     """Vectorised sampling of next states and actions by inverse CDF on padded supports."""
 
-    def __init__(self, mdp: MultiTaskMDP):
+    def __init__(self, mdp: MultiTaskMDP) -> None:
         S, A = mdp.n_states, mdp.n_actions
         if mdp.is_sparse:
             order, probabilities = _padded_rows(mdp.P)
@@ -61,7 +80,7 @@ class _Sampler:
         return self.next_states[sa, column]
 
 
-def _padded_rows(P) -> tuple[np.ndarray, np.ndarray]:
+def _padded_rows(P: Sparse) -> tuple[np.ndarray, np.ndarray]:
     """The rows of a CSR matrix as (rows, width) arrays of column indices and values, each row's
     entries by decreasing value (ties by column, as a stable sort of the dense row gives),
     padded with column 0 and probability 0."""
@@ -82,7 +101,7 @@ def _sample_actions(pi_cdf: np.ndarray, states: np.ndarray, u: np.ndarray) -> np
     return (pi_cdf[states] <= u[:, None]).sum(axis=1)
 
 
-def _check_task(mdp: MultiTaskMDP, task) -> int:
+def _check_task(mdp: MultiTaskMDP, task: int) -> int:
     multitask_mdp(mdp)
     task = integer("task", task)
     if not 0 <= task < mdp.n_tasks:
@@ -90,7 +109,7 @@ def _check_task(mdp: MultiTaskMDP, task) -> int:
     return task
 
 
-def check_exploration(epsilon, restart) -> None:
+def check_exploration(epsilon: float, restart: str) -> None:
     """Refuse an exploration constant ε outside [0, 1] and a restart rule other than
     ``"uniform"`` or ``"rho"`` (ValueError naming the argument)."""
     if not is_real(epsilon) or not 0.0 <= epsilon <= 1.0:
@@ -99,38 +118,40 @@ def check_exploration(epsilon, restart) -> None:
         raise ValueError(f"restart must be 'uniform' or 'rho', got {restart!r}")
 
 
-def visit_schedule(name: str, value):
+def visit_schedule(name: str, value: float | Callable[[int], float] | None) -> VisitSchedule:
     """A TD step size as a function of the visit count n ≥ 1 of the updated (s, a): ``None``
     for n^(−0.7) (Robbins–Monro), a constant in (0, 1], or a callable n -> step whose every
     value is checked to lie in (0, 1] when it is used. The function returned carries
     ``.constant``: the step for a constant schedule, else None."""
     if value is None:
-        def default(n):
+        def default(n: int) -> float:
             return n ** -0.7
 
-        default.constant = None
-        return default
+        default.constant = None  # type: ignore[attr-defined]  # a function attribute: VisitSchedule's
+        return default  # type: ignore[return-value]  # with .constant set, as VisitSchedule says
     if is_real(value):
         if not 0 < value <= 1:
             raise ValueError(f"{name} must lie in (0, 1], got {value}")
         constant = float(value)
 
-        def fixed(n):
+        def fixed(n: int) -> float:
             return constant
 
-        fixed.constant = constant
-        return fixed
+        fixed.constant = constant  # type: ignore[attr-defined]  # a function attribute: VisitSchedule's
+        return fixed  # type: ignore[return-value]  # with .constant set, as VisitSchedule says
     if not callable(value):
         raise TypeError(f"{name} must be a number in (0, 1] or a callable n -> step, got {type(value).__name__}")
 
-    def checked(n):
-        step = value(n)
+    schedule = value
+
+    def checked(n: int) -> float:
+        step = schedule(n)
         if not is_real(step) or not 0 < step <= 1:
             raise ValueError(f"{name}({n}) must be a number in (0, 1], got {step!r}")
         return float(step)
 
-    checked.constant = None
-    return checked
+    checked.constant = None  # type: ignore[attr-defined]  # a function attribute: VisitSchedule's
+    return checked  # type: ignore[return-value]  # with .constant set, as VisitSchedule says
 
 
 class Simulator:
@@ -143,7 +164,7 @@ class Simulator:
     ``max_steps`` steps, if given.
     """
 
-    def __init__(self, mdp: MultiTaskMDP, task: int = 0, seed=None, max_steps: int | None = None):
+    def __init__(self, mdp: MultiTaskMDP, task: int = 0, seed: Seed = None, max_steps: int | None = None) -> None:
         self.mdp = mdp
         self.task = _check_task(mdp, task)
         self.rng = np.random.default_rng(random_seed("seed", seed))
@@ -155,7 +176,7 @@ class Simulator:
         self.steps = 0
         self._ended = False
 
-    def reset(self, seed=None, options=None):
+    def reset(self, seed: Seed = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
         """Start an episode: s₀ ∼ ρ (or ``options={"state": s}``). Returns (s₀, info)."""
         if seed is not None:
             self.rng = np.random.default_rng(random_seed("seed", seed))
@@ -171,7 +192,7 @@ class Simulator:
         self.state, self.steps, self._ended = state, 0, False
         return state, {}
 
-    def step(self, action):
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
         """One transition: (s', reward, terminated, truncated, info). After an episode has
         terminated or been truncated, ``step`` raises until ``reset()`` (Gymnasium's contract)."""
         if self.state is None:
@@ -193,7 +214,7 @@ class Simulator:
         return nxt, reward, terminated, truncated, {}
 
 
-def as_gymnasium(simulator: Simulator):
+def as_gymnasium(simulator: Simulator) -> gymnasium.Env[int, int]:
     """A ``gymnasium.Env`` wrapping ``simulator`` (needs the optional ``gymnasium`` extra)."""
     try:
         import gymnasium
@@ -201,18 +222,20 @@ def as_gymnasium(simulator: Simulator):
     except ImportError as error:  # pragma: no cover - depends on the environment
         raise ImportError("as_gymnasium needs gymnasium: pip install 'ipmd[gym]'") from error
 
-    class MultiTaskMDPEnv(gymnasium.Env):
-        metadata = {"render_modes": []}
+    class MultiTaskMDPEnv(gymnasium.Env[int, int]):
+        metadata: dict[str, Any] = {"render_modes": []}
 
-        def __init__(self):
-            self.observation_space = spaces.Discrete(simulator.mdp.n_states)
-            self.action_space = spaces.Discrete(simulator.mdp.n_actions)
+        def __init__(self) -> None:
+            # Discrete's elements are numpy int64s; the simulator's Python ints are in it too.
+            self.observation_space = spaces.Discrete(simulator.mdp.n_states)  # type: ignore[assignment]
+            self.action_space = spaces.Discrete(simulator.mdp.n_actions)  # type: ignore[assignment]
 
-        def reset(self, *, seed=None, options=None):
+        def reset(self, *, seed: int | None = None,
+                  options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
             super().reset(seed=seed)
             return simulator.reset(seed=seed, options=options)
 
-        def step(self, action):
+        def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
             return simulator.step(int(action))
 
     return MultiTaskMDPEnv()
@@ -275,7 +298,8 @@ def _check_rollout_memory(rollouts: int, budget: int) -> None:
     check_memory(f"monte_carlo_q with budget = {budget} ({rollouts} rollouts at once)", rollouts * _BYTES_PER_ROLLOUT)
 
 
-def monte_carlo_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, horizon: int | None = None):
+def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, seed: Seed = None,
+                  horizon: int | None = None) -> tuple[FloatArray, int]:
     """Monte Carlo Qⁱ_π from a generative model: m rollouts from every (s, a).
 
     Each rollout starts at (s, a), then follows π. With ``horizon=None`` its length L is
@@ -350,7 +374,8 @@ class TransitionModel:
     when compiled, lists when not).
     """
 
-    def __init__(self, mdp: MultiTaskMDP, task: int, restart: str = "uniform", *, _sampler=None):
+    def __init__(self, mdp: MultiTaskMDP, task: int, restart: str = "uniform", *,
+                 _sampler: _Sampler | None = None) -> None:
         task = _check_task(mdp, task)
         check_exploration(0.0, restart)
         self.n_states, self.n_actions = mdp.n_states, mdp.n_actions
@@ -371,13 +396,14 @@ class TransitionModel:
         return TransitionModel(self._mdp, task, self.restart, _sampler=self._sampler)
 
     @cached_property
-    def flat(self):
+    def flat(self) -> tuple[Flat, Flat, Flat, Flat]:
         """(next_states, next_cdf, terminal, rho_cdf) as the kernels take them."""
         return (sequence(self.next_state_array, np.intp), sequence(self.next_cdf_array),
                 sequence(self.terminal_array, np.bool_), sequence(self.rho_cdf_array))
 
 
-def td_transition(model: TransitionModel, pi_cdf, epsilon: float, state: int, draws):
+def td_transition(model: TransitionModel, pi_cdf: np.ndarray, epsilon: float, state: int,
+                  draws: Iterable[float]) -> tuple[int, int, int, bool, int]:
     """One transition of Algorithm 2.2 (and of Algorithm 2.3, which samples the same way).
 
     ``pi_cdf`` (n_states, n_actions) holds the CDF of every π(·|s), +inf from the last action
@@ -396,7 +422,7 @@ def td_transition(model: TransitionModel, pi_cdf, epsilon: float, state: int, dr
     """
     next_states, next_cdf, terminal, rho_cdf = model.flat
     cdf = sequence(pi_cdf)
-    one = getattr(transition, "py_func", transition)  # given uniforms: from Python
+    one: Callable[..., tuple[int, int, int, bool, int]] = getattr(transition, "py_func", transition)  # from Python
     action, nxt, target, absorbed, after = one(
         cdf, cdf, False, cdf, model.n_actions, next_states, next_cdf, model.width, terminal, 0, rho_cdf,
         model.n_states, model.restart == "uniform", float(epsilon), int(state), _Uniforms(draws))
@@ -407,14 +433,14 @@ class _Uniforms:
     """Given uniforms in the interface of the one ``numpy.random.Generator`` method the kernels
     call, ``random()``."""
 
-    def __init__(self, values):
+    def __init__(self, values: Iterable[float]) -> None:
         self._values = iter([float(u) for u in values])
 
-    def random(self):
+    def random(self) -> float:
         return next(self._values)
 
 
-def _check_chains(chains, budget: int) -> int:
+def _check_chains(chains: int, budget: int) -> int:
     if not is_integer(chains):
         raise TypeError(f"chains must be a positive integer, got {chains!r}")
     if chains < 1:
@@ -430,12 +456,12 @@ class StepTable:
     as the sequence a kernel indexes (entry 0 unused). Values come from the schedule itself, one
     call per n, so a compiled run takes exactly the steps an interpreted one does."""
 
-    def __init__(self, schedule):
+    def __init__(self, schedule: Callable[[int], float]) -> None:
         self.schedule = schedule
         self.size = 1  # α(0), …, α(size − 1) are filled in
-        self.table = np.zeros(1 << 12) if COMPILED else [0.0]
+        self.table: FloatArray | list[float] = np.zeros(1 << 12) if COMPILED else [0.0]
 
-    def cover(self, n: int):
+    def cover(self, n: int) -> Flat:
         """The table (array or list, as the kernels take it) with α(m) for every m ≤ n."""
         if n < self.size:
             return self.table if isinstance(self.table, list) else self.table[:self.size]
@@ -452,8 +478,9 @@ class StepTable:
         return self.table if isinstance(self.table, list) else self.table[:self.size]
 
 
-def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: float = 0.1,
-         step_size=None, q0=None, restart: str = "uniform", *, chains: int = 1):
+def td_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, seed: Seed = None, epsilon: float = 0.1,
+         step_size: float | Callable[[int], float] | None = None, q0: npt.ArrayLike | None = None,
+         restart: str = "uniform", *, chains: int = 1) -> tuple[FloatArray, int]:
     """Algorithm 2.2 (the thesis' "Q-learning"), as printed: TD evaluation of Qⁱ_π on one
     trajectory of ``budget`` transitions, or on ``chains`` trajectories that update one table.
 
@@ -501,7 +528,7 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     budget = integer("budget", budget, minimum=1)
     chains = _check_chains(chains, budget)
     check_exploration(epsilon, restart)
-    step_size = visit_schedule("step_size", step_size)
+    schedule = visit_schedule("step_size", step_size)
     seed = random_seed("seed", seed)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     q = np.zeros((S, A)) if q0 is None else _initial_table(q0, (S, A))
@@ -509,11 +536,11 @@ def td_q(mdp: MultiTaskMDP, pi, task: int, budget: int, seed=None, epsilon: floa
     rng = np.random.default_rng(seed)
     model = TransitionModel(mdp, task, restart)
     length = budget // chains
-    return _td(model, _cdf(pi), mdp.R[task], gamma, epsilon, StepTable(step_size), q, rng, chains, length), \
+    return _td(model, _cdf(pi), mdp.R[task], gamma, epsilon, StepTable(schedule), q, rng, chains, length), \
         chains * length
 
 
-def _initial_table(q0, shape: tuple[int, int]) -> np.ndarray:
+def _initial_table(q0: npt.ArrayLike, shape: tuple[int, int]) -> FloatArray:
     """``q0`` as a private float64 (S, A) table: real numbers only (not bools, strings or
     complex: TypeError), finite and at most 10³⁰⁰ in magnitude (ValueError), so that the TD
     error r + γQ(s′, a′) − Q(s, a) cannot overflow (|ℛ| is below 10³⁰⁰ too)."""
@@ -535,7 +562,8 @@ def _initial_table(q0, shape: tuple[int, int]) -> np.ndarray:
     return q
 
 
-def _td(model, pi_cdf, reward, gamma, epsilon, steps, q0, rng, chains, length) -> np.ndarray:
+def _td(model: TransitionModel, pi_cdf: np.ndarray, reward: np.ndarray, gamma: float, epsilon: float,
+        steps: StepTable, q0: np.ndarray, rng: np.random.Generator, chains: int, length: int) -> FloatArray:
     """The driver of :func:`ipmd._core.compiled.td_chains`: it runs until the visit counts reach the end
     of the step table, which then doubles, so α(n) is evaluated only for counts about to be
     reached."""
@@ -544,22 +572,22 @@ def _td(model, pi_cdf, reward, gamma, epsilon, steps, q0, rng, chains, length) -
     q = sequence(q0)
     visits = sequence(np.zeros(S * A, dtype=np.int64), np.int64)
     states = sequence(np.searchsorted(model.rho_cdf_array, rng.random(chains), side="right"), np.int64)
-    cdf, reward = sequence(pi_cdf), sequence(reward)
+    cdf, rewards = sequence(pi_cdf), sequence(reward)
     rounds, most = length, 0
     while rounds:
         table = steps.cover(2 * (most + chains) + 1024)  # ahead of the counts: the table doubles
         with uniforms(rng) as stream:
-            done, most = td_chains(q, visits, table, reward, gamma, epsilon, cdf, A, next_states, next_cdf,
+            done, most = td_chains(q, visits, table, rewards, gamma, epsilon, cdf, A, next_states, next_cdf,
                                              model.width, terminal, rho_cdf, S, model.restart == "uniform", states,
                                              rounds, stream, most)
         rounds -= done
     return as_array(q).reshape(S, A)
 
 
-ESTIMATORS = {"monte_carlo": monte_carlo_q, "td": td_q}
+ESTIMATORS: dict[str, Estimator] = {"monte_carlo": monte_carlo_q, "td": td_q}
 
 
-def resolve_estimator(estimator):
+def resolve_estimator(estimator: str | Estimator) -> Estimator:
     """An estimator from its name (``"monte_carlo"``, ``"td"``) or a callable, else an error."""
     if isinstance(estimator, str):
         if estimator not in ESTIMATORS:
