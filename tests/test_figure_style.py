@@ -164,6 +164,17 @@ def test_patches_of_one_colour_are_one_series(figure):
     outputs.check_figure(fig)
 
 
+def test_an_image_with_a_colour_bar_is_exempt_but_not_the_marks_on_it(figure):
+    fig, ax = figure
+    image = ax.imshow([[0, 1], [2, 3]])
+    fig.colorbar(image, ax=ax, extend="both", label="value")
+    ax.set_title("values, γ = 0.9")
+    outputs.check_figure(fig)
+    ax.plot([0, 1], [0, 1], "w-")  # a path drawn on the image needs its legend entry
+    with pytest.raises(ValueError, match=r"unlabelled line \(colour #ffffff"):
+        outputs.check_figure(fig)
+
+
 def test_save_figure_refuses_a_figure_that_does_not_stand_alone(figure, tmp_path, monkeypatch):
     monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path))
     fig, ax = figure

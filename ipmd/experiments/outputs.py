@@ -285,7 +285,7 @@ def check_figure(fig, *, name: str | None = None) -> None:
       together (the obstacles of a maze are one series however many squares they have). Exempt:
       an unlabelled ``fill_between`` band in the colour of a line of its axes (it is that line's
       spread), colour-mapped artists (images, meshes, ``scatter(c=…)``: their key is a colour
-      bar), text, and empty lines (``plot([], [])``, legend proxies).
+      bar) and the axes of a colour bar, text, and empty lines (``plot([], [])``, legend proxies).
     - **Distinct styles.** No two series or reference lines of one axes share the style
       (colour with alpha, line style, marker; for patches face colour and hatch). Line width
       does not count. A custom dash pattern counts as ``"--"``. Reference lines of one style are
@@ -336,6 +336,8 @@ def check_figure(fig, *, name: str | None = None) -> None:
             titles.append(title)
             positions_with_titles.add(tuple(np.round(ax.get_position().bounds, 6)))
     for index, ax in enumerate(fig.axes):
+        if getattr(ax, "_colorbar", None) is not None:  # a colour bar is a key, not a panel
+            continue
         title = " ".join(t for t in (ax.get_title(loc) for loc in ("left", "center", "right")) if t.strip())
         where = f"axes {index}" + (f" ({title!r})" if title else "")
         series, references, patches = _axes_series(ax)
