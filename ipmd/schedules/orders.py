@@ -7,6 +7,7 @@ Tasks are numbered 0, …, N − 1 in the package (the thesis numbers them 1, �
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -20,8 +21,11 @@ ORDERS = ("cyclic", "random", "shuffled", "bounded", "block")
 #: The orders that take ``tau``.
 TAU_ORDERS = ("bounded", "block")
 
+#: What the solvers take as a task order: one of :data:`ORDERS`, or K task indices.
+OrderLike: TypeAlias = str | Sequence[int] | npt.ArrayLike
 
-def task_sequence(order: str | Sequence[int] | npt.ArrayLike, n_tasks: int, iterations: int,
+
+def task_sequence(order: OrderLike, n_tasks: int, iterations: int,
                   rng: np.random.Generator, tau: int | None = None) -> IntArray:
     """The task drawn at each iteration k = 0, …, K − 1, as an int array (K,).
 

@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
+import numpy.typing as npt
 from tqdm.auto import tqdm
 
 from .._core.compiled import COMPILED, actor_critic_steps, sequence, uniforms
+from .._core.types import Seed
 from .._core.validate import integer, random_seed
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import LOG_FLOOR
+from ..problems.mdp import MultiTaskMDP
 from ..sampling.estimators import StepTable, TransitionModel, check_exploration, visit_schedule
 from ..schedules import steps as _steps
-from ..schedules.orders import realised_tau, task_sequence
+from ..schedules.orders import OrderLike, realised_tau, task_sequence
+from ..schedules.steps import StepLike
 from .descent import solver_arguments
 from .run import Run
 
@@ -44,13 +49,13 @@ def _recorded_updates(iterations: int, record_every: int) -> np.ndarray:
 
 
 def actor_critic(
-    mdp,
+    mdp: MultiTaskMDP,
     iterations: int,
-    step,
-    order="cyclic",
-    seed=None,
-    pi0=None,
-    critic_step=None,
+    step: StepLike,
+    order: OrderLike = "cyclic",
+    seed: Seed = None,
+    pi0: npt.ArrayLike | None = None,
+    critic_step: float | Callable[[int], float] | None = None,
     progress: bool = False,
     *,
     epsilon: float = 0.0,
@@ -133,7 +138,7 @@ def actor_critic(
     updates = _recorded_updates(iterations, record_every)
     objective = np.empty(updates.size)
     policies = np.empty((iterations + 1, S, A)) if keep_policies else None
-    if keep_policies:
+    if policies is not None:  # keep_policies
         policies[0] = pi0
     start = time.perf_counter()
     objective0, _ = evaluator.solve(pi0, 0)
@@ -156,7 +161,7 @@ def actor_critic(
             if j < updates.size and k == updates[j]:
                 objective[j], _ = evaluator.solve(np.exp(normalised()), 0)
                 j += 1
-            if keep_policies:
+            if policies is not None:  # keep_policies
                 policies[k] = np.exp(normalised())
     final = normalised()
     wall_time = time.perf_counter() - start

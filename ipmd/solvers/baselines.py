@@ -16,9 +16,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import numpy.typing as npt
 from scipy.special import logsumexp
 from tqdm.auto import tqdm
 
+from .._core.types import FloatArray
 from .._core.validate import check_memory, integer, positive
 from ..evaluation.exact import expected_next, solve_values, solver_name
 from ..evaluation.mirror import LOG_FLOOR
@@ -40,7 +42,8 @@ def _greedy_divergence(log_pi: np.ndarray, q: np.ndarray) -> np.ndarray:
     return -logsumexp(np.where(greedy, log_pi, -np.inf), axis=1)
 
 
-def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, progress: bool = False, *,
+def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0: npt.ArrayLike | None = None,
+                 progress: bool = False, *,
                  keep_policies: bool = False, solver: str = "auto") -> Run:
     """Centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ) with the adaptive step of Johnson et al. (2023).
 
@@ -61,7 +64,8 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0=None, 
     alphas = np.empty(iterations)
     log_gamma = np.log(mdp.gamma)
 
-    def choose_step(k, pi, log_pi, q):
+    def choose_step(k: int, pi: FloatArray, log_pi: FloatArray | None, q: FloatArray) -> float:
+        assert log_pi is not None  # the exact step, which keeps log π
         divergence = max(float(_greedy_divergence(log_pi, q).max()), 1e-300)
         return float(min(np.exp(np.log(divergence) - np.log(c0) - 2 * (k + 1) * log_gamma), 1e300))
 
@@ -94,8 +98,8 @@ def mixing_matrix(n_agents: int, graph: str = "ring") -> np.ndarray:
     return W
 
 
-def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = "ring", pi0=None,
-                  progress: bool = False, *, solver: str = "auto") -> Run:
+def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = "ring",
+                  pi0: npt.ArrayLike | None = None, progress: bool = False, *, solver: str = "auto") -> Run:
     """Federated NPG with Q-tracking (vanilla, unregularised FedNPG of Yang et al., 2024).
 
     Agent n knows only task n's reward and keeps its own policy πₙ and a tracked estimate Tₙ of
@@ -121,7 +125,7 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     W = mixing_matrix(N, graph)
     _check_step_is_finite(alpha, N, float(np.abs(mdp.R).max()) / (1 - mdp.gamma), int(iterations))
 
-    def own_q_and_f(pi, task):
+    def own_q_and_f(pi: FloatArray, task: int) -> tuple[FloatArray, float]:
         V = solve_values(mdp, pi, np.stack((mdp.R[task], mdp.reward_sum)), solver)
         return mdp.R[task] + mdp.gamma * expected_next(mdp, V[:1])[0], float(mdp.rho @ V[1])
 

@@ -13,16 +13,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 from tqdm.auto import tqdm
 
+from .._core.types import FloatArray
 from .._core.validate import check_memory, integer
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import unchecked_log_step
 from ..evaluation.policy import check_policy, uniform_policy
 from ..problems.appendix_a import appendix_q, slsqp_mirror_step
-from ..problems.mdp import multitask_mdp
+from ..problems.mdp import MultiTaskMDP, multitask_mdp
 from .run import Run
 
 __all__ = ["MIRRORS", "Descent", "Trajectory", "mirror_descent", "solver_arguments"]
@@ -34,8 +37,16 @@ MIRRORS = ("exact", "slsqp")
 #: and the step schedule as they are generated): the basis of the memory check.
 _BYTES_PER_ITERATION = 8 * 8
 
+#: ``estimate(pi, k) -> (q, transitions)``: update k's Q from samples (:class:`Descent`).
+Estimate: TypeAlias = Callable[[FloatArray, int], tuple[FloatArray, int]]
+#: ``direction(k, q) -> direction``: what update k steps on, from its Q.
+Direction: TypeAlias = Callable[[int, FloatArray], FloatArray]
+#: ``choose_step(k, pi, log_pi, direction) -> α_k``: a step chosen at run time.
+ChooseStep: TypeAlias = Callable[[int, FloatArray, "FloatArray | None", FloatArray], float]
 
-def solver_arguments(mdp, iterations, pi0, mirror: str = "exact", keep_policies: bool = False) -> np.ndarray:
+
+def solver_arguments(mdp: MultiTaskMDP, iterations: int, pi0: npt.ArrayLike | None, mirror: str = "exact",
+                     keep_policies: bool = False) -> np.ndarray:
     """Check the arguments every solver takes and return π₀ (a fresh array; uniform if ``pi0`` is
     None). Refuses a run whose record would not fit in memory before anything is allocated."""
     multitask_mdp(mdp)
@@ -84,9 +95,9 @@ class Descent:
     steps: np.ndarray
     pi0: np.ndarray
     mirror: str = "exact"
-    estimate: Callable | None = None
-    direction: Callable | None = None
-    choose_step: Callable | None = None
+    estimate: Estimate | None = None
+    direction: Direction | None = None
+    choose_step: ChooseStep | None = None
     solver: str = "auto"
 
 
@@ -126,7 +137,7 @@ class Trajectory:
     q_errors: np.ndarray | None = None
     solver: str = "lapack"
 
-    def to_run(self, method: str, **fields) -> Run:
+    def to_run(self, method: str, **fields: Any) -> Run:
         """A :class:`~ipmd.run.Run` of this trajectory; ``fields`` give the rest (``tasks``,
         ``steps``, ``q_evaluations``, ``tau``, ``settings``, ``samples``). ``settings`` gains
         ``"solver"``, the linear solver used."""
@@ -136,7 +147,7 @@ class Trajectory:
                    q_errors=self.q_errors, **fields)
 
 
-def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_policies: bool = False,
+def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool = False, keep_policies: bool = False,
                    desc: str = "") -> Trajectory:
     """Run steps [2] and [3] of Algorithm 3.1 for every update of ``descent``.
 
@@ -154,7 +165,7 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
     transitions = np.zeros(K, dtype=np.int64)
     q_errors = np.empty(K) if descent.estimate is not None else None
     policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
-    if keep_policies:
+    if policies is not None:  # keep_policies
         policies[0] = pi0
     objective0, v = evaluator.solve(pi, index[0])
     start = time.perf_counter()  # the loop only: f(π₀) is not an iteration's cost
@@ -162,6 +173,7 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
         # step [2]: Q_{π_k} of the drawn task
         if descent.estimate is not None:
             q, transitions[k] = descent.estimate(pi, k)  # from samples; its error, for the record:
+            assert q_errors is not None  # made whenever there is an estimate
             q_errors[k] = np.abs(q - evaluator.q(index[k], v)).max()  # ε_k of docs/theorem_3_6.md §8
         elif exact:
             q = evaluator.q(index[k], v)  # exactly, from the last factorization
@@ -173,11 +185,12 @@ def mirror_descent(mdp, descent: Descent, *, progress: bool = False, keep_polici
             alphas[k] = descent.choose_step(k, pi, log_pi, q)
         # step [3]: the mirror step of Eq. (3.1)
         if exact:
+            assert log_pi is not None  # log π₀ for the exact step
             log_pi, pi = unchecked_log_step(log_pi, q, alphas[k])  # closed form, log space
         else:
             pi = slsqp_mirror_step(pi, q, alphas[k])  # Appendix A's SLSQP per state
         objective[k], v = evaluator.solve(pi, index[min(k + 1, K - 1)])
-        if keep_policies:
+        if policies is not None:  # keep_policies
             policies[k + 1] = pi
     wall_time = time.perf_counter() - start
     return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors,

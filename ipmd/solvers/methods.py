@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
+from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
+from .._core.types import FloatArray, IntArray, Seed
 from .._core.validate import boolean, check_memory, integer, is_integer, random_seed
 from ..evaluation.exact import evaluate
 from ..problems.mdp import MultiTaskMDP
 from ..schedules import steps as _steps
-from ..schedules.orders import realised_tau, task_sequence
-from .descent import MIRRORS, Descent, mirror_descent, solver_arguments
+from ..schedules.orders import OrderLike, realised_tau, task_sequence
+from ..schedules.steps import StepLike
+from .descent import MIRRORS, Descent, Estimate, mirror_descent, solver_arguments
 from .run import Run
 
 __all__ = ["ipmd", "aggregated_ipmd", "pmd", "MIRRORS"]
@@ -18,18 +24,18 @@ __all__ = ["ipmd", "aggregated_ipmd", "pmd", "MIRRORS"]
 def ipmd(
     mdp: MultiTaskMDP,
     iterations: int,
-    step,
-    order="cyclic",
-    seed=None,
-    pi0=None,
+    step: StepLike,
+    order: OrderLike = "cyclic",
+    seed: Seed = None,
+    pi0: npt.ArrayLike | None = None,
     mirror: str = "exact",
     progress: bool = False,
     *,
     tau: int | None = None,
     keep_policies: bool = False,
-    q_estimator=None,
+    q_estimator: str | Callable[..., tuple[FloatArray, int]] | None = None,
     q_budget: int | None = None,
-    estimator_options: dict | None = None,
+    estimator_options: dict[str, Any] | None = None,
     solver: str = "auto",
 ) -> Run:
     """Incremental Policy Mirror Descent, Algorithm 3.1, with exact or sampled Q.
@@ -122,16 +128,16 @@ def ipmd(
 def aggregated_ipmd(
     mdp: MultiTaskMDP,
     iterations: int,
-    step,
-    order="cyclic",
-    seed=None,
-    pi0=None,
+    step: StepLike,
+    order: OrderLike = "cyclic",
+    seed: Seed = None,
+    pi0: npt.ArrayLike | None = None,
     *,
     tau: int | None = None,
     keep_policies: bool = False,
-    q_estimator=None,
+    q_estimator: str | Callable[..., tuple[FloatArray, int]] | None = None,
     q_budget: int | None = None,
-    estimator_options: dict | None = None,
+    estimator_options: dict[str, Any] | None = None,
     initial_pass: bool = False,
     progress: bool = False,
     solver: str = "auto",
@@ -175,12 +181,13 @@ def aggregated_ipmd(
             memory[:] = evaluate(mdp, pi0)[1]
         else:
             first = _sampled_q(mdp, np.arange(N), rng, q_estimator, q_budget, estimator_options, "exact")
+            assert first is not None  # the same q_estimator as estimate's
             for task in range(N):
                 memory[task], used = first(pi0, task)
                 initial_transitions += used
     total = memory.sum(axis=0)
 
-    def direction(k, q):
+    def direction(k: int, q: FloatArray) -> FloatArray:
         nonlocal total
         task = tasks[k]
         total += q - memory[task]
@@ -209,7 +216,9 @@ def aggregated_ipmd(
     )
 
 
-def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
+def _sampled_q(mdp: MultiTaskMDP, tasks: IntArray, rng: np.random.Generator,
+               q_estimator: str | Callable[..., tuple[FloatArray, int]] | None, q_budget: int | None,
+               options: dict[str, Any] | None, mirror: str) -> Estimate | None:
     """``estimate(pi, k) -> (Q, transitions)`` for update k's task from ``q_estimator``, each call
     with its own seed drawn from ``rng``, its result checked; None without a ``q_estimator``."""
     if q_estimator is None:
@@ -225,12 +234,12 @@ def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
         raise ValueError("q_estimator needs q_budget, the transitions each Q estimate may sample")
     budget = integer("q_budget", q_budget, minimum=1)
     options = dict(options or {})
-    seeds = rng.integers(2**63, size=tasks.shape[0])
+    seeds = rng.integers(2**63, size=int(tasks.shape[0]))
 
     name = getattr(estimator, "__name__", repr(estimator))
     shape = (mdp.n_states, mdp.n_actions)
 
-    def estimate(pi, k):
+    def estimate(pi: FloatArray, k: int) -> tuple[FloatArray, int]:
         result = estimator(mdp, pi, int(tasks[k]), budget, seed=int(seeds[k]), **options)
         try:
             q, used = result
@@ -252,8 +261,8 @@ def _sampled_q(mdp, tasks, rng, q_estimator, q_budget, options, mirror):
 def pmd(
     mdp: MultiTaskMDP,
     iterations: int,
-    step,
-    pi0=None,
+    step: StepLike,
+    pi0: npt.ArrayLike | None = None,
     mirror: str = "exact",
     progress: bool = False,
     *,

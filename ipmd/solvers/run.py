@@ -8,11 +8,13 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from .._core.io import atomic_path, check_output_file, json_plain
+from .._core.types import PathLike
 from .._core.validate import check_memory, real
 
 __all__ = ["Run"]
@@ -24,7 +26,7 @@ _ARRAYS = ("objective", "tasks", "steps", "q_evaluations", "policy", "log_policy
 _FORMAT = "ipmd.Run/1"
 
 
-def _json_default(value):
+def _json_default(value: object) -> Any:
     """numpy scalars and arrays as their Python values (:func:`~ipmd._io.json_plain`); anything
     else as its repr."""
     try:
@@ -114,7 +116,7 @@ class Run:
         recorded values, (J + 1,). ``objective`` itself always means the values after updates."""
         return np.concatenate(([self.objective0], self.objective))
 
-    def save(self, path) -> Path:
+    def save(self, path: PathLike) -> Path:
         """Write the run to ``path`` (``.npz`` is appended if missing), atomically: its arrays,
         and its scalars and :attr:`settings` as JSON inside the same file. :meth:`load` reads it
         back. Settings that JSON cannot hold (a callable step, say) are stored as their ``repr``."""
@@ -131,7 +133,7 @@ class Run:
         return path
 
     @classmethod
-    def load(cls, path) -> Run:
+    def load(cls, path: PathLike) -> Run:
         """A run written by :meth:`save` (no pickles are read), checked field by field.
 
         Everything read is validated before a Run is built: the archive and every member's CRC,
