@@ -5,6 +5,7 @@
     ipmd run --tasks maze:side=1000,tasks=6,seed=1 --iterations 5
     ipmd sweep SPEC.toml --out DIR [--jobs N] [--scheduler ADDRESS]
     ipmd figures [--fast] [--force] [--output DIR] [--notebooks DIR]
+    ipmd cite [--format bibtex|cff] [--cff CITATION.cff]
 
 Mistakes in the arguments print one line and exit with status 2. A bare ``ipmd`` (no command)
 prints the usage and the list of commands on stderr and exits with status 2 too: nothing was
@@ -18,6 +19,7 @@ import sys
 
 TYPE_CHECKING = False  # typing itself is not imported: the command line starts before any heavy import
 if TYPE_CHECKING:
+    import argparse
     from collections.abc import Iterable
     from typing import Any
 
@@ -263,6 +265,21 @@ def _figures(args) -> int:
     return 1 if failed else 0
 
 
+def _cite(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ._core.citation import bibtex, load_cff
+    from ._core.paths import require_repository_root
+
+    if args.cff:
+        path = Path(args.cff)
+    else:  # CITATION.cff is the repository's, not installed with the package
+        path = require_repository_root("ipmd cite: CITATION.cff (give --cff PATH)") / "CITATION.cff"
+    cff = load_cff(path)  # refuses a file that is not a CITATION.cff, in either format
+    print(path.read_text(encoding="utf-8") if args.format == "cff" else bibtex(cff), end="")
+    return 0
+
+
 def _parser():
     Parser = _parser_class()
     from ._core.version import __version__
@@ -349,6 +366,14 @@ def _parser():
     figs.add_argument("--against", default=None,
                       help="with --check: the figures to compare with (default: paper_figures/ of the repository)")
     figs.set_defaults(handler=_figures)
+
+    cite = sub.add_parser("cite", help="print how to cite the thesis and this software (BibTeX or CITATION.cff)",
+                          description="BibTeX entries generated from CITATION.cff, with real keys: the thesis "
+                                      "(the preferred citation), the software and the thesis' paper.")
+    cite.add_argument("--format", choices=("bibtex", "cff"), default="bibtex",
+                      help="bibtex: the entries, keys such as bai2024sample and ipmd2026; cff: the file itself")
+    cite.add_argument("--cff", default=None, help="the CITATION.cff to read (default: CITATION.cff of the repository)")
+    cite.set_defaults(handler=_cite)
     return parser
 
 

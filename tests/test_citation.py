@@ -8,6 +8,7 @@ import re
 import tomllib
 from pathlib import Path
 
+import pytest
 import yaml
 
 import ipmd
@@ -129,3 +130,133 @@ def test_citation_cites_the_thesis_and_its_paper():
     assert [author["family-names"] for author in paper["authors"]] == ["Bai", "Doan"]
     assert "Learning for Dynamics & Control" in paper["collection-title"] and paper["volume"] == 242
     assert (paper["start"], paper["end"], paper["year"]) == (1046, 1057, 2024)
+
+
+# The Citation File Format 1.2.0 schema, as cffconvert 2.0.0 bundles it: cffconvert-2.0.0.tar.gz from
+# PyPI (sha256 b4379ee415c6637dc9e3e7ba196605cb3cedcea24613e4ea242c607d9e98eb50), its
+# cffconvert/schemas/1.2.0/schema.json ($id https://citation-file-format.github.io/1.2.0/schema.json).
+SCHEMA = ROOT / "tests" / "data" / "cff-1.2.0.schema.json"
+SCHEMA_SHA256 = "0b8d22140da702d766df318dcff3a91af2f39521298dcf36d76315fd99cc169b"
+
+
+def _schema() -> dict:
+    import hashlib
+    import json
+
+    assert hashlib.sha256(SCHEMA.read_bytes()).hexdigest() == SCHEMA_SHA256, "the schema file is the one recorded"
+    schema = json.loads(SCHEMA.read_text())
+    assert schema["$id"] == "https://citation-file-format.github.io/1.2.0/schema.json"
+    return schema
+
+
+def test_citation_validates_against_the_cff_1_2_0_schema():
+    """What `cffconvert --validate` checks, with the jsonschema of the lock (cffconvert 2.0.0 pins
+    jsonschema < 4, which the lock's Jupyter cannot have)."""
+    import jsonschema
+
+    validator = jsonschema.Draft7Validator(_schema(), format_checker=jsonschema.Draft7Validator.FORMAT_CHECKER)
+    errors = sorted(validator.iter_errors(_cff()), key=lambda error: list(error.path))
+    assert not errors, [f"{list(error.path)}: {error.message}" for error in errors]
+
+
+def test_the_schema_check_can_fail():
+    import jsonschema
+
+    validator = jsonschema.Draft7Validator(_schema())
+    for broken in ({**_cff(), "date-released": "17 December 2026"}, {**_cff(), "repository-code": "not a url"},
+                   {key: value for key, value in _cff().items() if key != "authors"},
+                   {**_cff(), "preferred-citation": {**_cff()["preferred-citation"], "type": "masters-thesis"}}):
+        assert list(validator.iter_errors(broken))
+
+
+def test_cffconvert_validates_it():
+    """The real cffconvert 2.0.0, in a virtual environment of its own under build/ (made once, from
+    PyPI; skipped when PyPI cannot be reached)."""
+    import shutil
+    import subprocess
+    import sys
+
+    venv = ROOT / "build" / "cffconvert-2.0.0"
+    venv.parent.mkdir(parents=True, exist_ok=True)
+    cffconvert = venv / "bin" / "cffconvert"
+    if not cffconvert.exists():
+        shutil.rmtree(venv, ignore_errors=True)
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, capture_output=True)
+        done = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet",
+                               "--disable-pip-version-check", "--timeout", "20", "cffconvert==2.0.0"],
+                              capture_output=True, text=True, timeout=600)
+        if done.returncode != 0:
+            shutil.rmtree(venv, ignore_errors=True)
+            pytest.skip(f"cffconvert 2.0.0 could not be installed from PyPI: {done.stderr.strip()[-300:]}")
+    done = subprocess.run([str(cffconvert), "--validate", "-i", str(ROOT / "CITATION.cff")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "Citation metadata are valid according to schema version 1.2.0." in done.stdout
+
+
+def _bibtex_entries(text: str) -> dict:
+    """{key: (type, {field: value})} of a BibTeX text, by a parser written here, brace by brace."""
+    entries, position = {}, 0
+    while (start := text.find("@", position)) >= 0:
+        kind, rest = text[start + 1:].split("{", 1)
+        key, rest = rest.split(",", 1)
+        depth, end = 1, 0
+        while depth:
+            depth += {"{": 1, "}": -1}.get(rest[end], 0)
+            end += 1
+        body, fields = rest[:end - 1], {}
+        for match in re.finditer(r"(\w+) = \{", body):
+            depth, i = 1, match.end()
+            while depth:
+                depth += {"{": 1, "}": -1}.get(body[i], 0)
+                i += 1
+            fields[match.group(1)] = body[match.end():i - 1]
+        entries[key.strip()] = (kind.strip(), fields)
+        position = start + 1 + len(kind) + 1 + len(key) + end
+    return entries
+
+
+def test_ipmd_cite_prints_bibtex_with_real_keys_and_no_placeholder(capsys):
+    from ipmd.cli import main
+
+    assert main(["cite"]) == 0
+    text = capsys.readouterr().out
+    assert "YourReferenceHere" not in text and "None" not in text
+    assert text.count("{") == text.count("}")
+    entries = _bibtex_entries(text)
+    assert list(entries) == ["bai2024sample", "ipmd2026", "bai2024finitetime"]  # the preferred citation first
+    kind, thesis = entries["bai2024sample"]
+    assert kind == "mastersthesis"
+    assert thesis["author"] == "Bai, Yitao" and thesis["title"] == "{" + THESIS + "}"
+    assert (thesis["school"], thesis["year"], thesis["type"]) == ("Virginia Tech", "2024", "Master of Science thesis")
+    kind, software = entries["ipmd2026"]
+    cff = _cff()
+    assert kind == "software" and software["author"] == "{The ipmd developers}"
+    assert software["version"] == ipmd.__version__ and software["year"] == cff["date-released"][:4]
+    assert software["title"] == "{" + cff["title"] + "}" and software["date"] == cff["date-released"]
+    kind, paper = entries["bai2024finitetime"]
+    assert kind == "inproceedings" and paper["author"] == "Bai, Yitao and Doan, Thinh"
+    assert paper["pages"] == "1046--1057" and r"Dynamics \& Control" in paper["booktitle"]
+    for key, (_kind, fields) in entries.items():
+        assert {"author", "title", "year"} <= set(fields) and all(fields.values()), key
+
+
+def test_ipmd_cite_cff_prints_the_file_and_refuses_what_is_not_one(tmp_path, capsys):
+    from ipmd.cli import main
+
+    assert main(["cite", "--format", "cff"]) == 0
+    assert capsys.readouterr().out == (ROOT / "CITATION.cff").read_text()
+    for text, message in (("title: [unclosed", "is not YAML"), ("just: a mapping\n", "is not a CITATION.cff")):
+        (tmp_path / "bad.cff").write_text(text)
+        assert main(["cite", "--cff", str(tmp_path / "bad.cff")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1
+    assert main(["cite", "--cff", str(tmp_path / "missing.cff")]) == 2
+    assert "is not a file" in capsys.readouterr().err
+
+
+def test_the_readme_and_the_cli_page_name_ipmd_cite():
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Citing"):]
+    assert "`ipmd cite`" in section.split("\n## ")[0]
+    assert "## `ipmd cite`" in (ROOT / "docs" / "guide" / "cli.md").read_text()

@@ -158,7 +158,7 @@ def test_a_bare_ipmd_prints_the_usage_and_the_commands():
     done = subprocess.run([sys.executable, "-m", "ipmd"], capture_output=True, text=True)
     assert done.returncode == 2 and done.stdout == ""  # nothing asked for: a usage mistake, as the docstring says
     assert done.stderr.startswith("usage: ipmd ") and "Traceback" not in done.stderr
-    for command in ("bound", "run", "sweep", "figures"):
+    for command in ("bound", "run", "sweep", "figures", "cite"):
         assert re.search(rf"^ +{command} +\S", done.stderr, flags=re.M), command  # each listed with its help
 
 
@@ -172,7 +172,7 @@ def _subparsers():
 
 def test_every_option_of_every_command_has_help_showing_its_default():
     parser, commands = _subparsers()
-    assert {"bound", "run", "sweep", "figures"} <= set(commands)
+    assert {"bound", "run", "sweep", "figures", "cite"} <= set(commands)
     checked = 0
     for name, command in {"ipmd": parser, **commands}.items():
         shown = " ".join(command.format_help().split())

@@ -52,7 +52,7 @@ FIGURES = ROOT / "paper_figures"
 GENERATED = "_generated"  # under the docs' source directory; git-ignored
 SAVERS = {"save_figure": "png", "save_table": "csv"}
 PREVIEW_ROWS = 10
-CLI_COMMANDS = ((), ("bound",), ("run",), ("sweep",), ("figures",))
+CLI_COMMANDS = ((), ("bound",), ("run",), ("sweep",), ("figures",), ("cite",))
 CLI_COLUMNS = "100"  # argparse wraps at the terminal's width: fixed here, so the page is too
 
 NOTE = """\
