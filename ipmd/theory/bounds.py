@@ -53,12 +53,15 @@ Forms
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
+from .._core.types import FloatArray
 from .._core.validate import integer, is_integer, is_real, real
 from ..evaluation.exact import evaluate, optimal_policy, transition_matrix
 from ..evaluation.policy import bregman_kl, check_policy, uniform_policy
@@ -77,6 +80,9 @@ __all__ = [
     "REPAIRED_INEXACT", "chain_inexact", "block_error_terms", "visitation_distribution", "monte_carlo_error",
     "MONTE_CARLO_DROP_PROBABILITY", "SampleComplexity", "sample_complexity",
 ]  # fmt: skip
+
+#: What a bound returns: a float for a scalar k, an array over an array of k.
+Bound: TypeAlias = "float | FloatArray"
 
 # sympy is imported on first use, not by ``import ipmd``: the symbols and expressions below are
 # built by ``_sympy()`` and ``_expressions()`` and reached as module attributes (``bounds.N``,
@@ -110,7 +116,7 @@ _SYMBOL_NAMES = ("N", "tau", "gamma", "k", "gap0", "D0", "r_range", "S_min", "S_
 
 
 @functools.cache
-def _expressions() -> dict:
+def _expressions() -> dict[str, sp.Expr]:
     """THEOREM_3_6, PROOF_FINAL, CORRECTED, REPAIRED and TRIVIAL as sympy expressions."""
     s = _sympy()
     sp, N, tau, gamma, k, gap0, D0, r_range = s.sp, s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.r_range
@@ -136,7 +142,7 @@ def _expressions() -> dict:
     }
 
 
-def chain_from_3_7(v_power=2, difference_factor=1) -> sp.Expr:
+def chain_from_3_7(v_power: int = 2, difference_factor: float = 1) -> sp.Expr:
     """The bound on the best iterate obtained from Eq. (3.7) and the three step-size sums.
 
     Eq. (3.7), with e_t = f(π*) − f(π_t)::
@@ -306,7 +312,7 @@ def _forms() -> dict[str, Form]:
 
 
 @functools.cache
-def _numeric() -> dict:
+def _numeric() -> dict[str, Callable[..., Any]]:
     """The forms lambdified into vectorised numpy functions of (N, τ, γ, k, gap0, D0, ΔR)."""
     s = _sympy()
     symbols = (s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.r_range)
@@ -314,13 +320,13 @@ def _numeric() -> dict:
 
 
 @functools.cache
-def _extra_numeric():
+def _extra_numeric() -> Callable[..., Any]:
     """What ε adds to :data:`REPAIRED` (``chain_inexact()["extra"]``), lambdified in (N, τ, γ, B, ΔR, ε)."""
     s = _sympy()
     return s.sp.lambdify((s.N, s.tau, s.gamma, s.B_, s.r_range, s.q_error), chain_inexact()["extra"], modules="numpy")
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     """The sympy symbols and expressions (``N``, …, ``THEOREM_3_6``, …) and :data:`FORMS`, built
     on first access, so that importing this module does not import sympy."""
     if name in _SYMBOL_NAMES:
@@ -335,14 +341,16 @@ def __getattr__(name: str):
     return value
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
 
 
 BLOCK_ORDERS = ("cyclic", "shuffled", "block")
 
 
-def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
+def _check_arguments(n_tasks: int, tau_: int, gamma_: float, k_: npt.ArrayLike, gap0_: float, D0_: float,
+                     min_k: int) -> FloatArray:
+    value: float  # N and τ, then γ, gap0 and D0
     for name, value in (("N", n_tasks), ("tau", tau_)):
         if not is_integer(value):
             raise TypeError(f"{name} must be an integer, got {value!r}")
@@ -379,7 +387,7 @@ def _check_arguments(n_tasks, tau_, gamma_, k_, gap0_, D0_, min_k: int):
     return k_array
 
 
-def _reward_range(r_min, r_max) -> float:
+def _reward_range(r_min: float, r_max: float) -> float:
     for name, value in (("r_min", r_min), ("r_max", r_max)):
         if not is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
@@ -390,7 +398,7 @@ def _reward_range(r_min, r_max) -> float:
     return float(r_max) - float(r_min)
 
 
-def _q_errors(q_error, needed: int):
+def _q_errors(q_error: float | npt.ArrayLike, needed: int) -> float | FloatArray:
     """``q_error`` checked: a float ε ≥ 0, or a 1-D array (ε_0, ε_1, …) ≥ 0 of at least ``needed``
     entries (a length-1 array broadcasts)."""
     if is_real(q_error):
@@ -413,7 +421,7 @@ def _q_errors(q_error, needed: int):
     return array
 
 
-def block_error_terms(steps, tau: int, q_error, half_span: float) -> np.ndarray:
+def block_error_terms(steps: npt.ArrayLike, tau: int, q_error: float | npt.ArrayLike, half_span: float) -> np.ndarray:
     """X_b of the inexact block inequality (E4 of ``docs/theorem_3_6.md``), per complete block b
     of ``tau`` steps, with ε_t = ``q_error`` (a number or one per step) and c = ``half_span``::
 
@@ -430,7 +438,9 @@ def block_error_terms(steps, tau: int, q_error, half_span: float) -> np.ndarray:
     return (2 * alpha * eps + half_span * alpha * eps * before + alpha**2 * (half_span * eps + eps**2 / 2)).sum(axis=1)
 
 
-def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic", q_error=0.0):
+def evaluate_form(form: str, N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: float, *,
+                  r_min: float = 0.0, r_max: float = 1.0, order: str = "cyclic",
+                  q_error: float | npt.ArrayLike = 0.0) -> Bound:
     """A bound form (a key of :data:`FORMS`) at the given arguments; vectorised over ``k`` (a
     float for scalar k, an array otherwise). ``r_min``, ``r_max``, ``order`` and ``q_error`` are
     used by ``"repaired"`` only (see :func:`repaired`)."""
@@ -455,7 +465,8 @@ def evaluate_form(form: str, N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0
     return float(value) if value.ndim == 0 else value
 
 
-def _inexact_extra(N, tau_, gamma_, k_array, r, eps):
+def _inexact_extra(N: int, tau_: int, gamma_: float, k_array: FloatArray, r: float,
+                   eps: float | FloatArray) -> FloatArray:
     """What inexact Q adds to the closed form at each k ≥ τ (E5–E6): exactly 0.0 when ε = 0."""
     blocks = np.floor(k_array / tau_)
     if isinstance(eps, float):  # E6: the closed-form sums
@@ -468,7 +479,7 @@ def _inexact_extra(N, tau_, gamma_, k_array, r, eps):
     return errors[blocks.astype(np.int64) - 1] / ((tau_ / N) * (1 - gamma_) * s_min_lower)
 
 
-def check_block_order(n_tasks, tau_, order) -> None:
+def check_block_order(n_tasks: int, tau_: int, order: object) -> None:
     """Refuse an order ``repaired`` is not proven for, and a τ that is not a multiple of N."""
     if not isinstance(order, str) or order not in BLOCK_ORDERS:
         raise ValueError(
@@ -484,7 +495,7 @@ def check_block_order(n_tasks, tau_, order) -> None:
                          f"(use order='block' for longer blocks), got tau = {tau_}")
 
 
-def theorem_3_6(N, tau, gamma, k, gap0, D0):
+def theorem_3_6(N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: float) -> Bound:
     """Right-hand side of Eq. (3.2) exactly as printed (k ≥ 1). Not a valid bound: see
     ``FORMS["theorem_3_6"].verdict``.
 
@@ -501,19 +512,20 @@ def theorem_3_6(N, tau, gamma, k, gap0, D0):
     return evaluate_form("theorem_3_6", N, tau, gamma, k, gap0, D0)
 
 
-def proof_final(N, tau, gamma, k, gap0, D0):
+def proof_final(N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: float) -> Bound:
     """The last display of the proof of Theorem 3.6 (k ≥ 2). Unproven: see
     ``FORMS["proof_final"].verdict``."""
     return evaluate_form("proof_final", N, tau, gamma, k, gap0, D0)
 
 
-def corrected(N, tau, gamma, k, gap0, D0):
+def corrected(N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: float) -> Bound:
     """The proof's chain from Eq. (3.7) with the audit's two corrections (k ≥ 2). Unproven:
     see ``FORMS["corrected"].verdict``."""
     return evaluate_form("corrected", N, tau, gamma, k, gap0, D0)
 
 
-def repaired(N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic", q_error=0.0):
+def repaired(N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: float, *, r_min: float = 0.0,
+             r_max: float = 1.0, order: str = "cyclic", q_error: float | npt.ArrayLike = 0.0) -> Bound:
     """A proven bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] (``docs/theorem_3_6.md``).
 
     Holds for Algorithm 3.1 with the exact mirror step (3.1), the step α_t = 2/√(t+τ+1)
@@ -538,7 +550,7 @@ def repaired(N, tau, gamma, k, gap0, D0, *, r_min=0.0, r_max=1.0, order="cyclic"
                          q_error=q_error)
 
 
-def block_step_terms(steps, tau: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def block_step_terms(steps: npt.ArrayLike, tau: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per complete block b of ``tau`` steps: α_b^min (its last step), Σ_{t∈b}(α_t − α_b^min) and
     ½(Σ_{t∈b}α_t)² + Σ_{t∈b}α_t², the terms of the block inequality R4 (docs/theorem_3_6.md)."""
     steps = np.asarray(steps, dtype=np.float64)
@@ -548,7 +560,8 @@ def block_step_terms(steps, tau: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return smallest, (block - smallest[:, None]).sum(axis=1), 0.5 * block.sum(axis=1) ** 2 + (block**2).sum(axis=1)
 
 
-def repaired_from_steps(N, tau, gamma, steps, D0, *, r_min=0.0, r_max=1.0, q_error=0.0) -> np.ndarray:
+def repaired_from_steps(N: int, tau: int, gamma: float, steps: npt.ArrayLike, D0: float, *, r_min: float = 0.0,
+                        r_max: float = 1.0, q_error: float | npt.ArrayLike = 0.0) -> np.ndarray:
     """The summed block inequality (R6 of ``docs/theorem_3_6.md``) with the exact sums of a
     given step sequence, for any positive non-increasing ``steps`` α₀, …, α_{K−1}.
 
@@ -612,20 +625,22 @@ class Informative:
         return f"{self.form} is informative from k = {self.k} (bound {self.bound:.6g} < trivial {self.trivial:.6g})"
 
 
-def informative_from(N, tau, gamma, gap0, D0, r_max=1.0, r_min=0.0, horizon=10**15, form="theorem_3_6",
-                     *, order="cyclic") -> Informative:
+def informative_from(N: int, tau: int, gamma: float, gap0: float, D0: float, r_max: float = 1.0, r_min: float = 0.0,
+                     horizon: int = 10**15, form: str = "theorem_3_6", *, order: str = "cyclic") -> Informative:
     """The smallest k ≤ ``horizon`` at which ``form`` < the trivial bound N(r_max − r_min)/(1 − γ)
     (see :func:`first_k_below`)."""
     trivial = trivial_bound(N, gamma, r_max, r_min)
     k = first_k_below(form, trivial, N, tau, gamma, gap0, D0, r_min=r_min, r_max=r_max, horizon=horizon,
                       order=order, strict=True)
     at = horizon if k is None else k
-    return Informative(form, k, horizon, evaluate_form(form, N, tau, gamma, at, gap0, D0, r_min=r_min,
-                                                       r_max=r_max, order=order), trivial)
+    bound = evaluate_form(form, N, tau, gamma, at, gap0, D0, r_min=r_min, r_max=r_max, order=order)
+    assert isinstance(bound, float)  # at a scalar k
+    return Informative(form, k, horizon, bound, trivial)
 
 
-def first_k_below(form, threshold, N, tau, gamma, gap0, D0, *, r_min=0.0, r_max=1.0, horizon=10**60,
-                  order="cyclic", strict=False):
+def first_k_below(form: str, threshold: float, N: int, tau: int, gamma: float, gap0: float, D0: float, *,
+                  r_min: float = 0.0, r_max: float = 1.0, horizon: int = 10**60, order: str = "cyclic",
+                  strict: bool = False) -> int | None:
     """The smallest k ≤ ``horizon`` at which ``form`` ≤ ``threshold`` (< with ``strict``), or
     None: the iterations a bound form promises to reach an error ``threshold``.
 
@@ -644,9 +659,9 @@ def first_k_below(form, threshold, N, tau, gamma, gap0, D0, *, r_min=0.0, r_max=
     unit = tau if form == "repaired" else 1  # repaired changes only at multiples of τ
     start = max(_forms()[form].min_k, unit)
 
-    def below(kk) -> bool:
+    def below(kk: int) -> bool:
         value = evaluate_form(form, N, tau, gamma, kk, gap0, D0, r_min=r_min, r_max=r_max, order=order)
-        return value < threshold if strict else value <= threshold
+        return bool(value < threshold if strict else value <= threshold)  # value: a float, kk being an int
 
     for kk in range(start, min(8 * unit, horizon + 1), unit):
         if below(kk):
@@ -660,7 +675,7 @@ def first_k_below(form, threshold, N, tau, gamma, gap0, D0, *, r_min=0.0, r_max=
     return hi * unit
 
 
-def stationary_distribution(mdp: MultiTaskMDP, pi) -> np.ndarray:
+def stationary_distribution(mdp: MultiTaskMDP, pi: npt.ArrayLike) -> np.ndarray:
     """The stationary distribution of the chain P_π, (n_states,).
 
     Raises ``ValueError`` when it is not unique, i.e. when P_π has more than one closed
@@ -730,7 +745,8 @@ def rho_star(mdp: MultiTaskMDP) -> RhoStar:
     return RhoStar(distribution, pi_star, True, f"ρ* has {support.size} states in its support")
 
 
-def problem_terms(mdp: MultiTaskMDP, pi0=None, *, weighting="stationary") -> tuple[float, float]:
+def problem_terms(mdp: MultiTaskMDP, pi0: npt.ArrayLike | None = None, *,
+                  weighting: str = "stationary") -> tuple[float, float]:
     """gap0 = f(π*) − f(π₀) and D0 = E_{s∼w}[D_{π₀}^{π*}(s)] (Theorem 3.6). π₀ defaults to
     uniform; D uses 0·log 0 = 0.
 
@@ -758,7 +774,7 @@ def problem_terms(mdp: MultiTaskMDP, pi0=None, *, weighting="stationary") -> tup
     return float(max(f_star - f_0, 0.0)), float(weights @ np.where(weights > 0, D, 0.0))
 
 
-def visitation_distribution(mdp: MultiTaskMDP, pi, rho=None) -> np.ndarray:
+def visitation_distribution(mdp: MultiTaskMDP, pi: npt.ArrayLike, rho: npt.ArrayLike | None = None) -> np.ndarray:
     """d_ρ^π = (1−γ) ρᵀ(I − γP_π)⁻¹, the discounted state-visitation distribution of π from
     ρ (``mdp.rho`` by default), (n_states,). Lemma 3.3 with it reads
     (1−γ)(Vⁱ_{π'}(ρ) − Vⁱ_π(ρ)) = E_{s∼d_ρ^{π'}}⟨Qⁱ_π(s,·), π'(·|s) − π(·|s)⟩; for a stationary ρ
@@ -787,8 +803,9 @@ def visitation_distribution(mdp: MultiTaskMDP, pi, rho=None) -> np.ndarray:
 MONTE_CARLO_DROP_PROBABILITY = 1e-9
 
 
-def monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, horizon=None, *, iterations=1,
-                      rounds=None, modulo_constants=False) -> float:
+def monte_carlo_error(budget: int, delta: float, gamma: float, n_states: int, n_actions: int, r_min: float,
+                      r_max: float, horizon: int | None = None, *, iterations: int = 1, rounds: int | None = None,
+                      modulo_constants: bool = False) -> float:
     """ε such that one ``sampling.monte_carlo_q`` estimate with this ``budget`` has
     ‖Q̂ − Q‖∞ ≤ ε with probability ≥ 1 − δ/``iterations`` (so that, by a union bound, all of
     ``iterations`` estimates do with probability ≥ 1 − δ), for rewards in [r_min, r_max]
@@ -836,8 +853,8 @@ def monte_carlo_error(budget, delta, gamma, n_states, n_actions, r_min, r_max, h
                              f"({pairs * horizon} transitions)")
         if rounds is not None:
             raise ValueError("rounds is fixed by the budget for truncated rollouts: pass it for horizon=None only")
-        width = delta_r * (1 - gamma**horizon) / (1 - gamma)
-        bias = gamma**horizon * scale / (1 - gamma)
+        width: float | np.ndarray = delta_r * (1 - gamma**horizon) / (1 - gamma)
+        bias: float | np.ndarray = gamma**horizon * scale / (1 - gamma)
         return float(bias + width * np.sqrt(np.log(2 * pairs / per_estimate) / (2 * m)))
     if rounds is None:
         from ..sampling.estimators import monte_carlo_rounds
@@ -880,8 +897,9 @@ class SampleComplexity:
     optimisation: float
 
 
-def sample_complexity(target, delta, N, tau, gamma, D0, n_states, n_actions, *, r_min, r_max, horizon=None,
-                      order="cyclic", max_blocks=10**12) -> SampleComplexity:
+def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: float, D0: float, n_states: int,
+                      n_actions: int, *, r_min: float, r_max: float, horizon: int | None = None, order: str = "cyclic",
+                      max_blocks: int = 10**12) -> SampleComplexity:
     """Total transitions sufficient for min_{1≤t≤k}[f(π*) − f(π_t)] ≤ ``target`` with
     probability ≥ 1 − ``delta``, for IPMD with α_t = 2/√(t+τ+1), a block order and every Q
     estimated by ``sampling.monte_carlo_q`` with truncated rollouts (``docs/theorem_3_6.md``, E8).
@@ -910,7 +928,7 @@ def sample_complexity(target, delta, N, tau, gamma, D0, n_states, n_actions, *, 
     pairs = n_states * n_actions
     c = delta_r / (2 * (1 - gamma))
 
-    def admissible(blocks):
+    def admissible(blocks: np.ndarray) -> tuple[np.ndarray, Bound]:
         """ε_k for k = Bτ: the largest ε with repaired(k, q_error=ε) ≤ target (NaN if none)."""
         k_ = blocks * tau
         exact = repaired(N, tau, gamma, k_, 0.0, D0, r_min=r_min, r_max=r_max, order=order)
@@ -922,7 +940,7 @@ def sample_complexity(target, delta, N, tau, gamma, D0, n_states, n_actions, *, 
                                                          + 4 * quadratic / denominator * np.maximum(room, 0)))
         return np.where(room > 0, eps, np.nan), exact
 
-    def rounds_needed(eps, blocks, H):
+    def rounds_needed(eps: np.ndarray, blocks: np.ndarray, H: int | np.integer[Any]) -> np.ndarray:
         """The fewest m with b_H + W_H √(ln(2|𝒮||𝒜|k/δ)/(2m)) ≤ ε (inf if the bias leaves no room)."""
         bias = gamma**H * delta_r / (2 * (1 - gamma))
         width = delta_r * (1 - gamma**H) / (1 - gamma)
@@ -937,7 +955,7 @@ def sample_complexity(target, delta, N, tau, gamma, D0, n_states, n_actions, *, 
     else:
         horizons = np.array([integer("horizon", horizon, minimum=1)])
 
-    def best_over_horizons(blocks):
+    def best_over_horizons(blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eps, _ = admissible(blocks)
         costs = np.full((horizons.size, blocks.size), np.inf)
         for j, H in enumerate(horizons):
