@@ -11,10 +11,12 @@ check tests what the proof actually uses and the docstring says what is printed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pandas as pd
 
 from ..evaluation.exact import evaluate, optimal_policy, transition_matrix
@@ -93,7 +95,8 @@ def _drawn_q(traj: Trajectory) -> np.ndarray:
     return traj.Q[np.arange(K), traj.tasks]
 
 
-def lemma_3_2(traj: Trajectory, mu=None, tolerance: float = 1e-8, *, q=None) -> Check:
+def lemma_3_2(traj: Trajectory, mu: npt.ArrayLike | None = None, tolerance: float = 1e-8, *,
+              q: npt.ArrayLike | None = None) -> Check:
     """Lemma 3.2 (three-point), μ = π* by default, for every k and s:
 
         α_k ⟨Q^{i_k}_k(s,·), μ(·|s) − π_{k+1}(·|s)⟩ ≤ D_{π_k}^μ(s) − D_{π_{k+1}}^μ(s) − D_{π_k}^{π_{k+1}}(s).
@@ -197,7 +200,8 @@ def _theorem_steps(t: np.ndarray, tau_: int) -> np.ndarray:
     return 2.0 / np.sqrt(t + tau_ + 1.0)
 
 
-def step_size_sums(k_max: int = 10**6, taus=range(1, 101), step: Callable = _theorem_steps) -> list[Check]:
+def step_size_sums(k_max: int = 10**6, taus: Iterable[int] = range(1, 101),
+                   step: Callable[[np.ndarray, int], np.ndarray] = _theorem_steps) -> list[Check]:
     """The three step-size inequalities used after Eq. (3.7), for α_k = 2/√(k+τ+1) (α_k = α₀ for
     k ≤ 0), every k = 1..k_max and every τ in ``taus``::
 
@@ -209,7 +213,7 @@ def step_size_sums(k_max: int = 10**6, taus=range(1, 101), step: Callable = _the
     """
     kk = np.arange(1, k_max + 1, dtype=np.float64)
 
-    def slacks(tau_):
+    def slacks(tau_: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         alpha = step(np.arange(0, k_max + 1, dtype=np.float64), tau_)  # α_0..α_{k_max}
         delayed = alpha[np.maximum(np.arange(k_max) - tau_, 0)]  # α_{t−τ}, t = 0..k_max−1
         return (
@@ -222,7 +226,8 @@ def step_size_sums(k_max: int = 10**6, taus=range(1, 101), step: Callable = _the
     return _worst_over_taus(names, taus, slacks, "k")
 
 
-def _worst_over_taus(names, taus, slacks, label: str) -> list[Check]:
+def _worst_over_taus(names: Sequence[str], taus: Iterable[int], slacks: Callable[[int], Sequence[np.ndarray]],
+                     label: str) -> list[Check]:
     """The worst slack of each inequality in ``names`` over every τ in ``taus``; ``slacks(τ)``
     returns one slack array per inequality, indexed by ``label`` − 1."""
     worst = [(np.inf, "")] * len(names)
@@ -275,7 +280,7 @@ def eq_3_5(traj: Trajectory, tau_: int) -> tuple[Check, Check]:
     return checks[0], checks[1]
 
 
-def per_task_gaps(traj: Trajectory, rho) -> Check:
+def per_task_gaps(traj: Trajectory, rho: npt.ArrayLike) -> Check:
     """E_{s∼ρ}[Vⁱ_{π*}(s) − Vⁱ_{π_k}(s)] ≥ 0 for every task i and iterate k.
 
     The proof of Theorem 3.6 needs it when it replaces α_{τ_k^i} by the smaller α_{k+1} in front
@@ -287,7 +292,7 @@ def per_task_gaps(traj: Trajectory, rho) -> Check:
     return _worst("per-task gap under ρ* ≥ 0 (step after 3.6)", gaps, 1e-10, ("k", "i"))
 
 
-def before_summing(traj: Trajectory, rho, tau_: int, v_power: int = 2) -> Check:
+def before_summing(traj: Trajectory, rho: npt.ArrayLike, tau_: int, v_power: int = 2) -> Check:
     """The proof's per-iteration inequality just before "Summing up both sides over
     τ_k^i = k−τ+1, …, k", for every k ≥ τ with e_k = f(π*) − f(π_k) under ``rho`` (ρ*)::
 
@@ -337,7 +342,8 @@ def _half_span(mdp: MultiTaskMDP) -> float:
     return (r_max - r_min) / (2 * (1 - mdp.gamma))
 
 
-def _rho_errors(traj: Trajectory, rho, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _rho_errors(traj: Trajectory, rho: npt.ArrayLike,
+                weights: npt.ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """π*, per-task gaps gⁱ_t = E_ρ[Vⁱ_* − Vⁱ_t] (K+1, N), e_t = Σᵢ gⁱ_t and
     Φ_t = E_w[D_{π_t}^{π*}] (K+1,), w = ``weights`` (ρ by default: ρ* is its own d_{ρ*}^{π*};
     for another ρ pass w = ``bounds.visitation_distribution(mdp, π*, ρ)``, §7 of the document)."""
@@ -351,7 +357,7 @@ def _rho_errors(traj: Trajectory, rho, weights=None) -> tuple[np.ndarray, np.nda
     return pi_star, gaps, gaps.sum(axis=1), divergence
 
 
-def block_order(tasks, n_tasks: int, block: int) -> Check:
+def block_order(tasks: npt.ArrayLike, n_tasks: int, block: int) -> Check:
     """The order assumption of ``bounds.repaired``: in every complete block of ``block``
     iterations (bτ, …, (b+1)τ − 1) every task is drawn exactly block/N times.
 
@@ -371,7 +377,7 @@ def block_order(tasks, n_tasks: int, block: int) -> Check:
                   ("block", "task"))
 
 
-def _per_step(traj: Trajectory, q_error) -> np.ndarray:
+def _per_step(traj: Trajectory, q_error: float | npt.ArrayLike) -> np.ndarray:
     """ε_t for t < K, (K,): ``q_error`` as a number or one per step."""
     K = traj.steps.shape[0]
     eps = np.asarray(q_error, dtype=np.float64)
@@ -382,7 +388,8 @@ def _per_step(traj: Trajectory, q_error) -> np.ndarray:
     return eps[:K]
 
 
-def q_error_holds(traj: Trajectory, q_hat, q_error, *, modulo_constants: bool = False,
+def q_error_holds(traj: Trajectory, q_hat: npt.ArrayLike, q_error: float | npt.ArrayLike, *,
+                  modulo_constants: bool = False,
                   tolerance: float = 1e-12) -> Check:
     """(E0) The assumption of the inexact chain: ‖Q̂_t − Q^{i_t}_{π_t}‖∞ ≤ ε_t for every step t,
     with ``q_hat`` (K, S, A) the estimates the steps used. With ``modulo_constants`` the weaker
@@ -400,7 +407,7 @@ def q_error_holds(traj: Trajectory, q_hat, q_error, *, modulo_constants: bool = 
                   ("t", "s"))
 
 
-def step_length(traj: Trajectory, tolerance: float = 1e-12, *, q_error=0.0) -> Check:
+def step_length(traj: Trajectory, tolerance: float = 1e-12, *, q_error: float | npt.ArrayLike = 0.0) -> Check:
     """(R1) Lemma 3.5 with the half-span of Q: ‖π_{t+1}(·|s) − π_t(·|s)‖₁ ≤ α_t·c,
     c = ΔR/(2(1−γ)); (E1) with estimates ‖Q̂_t − Q_t‖∞ ≤ ε_t (``q_error``), ≤ α_t(c + ε_t).
 
@@ -415,7 +422,7 @@ def step_length(traj: Trajectory, tolerance: float = 1e-12, *, q_error=0.0) -> C
     return _worst(name, slack, tolerance, ("t", "s"))
 
 
-def stationary_average(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
+def stationary_average(traj: Trajectory, rho: npt.ArrayLike, tolerance: float = 1e-9) -> Check:
     """(R2a) Lemma 3.3 averaged over ρ* (used by the thesis after Eq. 3.3 and by R2), for the
     drawn task i = i_t and every t:
 
@@ -433,7 +440,8 @@ def stationary_average(traj: Trajectory, rho, tolerance: float = 1e-9) -> Check:
     return _worst("(R2a) E_ρ*⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t", -error[:, None], tolerance, ("t", "_"))
 
 
-def visitation_average(traj: Trajectory, rho, weights=None, tolerance: float = 1e-9) -> Check:
+def visitation_average(traj: Trajectory, rho: npt.ArrayLike, weights: npt.ArrayLike | None = None,
+                       tolerance: float = 1e-9) -> Check:
     """(R2a for any ρ, §7 of ``docs/theorem_3_6.md``) Lemma 3.3 with π′ = π* from ρ, for the
     drawn task i = i_t and every t:
 
@@ -455,7 +463,8 @@ def visitation_average(traj: Trajectory, rho, weights=None, tolerance: float = 1
     return _worst("(R2a, §7) E_{d_ρ^π*}⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t(ρ)", -error[:, None], tolerance, ("t", "_"))
 
 
-def descent_step(traj: Trajectory, rho, tolerance: float = 1e-9, *, q_error=0.0, weights=None) -> Check:
+def descent_step(traj: Trajectory, rho: npt.ArrayLike, tolerance: float = 1e-9, *,
+                 q_error: float | npt.ArrayLike = 0.0, weights: npt.ArrayLike | None = None) -> Check:
     """(R2) The per-iteration inequality of the repaired chain, for every t with i = i_t::
 
         (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t² c²/2,
@@ -476,7 +485,8 @@ def descent_step(traj: Trajectory, rho, tolerance: float = 1e-9, *, q_error=0.0,
     return _worst("(R2) (1−γ)α_t gⁱ_t ≤ Φ_t − Φ_{t+1} + α_t²c²/2", (rhs - lhs)[:, None], tolerance * scale, ("t", "_"))
 
 
-def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10, *, q_error=0.0) -> Check:
+def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10, *,
+                q_error: float | npt.ArrayLike = 0.0) -> Check:
     """(R3) How far a task's value moves within a block, for every t in block b, task i and
     state s, E = (b+1)τ the block's end::
 
@@ -500,15 +510,16 @@ def value_drift(traj: Trajectory, block: int, tolerance: float = 1e-10, *, q_err
     return _worst("(R3) |Vⁱ_E − Vⁱ_t| ≤ c²/(1−γ) Σ α", allowance[:, None, None] - moved, tolerance, ("t", "i", "s"))
 
 
-def _block_terms(traj: Trajectory, block: int):
+def _block_terms(traj: Trajectory, block: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     n_blocks = traj.tasks.shape[0] // block
     if n_blocks == 0:
         raise ValueError(f"the run has no complete block of {block} iterations")
     return (n_blocks, *bounds.block_step_terms(traj.steps, block))
 
 
-def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9, *, q_error=0.0,
-                     weights=None) -> Check:
+def block_inequality(traj: Trajectory, rho: npt.ArrayLike, block: int, tolerance: float = 1e-9, *,
+                     q_error: float | npt.ArrayLike = 0.0,
+                     weights: npt.ArrayLike | None = None) -> Check:
     """(R4) The inequality of one block b (iterations bτ, …, E − 1, E = (b+1)τ), for a block
     order with m = τ/N draws of each task per block::
 
@@ -533,8 +544,9 @@ def block_inequality(traj: Trajectory, rho, block: int, tolerance: float = 1e-9,
     return _worst("(R4) block inequality", (rhs - lhs)[:, None], tolerance * scale, ("block", "_"))
 
 
-def summed_blocks(traj: Trajectory, rho, block: int, tolerance: float = 1e-9, *, q_error=0.0,
-                  weights=None) -> Check:
+def summed_blocks(traj: Trajectory, rho: npt.ArrayLike, block: int, tolerance: float = 1e-9, *,
+                  q_error: float | npt.ArrayLike = 0.0,
+                  weights: npt.ArrayLike | None = None) -> Check:
     """(R5–R6) R4 summed over the blocks b < B, divided by m(1−γ)Σ_b α_b^min: for every B,
 
         min_{b<B} e_{(b+1)τ} ≤ [D0 + ΔR·S_var + c²·S_sq] / (m(1−γ)·S_min)
@@ -553,7 +565,8 @@ def summed_blocks(traj: Trajectory, rho, block: int, tolerance: float = 1e-9, *,
     return _worst("(R6) best block end ≤ summed bound", (bound - best)[:, None], tolerance, ("B−1", "_"))
 
 
-def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable = _theorem_steps) -> list[Check]:
+def repaired_step_sums(n_blocks: int = 10**6, taus: Iterable[int] = range(1, 101),
+                       step: Callable[[np.ndarray, int], np.ndarray] = _theorem_steps) -> list[Check]:
     """(R7) The three step-size bounds of the repaired chain, for α_t = 2/√(t+τ+1), every
     B = 1..``n_blocks`` and every block length τ in ``taus``::
 
@@ -565,7 +578,7 @@ def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable
     """
     B = np.arange(1, n_blocks + 1, dtype=np.float64)
 
-    def slacks(tau_):
+    def slacks(tau_: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         smallest, variation, squares = bounds.block_step_terms(step(np.arange(n_blocks * tau_, dtype=np.float64), tau_),
                                                                tau_)
         return (
@@ -578,7 +591,8 @@ def repaired_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable
     return _worst_over_taus(names, taus, slacks, "B")
 
 
-def inexact_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable = _theorem_steps) -> list[Check]:
+def inexact_step_sums(n_blocks: int = 10**6, taus: Iterable[int] = range(1, 101),
+                      step: Callable[[np.ndarray, int], np.ndarray] = _theorem_steps) -> list[Check]:
     """(E6) The three extra step-size bounds of the inexact chain, for α_t = 2/√(t+τ+1), every
     B = 1..``n_blocks`` and every block length τ in ``taus``::
 
@@ -590,7 +604,7 @@ def inexact_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable 
     """
     B = np.arange(1, n_blocks + 1, dtype=np.float64)
 
-    def slacks(tau_):
+    def slacks(tau_: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         alpha = step(np.arange(n_blocks * tau_, dtype=np.float64), tau_).reshape(n_blocks, tau_)
         return (
             4 * np.sqrt(tau_) * (np.sqrt(B + 1) - 1) - np.cumsum(alpha.sum(axis=1)),
@@ -602,8 +616,8 @@ def inexact_step_sums(n_blocks: int = 10**6, taus=range(1, 101), step: Callable 
     return _worst_over_taus(names, taus, slacks, "B")
 
 
-def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tolerance: float = 1e-9, *,
-                   q_error=0.0, weights=None) -> Check:
+def repaired_holds(traj: Trajectory, rho: npt.ArrayLike, block: int, order: str = "block", tolerance: float = 1e-9, *,
+                   q_error: float | npt.ArrayLike = 0.0, weights: npt.ArrayLike | None = None) -> Check:
     """The end of the chain: min_{1≤t≤k}[f(π*) − f(π_t)] ≤ ``bounds.repaired`` at every k of
     the run (rewards in :func:`reward_interval`). The run must use ``steps.theorem(block)``.
     ``q_error``: a number ε or one per step (E0–E6); ``weights``: the weighting of D0 (§7)."""
@@ -620,8 +634,9 @@ def repaired_holds(traj: Trajectory, rho, block: int, order: str = "block", tole
     return _worst("repaired bound ≥ best iterate", (bound - best)[:, None], tolerance, ("k−1", "_"))
 
 
-def repaired_checks(mdp: MultiTaskMDP, run: Run, rho, block: int | None = None, *, q_error=0.0, q_hat=None,
-                    weights=None) -> pd.DataFrame:
+def repaired_checks(mdp: MultiTaskMDP, run: Run, rho: npt.ArrayLike, block: int | None = None, *,
+                    q_error: float | npt.ArrayLike = 0.0, q_hat: npt.ArrayLike | None = None,
+                    weights: npt.ArrayLike | None = None) -> pd.DataFrame:
     """Every step of the repaired chain (R1–R7 and the final bound) along one run, as a tidy
     table. ``rho`` is ρ*; ``block`` defaults to N (cyclic or shuffled order). For a run with
     estimated Q pass ``q_error`` (ε, a number or one per step) and ``q_hat`` (K, S, A), the
@@ -666,7 +681,7 @@ def iterate_errors(run: Run, optimum: float) -> pd.DataFrame:
     })
 
 
-def fitted_rate(k, error) -> float:
+def fitted_rate(k: npt.ArrayLike, error: npt.ArrayLike) -> float:
     """Least-squares slope of log(error) against log(k): −1/2 for the O(1/√k) of Theorem 3.6.
     Only positive errors enter the fit."""
     k = np.asarray(k, dtype=np.float64)
@@ -678,8 +693,9 @@ def fitted_rate(k, error) -> float:
     return float(slope)
 
 
-def against_bound(errors: pd.DataFrame, N, tau_, gamma, gap0, D0, forms=("theorem_3_6", "corrected"), *,
-                  r_min=0.0, r_max=1.0, order="cyclic") -> pd.DataFrame:
+def against_bound(errors: pd.DataFrame, N: int, tau_: int, gamma: float, gap0: float, D0: float,
+                  forms: Iterable[str] = ("theorem_3_6", "corrected"), *,
+                  r_min: float = 0.0, r_max: float = 1.0, order: str = "cyclic") -> pd.DataFrame:
     """``errors`` (from :func:`iterate_errors`) with a column per bound form and, for each, the
     slack of the best, last and worst iterate (bound − error; negative = the bound fails).
     ``r_min``, ``r_max`` and ``order`` are passed to ``"repaired"``."""
@@ -695,7 +711,7 @@ def against_bound(errors: pd.DataFrame, N, tau_, gamma, gap0, D0, forms=("theore
     return frame
 
 
-def advantage_gap(mdp: MultiTaskMDP, pi) -> float:
+def advantage_gap(mdp: MultiTaskMDP, pi: npt.ArrayLike) -> float:
     """A computable certificate f(π*) − f(π) ≤ max_s max_a A_π(s, a) / (1 − γ), without f*.
 
     A_π = Q_π − V_π is the advantage of the summed reward Σᵢ ℛⁱ (one solve, whatever N is). By
@@ -717,7 +733,7 @@ def advantage_gap(mdp: MultiTaskMDP, pi) -> float:
     return float(max(advantage.max(), 0.0) / (1.0 - mdp.gamma))
 
 
-def pass_contraction(errors, n_tasks: int, rate: float, low: float, high: float,
+def pass_contraction(errors: npt.ArrayLike, n_tasks: int, rate: float, low: float, high: float,
                      tolerance: float = 0.05) -> tuple[Check, Check]:
     """For aggregated IPMD, for which no rate is proven (``docs/aggregated.md``): do the passes
     bear out the measured rate?
@@ -747,7 +763,7 @@ def pass_contraction(errors, n_tasks: int, rate: float, low: float, high: float,
                             f"vs exp(−rN) = {np.exp(-rate * n_tasks):.4g}")
 
 
-def search_violations(**options) -> pd.DataFrame:
+def search_violations(**options: Any) -> pd.DataFrame:
     """Search small MDPs for runs that break a bound form; see :func:`ipmd.theory.search.search_violations`."""
     from .search import search_violations as search
 

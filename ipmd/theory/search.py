@@ -16,7 +16,9 @@ iteration (``_batched_errors``), which equals :func:`ipmd.ipmd` to rounding (a t
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
@@ -59,7 +61,7 @@ class _Setting:
         box = [(-_LOGIT, _LOGIT)] * (S * A * S) + [(0.0, 1.0)] * (N * S * A) + [self.gamma_range]
         return box + ([(-_BIAS, 0.0)] * (S * A) if self.biased else [])
 
-    def decode(self, x: np.ndarray):
+    def decode(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(M, size) parameters → P (M, S, A, S), R (M, N, S, A), γ (M,), log π₀ (M, S, A)."""
         S, A, N = self.n_states, self.n_actions, self.n_tasks
         M = x.shape[0]
@@ -77,7 +79,8 @@ class _Setting:
         return P, R, gamma, log_pi0
 
 
-def _settings(states, actions, tasks, orders, pi0, gamma_range) -> list[_Setting]:
+def _settings(states: Sequence[int], actions: Sequence[int], tasks: Sequence[int], orders: Sequence[str],
+              pi0: Sequence[str], gamma_range: tuple[float, float]) -> list[_Setting]:
     out = []
     for S in states:
         for A in actions:
@@ -87,6 +90,7 @@ def _settings(states, actions, tasks, orders, pi0, gamma_range) -> list[_Setting
                         continue  # with one task every order is the cyclic one
                     for kind in pi0:
                         biased = kind == "biased"
+                        runs: list[tuple[int, tuple[str, ...]]]
                         if order == "cyclic":
                             runs = [(N, FORM_NAMES)]
                         elif order == "shuffled":  # Assumption 1 holds with τ = 2N − 1; blocks of N
@@ -110,7 +114,8 @@ def _task_sequences(setting: _Setting, M: int, K: int, rng: np.random.Generator)
     return np.stack([task_sequence("bounded", N, K, rng, tau=setting.tau) for _ in range(M)])
 
 
-def _batched_errors(P, R, gamma, rho, log_pi0, tasks, alphas, f_star) -> np.ndarray:
+def _batched_errors(P: np.ndarray, R: np.ndarray, gamma: np.ndarray, rho: np.ndarray, log_pi0: np.ndarray,
+                    tasks: np.ndarray, alphas: np.ndarray, f_star: np.ndarray) -> np.ndarray:
     """e_t = f* − f(π_t), t = 0..K, of exact IPMD on a batch of same-shape MDPs (M, K+1).
 
     The same arithmetic as :func:`ipmd.ipmd`: Q of the drawn task from the values of π_t, the
@@ -145,7 +150,8 @@ def _batched_errors(P, R, gamma, rho, log_pi0, tasks, alphas, f_star) -> np.ndar
     return f_star[:, None] - f
 
 
-def _problem(setting: _Setting, x: np.ndarray):
+def _problem(setting: _Setting, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                         np.ndarray, np.ndarray, np.ndarray]:
     """Decode a batch and compute ρ*, f*, gap0 and D0 for each member."""
     P, R, gamma, log_pi0 = setting.decode(x)
     M, S = P.shape[0], setting.n_states
@@ -163,7 +169,7 @@ def _problem(setting: _Setting, x: np.ndarray):
 
 
 def _ratios(setting: _Setting, x: np.ndarray, K: int, horizon: int, rng: np.random.Generator,
-            exact: bool = False) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            exact: bool = False) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """For each (form, iterate): (ratio, k at the maximum, error there, γ) per member.
 
     With ``exact=False`` (screening) the run has K iterations and the worst iterate's ratio is
@@ -185,7 +191,8 @@ def _ratios(setting: _Setting, x: np.ndarray, K: int, horizon: int, rng: np.rand
         at = {"best": np.zeros(M, dtype=np.int64), "worst": np.zeros(M, dtype=np.int64)}
         err = {"best": np.zeros(M), "worst": np.zeros(M)}
         for m in range(M):
-            kw = {"order": setting.order} if form == "repaired" else {}  # cyclic or shuffled: block orders
+            # cyclic or shuffled: block orders
+            kw: dict[str, Any] = {"order": setting.order} if form == "repaired" else {}
             curve = bounds.evaluate_form(form, setting.n_tasks, setting.tau, float(gamma[m]), ks[start - 1:],
                                          float(gap0[m]), float(D0[m]), **kw)
             r_best = best[m, start - 1:] / curve
@@ -205,8 +212,10 @@ def _ratios(setting: _Setting, x: np.ndarray, K: int, horizon: int, rng: np.rand
     return out
 
 
-def search_violations(*, states=(2, 3, 4, 5), actions=(2, 3), tasks=(1, 2, 3), orders=ORDER_KINDS,
-                      pi0=("uniform", "biased"), gamma_range=(0.1, 0.99), horizon: int = 10**5,
+def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence[int] = (2, 3),
+                      tasks: Sequence[int] = (1, 2, 3), orders: Sequence[str] = ORDER_KINDS,
+                      pi0: Sequence[str] = ("uniform", "biased"), gamma_range: tuple[float, float] = (0.1, 0.99),
+                      horizon: int = 10**5,
                       screen_horizon: int = 1_000, population: int = 16, generations: int = 8,
                       seed: int = 0, progress: bool = False) -> pd.DataFrame:
     """The largest error/bound ratio found for every bound form and iterate (best, worst).
@@ -251,7 +260,8 @@ def search_violations(*, states=(2, 3, 4, 5), actions=(2, 3), tasks=(1, 2, 3), o
     if population < 5 or generations < 0:
         raise ValueError(f"need population >= 5 and generations >= 0, got {population}, {generations}")
     rng = np.random.default_rng(seed)
-    settings = _settings(states, actions, tasks, orders, pi0, tuple(float(g) for g in gamma_range))
+    settings = _settings(states, actions, tasks, orders, pi0,
+                         cast(tuple[float, float], tuple(float(g) for g in gamma_range)))  # (low, high)
     evaluations = 0
     # Screening: a random batch per setting; remember the best member per (form, iterate).
     leaders: dict[tuple[str, str], tuple[float, _Setting, np.ndarray]] = {}
@@ -269,7 +279,8 @@ def search_violations(*, states=(2, 3, 4, 5), actions=(2, 3), tasks=(1, 2, 3), o
                                                  leave=False):
         sub_seed = int(rng.integers(2**32))
 
-        def objective(xt, setting=setting, key=(form, which), sub_seed=sub_seed):
+        def objective(xt: np.ndarray, setting: _Setting = setting, key: tuple[str, str] = (form, which),
+                      sub_seed: int = sub_seed) -> np.ndarray:
             ratio = _ratios(setting, xt.T, screen_horizon, horizon, np.random.default_rng(sub_seed))[key][0]
             return -np.log(np.maximum(ratio, 1e-300))
 
