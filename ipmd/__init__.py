@@ -33,6 +33,9 @@ expressions only when one is used.
 import importlib
 import importlib.machinery
 import sys
+from collections.abc import Sequence
+from types import ModuleType
+from typing import Any
 
 from ._core.version import __version__
 
@@ -97,26 +100,29 @@ class _ShortNames:  # a meta path finder and its loader (importlib.abc's protoco
     """Finds ``ipmd.<short>`` of :data:`MODULES` and hands back the module of its home, imported
     if need be: one module under two names, never two copies."""
 
-    def find_spec(self, fullname, path=None, target=None):
+    def find_spec(self, fullname: str, path: Sequence[str] | None = None,
+                  target: ModuleType | None = None) -> importlib.machinery.ModuleSpec | None:
         parent, _, short = fullname.rpartition(".")
         if parent == __name__ and short in MODULES:
-            return importlib.machinery.ModuleSpec(fullname, self)
+            # A loader by protocol (create_module, exec_module), not by importlib.abc.Loader's class.
+            return importlib.machinery.ModuleSpec(fullname, self)  # type: ignore[arg-type]
         return None
 
-    def create_module(self, spec):
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
         module = importlib.import_module(f"{__name__}.{MODULES[spec.name.rpartition('.')[2]]}")
         spec.loader_state = module.__spec__  # the import system is about to replace it with ``spec``
         return module
 
-    def exec_module(self, module):
-        module.__spec__ = module.__spec__.loader_state  # the module's own spec back
+    def exec_module(self, module: ModuleType) -> None:
+        # The import system has just set __spec__ to the spec of find_spec: never None here.
+        module.__spec__ = module.__spec__.loader_state  # type: ignore[union-attr]  # the module's own spec back
 
 
 if not any(isinstance(finder, _ShortNames) for finder in sys.meta_path):
     sys.meta_path.append(_ShortNames())
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _ATTRIBUTES:
         value = getattr(importlib.import_module(f".{_ATTRIBUTES[name]}", __name__), name)
         globals()[name] = value  # later accesses are plain attribute look-ups
@@ -126,5 +132,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_ATTRIBUTES) | set(MODULES) | set(_LAYERS))
