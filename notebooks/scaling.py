@@ -183,8 +183,13 @@ blue, vermillion, green, purple, orange = PALETTE[:5]  # Okabe–Ito
 fig, axes = plt.subplots(2, 3, figsize=(16, 8.8))
 by_size = table[table.dimension == "S"]
 ax = axes[0, 0]
-for (n_states, group), color in zip(curves.groupby("n_states"), PALETTE, strict=False):
-    ax.loglog(group.k, np.maximum(group.relative_error, 1e-16), color=color, label=f"S = {n_states:,}")
+# the curves of the larger mazes nearly coincide: each is drawn thinner and on top of the one before
+widths = (("-", 3.2), ("--", 2.4), ("-.", 1.9), (":", 1.7), ("-", 0.9))
+assert curves.n_states.nunique() <= len(widths), "more maze sizes than styles"
+for i, ((n_states, group), color, (ls, lw)) in enumerate(zip(curves.groupby("n_states"), PALETTE, widths,
+                                                             strict=False)):
+    ax.loglog(group.k, np.maximum(group.relative_error, 1e-16), color=color, ls=ls, lw=lw, zorder=2 + i,
+              label=f"S = {n_states:,}")
 for target, ls in zip(TARGETS, (":", "-.")):
     ax.axhline(target, color="0.6", lw=0.8, ls=ls, label=f"target {target:.1%}".replace(".0%", "%"))
 ax.set(xlabel="iteration k", ylabel="(f* − f(π_k)) / (f* − f(π₀)), median",
