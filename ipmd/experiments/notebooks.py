@@ -25,12 +25,15 @@ import platform
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from .._core.io import atomic_write_text, check_output_dir, sha256
 from .._core.paths import paper_figures, repository_root, require_repository_root, scratch, source_digest
+from .._core.types import PathLike
 
 __all__ = ["notebook_paths", "default_output", "execute_notebook", "build", "environment", "provenance",
            "pinned_kernels", "PINNED_KERNELS", "PROVENANCE"]
@@ -92,7 +95,7 @@ def _has_avx2_fma() -> bool:
     return bool(features.get("AVX2") and features.get("FMA3"))
 
 
-def pinned_kernels(environ=None) -> dict[str, str]:
+def pinned_kernels(environ: Mapping[str, str] | None = None) -> dict[str, str]:
     """The environment variables that pin the CPU kernels of a figures build: ``PINNED_KERNELS``
     on an x86-64 machine with AVX2 and FMA3, none elsewhere (another architecture, or an x86-64
     without AVX2, computes with its own kernels; ``make check-figures`` compares within
@@ -143,7 +146,7 @@ def environment() -> dict:
     requirements = [Requirement(text) for text in metadata.requires("ipmd") or []]
     names = {requirement.name for requirement in requirements
              if requirement.marker is None or "extra" not in str(requirement.marker)}
-    packages = {}
+    packages: dict[str, str | None] = {}
     for name in sorted(names | set(RUNNER_PACKAGES), key=str.lower):
         try:
             packages[name] = metadata.version(name)
@@ -166,7 +169,7 @@ def _git_revision() -> dict:
     root = repository_root()
     if root is None:
         return {"revision": None, "dirty": None}
-    def git(*args):
+    def git(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=30)
 
     try:
@@ -194,7 +197,7 @@ def _digest(notebook: Path, fast: bool, environment_: dict | None = None) -> str
 
 
 @contextmanager
-def _environment(**variables):
+def _environment(**variables: object) -> Iterator[None]:
     saved = {key: os.environ.get(key) for key in variables}
     os.environ.update({key: str(value) for key, value in variables.items()})
     try:
@@ -221,7 +224,7 @@ def _kill_kernels() -> None:
             pass
 
 
-def _ipc_config(directory: Path):
+def _ipc_config(directory: Path) -> Any:  # a traitlets Config
     """Kernel-manager configuration for a kernel reached over IPC (Unix domain sockets) in
     ``directory``, private to this user (mode 0700), instead of TCP on localhost: no port is
     open to other users and ipykernel has no reason to warn that the transport is unencrypted."""
@@ -230,8 +233,9 @@ def _ipc_config(directory: Path):
     return Config({"KernelManager": {"transport": "ipc", "ip": str(directory / "kernel")}})
 
 
-def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600, manifest=None,
-                     progress: bool = False, kernel_log=None):
+def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600,
+                     manifest: PathLike | None = None, progress: bool = False,
+                     kernel_log: PathLike | None = None) -> Any:  # an nbformat.NotebookNode
     """Execute one notebook; its figures and CSVs land in ``output_dir``. Returns the executed
     notebook (an ``nbformat.NotebookNode``); raises ``nbclient.exceptions.CellExecutionError``
     when a cell (an assertion) fails, and ``KeyboardInterrupt`` after a Ctrl-C, with the kernel
@@ -257,7 +261,7 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
         config=_ipc_config(sockets),
         on_cell_executed=(lambda **_: bar.update()) if bar is not None else None,
     )
-    variables = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
+    variables: dict[str, object] = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
                      SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1", **pinned_kernels())
     if manifest is not None:
         variables["IPMD_OUTPUT_MANIFEST"] = manifest
@@ -278,7 +282,7 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
         finally:
             if bar is not None:
                 bar.close()
-            if kernel_log is not None:
+            if kernel_log is not None and not isinstance(log, int):  # the file opened above
                 log.close()
             shutil.rmtree(sockets, ignore_errors=True)
     return nb
@@ -307,7 +311,8 @@ def _up_to_date(stamp: Path, digest: str, output_dir: Path) -> bool:
     return True
 
 
-def provenance(output_dir, notebooks, fast: bool, environment_: dict | None = None) -> dict:
+def provenance(output_dir: PathLike, notebooks: Iterable[PathLike], fast: bool,
+               environment_: dict | None = None) -> dict:
     """The provenance of ``output_dir``: the setting, the environment (:func:`environment`),
     the lock file's SHA-256, and for every notebook whose stamp is valid the git revision it was
     executed at and the SHA-256 of each file it wrote. The environment is the same for all of
@@ -321,6 +326,7 @@ def provenance(output_dir, notebooks, fast: bool, environment_: dict | None = No
         stamp = output_dir / ".stamps" / f"{Path(notebook).stem}.json"
         if _up_to_date(stamp, _digest(Path(notebook), fast, environment_), output_dir):
             recorded = _read_stamp(stamp)
+            assert recorded is not None  # _up_to_date has read it
             executed[Path(notebook).name] = {"git": recorded.get("git"), "outputs": recorded["outputs"]}
     return {
         "about": "the environment and the git revision behind the files of this directory, written by "
@@ -333,12 +339,13 @@ def provenance(output_dir, notebooks, fast: bool, environment_: dict | None = No
     }
 
 
-def _write_provenance(output_dir: Path, notebooks, fast: bool, environment_: dict) -> None:
+def _write_provenance(output_dir: Path, notebooks: Iterable[PathLike], fast: bool, environment_: dict) -> None:
     record = provenance(output_dir, notebooks, fast, environment_)
     atomic_write_text(output_dir / PROVENANCE, json.dumps(record, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
 
 
-def build(notebooks_dir=None, output_dir=None, fast=False, force=False, log=print, progress=False) -> list[Path]:
+def build(notebooks_dir: PathLike | None = None, output_dir: PathLike | None = None, fast: bool = False,
+          force: bool = False, log: Callable[[str], object] = print, progress: bool = False) -> list[Path]:
     """Execute every notebook whose stamp is out of date; returns the notebooks executed.
 
     ``notebooks_dir`` defaults to ``<root>/notebooks`` and ``output_dir`` to

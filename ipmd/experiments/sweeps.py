@@ -68,16 +68,21 @@ import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
 from .._core.io import atomic_path, atomic_write_text
+from .._core.types import PathLike
+from ..problems.mdp import MultiTaskMDP
 
 __all__ = ["sweep", "load_spec", "expand", "notebook_sweep", "committed_sweep", "replicate_seed", "SPEC_KEYS",
            "MAX_RUNS"]
@@ -113,7 +118,7 @@ _OUTCOMES = ("run", "status", "objective0", "objective", "optimum", "error", "wa
              "blas_threads", "solver_time", "solver_used")
 
 
-def load_spec(spec) -> dict:
+def load_spec(spec: PathLike | dict[str, Any]) -> dict[str, Any]:
     """A validated spec from a TOML path or a dict: unknown keys and wrong types are refused
     with an error that names the key, before anything runs."""
     if isinstance(spec, (str, Path)):
@@ -130,7 +135,7 @@ def load_spec(spec) -> dict:
             raise ValueError(f"spec {str(path)!r} is not valid TOML: {error}") from None
     if not isinstance(spec, dict):
         raise TypeError(f"spec must be a TOML path or a dict, got {type(spec).__name__}")
-    out = {"problem": {}, "solver": {}}
+    out: dict[str, Any] = {"problem": {}, "solver": {}}
     for key, value in spec.items():
         if key in ("problem", "solver"):
             if not isinstance(value, dict):
@@ -155,12 +160,12 @@ def load_spec(spec) -> dict:
     zipped = _as_list(out.get("zip", []))
     lengths = set()
     for key in zipped:
-        section = next((name for name in ("problem", "solver") if key in out[name]), None)
-        if section is None:
+        home = next((name for name in ("problem", "solver") if key in out[name]), None)
+        if home is None:
             raise ValueError(f"spec zip names {key!r}, which is not a problem or solver key of this spec")
-        if not isinstance(out[section][key], list):
-            raise ValueError(f"spec zip: {section}.{key} must be a list to be zipped")
-        lengths.add(len(out[section][key]))
+        if not isinstance(out[home][key], list):
+            raise ValueError(f"spec zip: {home}.{key} must be a list to be zipped")
+        lengths.add(len(out[home][key]))
     if len(lengths) > 1:
         raise ValueError(f"spec zip: the zipped lists {zipped} must have equal lengths, got {sorted(lengths)}")
     if out["record"] not in ("log", "all"):
@@ -237,7 +242,7 @@ def _check_size(spec: dict) -> None:
                  runs * (2048 + rows * row_bytes))
 
 
-def _canonical(key: str, value):
+def _canonical(key: str, value: Any) -> Any:
     """The value two list entries are compared by: a tasks string by its family and parameters
     (``maze:side=4,tasks=2`` is ``maze:tasks=2,side=4``), anything else as it is."""
     if key == "tasks":
@@ -256,7 +261,7 @@ def _check_duplicates(spec: dict) -> None:
     for section in ("problem", "solver"):
         for key, value in spec[section].items():
             if isinstance(value, list) and key not in zipped:
-                seen = {}
+                seen: dict[Any, Any] = {}
                 for item in value:
                     canonical = _canonical(key, item)
                     if canonical in seen:
@@ -265,12 +270,12 @@ def _check_duplicates(spec: dict) -> None:
                     seen[canonical] = item
     if zipped:
         lists = [_as_list(spec["problem"].get(key, spec["solver"].get(key))) for key in zipped]
-        seen = set()
+        seen_together: set[tuple[Any, ...]] = set()
         for values in zip(*lists):
             canonical = tuple(_canonical(key, item) for key, item in zip(zipped, values))
-            if canonical in seen:
+            if canonical in seen_together:
                 raise ValueError(f"spec zip {zipped}: the values {list(values)} appear twice; each combination once")
-            seen.add(canonical)
+            seen_together.add(canonical)
 
 
 _ORDERED = ("ipmd", "aggregated_ipmd", "actor_critic")  # the methods that draw tasks in an order
@@ -327,7 +332,8 @@ def _check_applicable(spec: dict) -> None:
     (``epsilon`` for the actor-critic of a sweep that also runs PMD), but two settings that
     differ only in options with no effect on them are refused: the same run twice."""
     section_of = {key: section for section in ("problem", "solver") for key in spec[section]}
-    effective, acts = {}, {}  # acts: (key, value) → whether it acted anywhere, and a setting holding it
+    effective: dict[Any, Any] = {}
+    acts: dict[Any, Any] = {}  # acts: (key, value) → whether it acted anywhere, and a setting holding it
     for setting in expand(spec):
         for key, value in setting.items():
             if value in NEUTRAL.get(key, ()):
@@ -355,11 +361,11 @@ def _check_applicable(spec: dict) -> None:
                              f"{_why_not(key, setting)}")
 
 
-def _as_list(value) -> list:
+def _as_list(value: Any) -> list[Any]:
     return value if isinstance(value, list) else [value]
 
 
-def _checked(section: str, key: str, value):
+def _checked(section: str, key: str, value: Any) -> Any:
     name = f"{section}.{key}" if section else key
     if key not in SPEC_KEYS[section]:
         raise ValueError(f"unknown spec key {name!r}; expected one of {sorted(SPEC_KEYS[section])}")
@@ -445,7 +451,7 @@ def _run_id(setting: dict, seed: int) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _problem(tasks: str, gamma: float):
+def _problem(tasks: str, gamma: float) -> MultiTaskMDP:
     """The problem a spec's ``tasks`` string names (:func:`ipmd.problems.specs.parse_tasks`)."""
     from ..problems.specs import parse_tasks
 
@@ -453,7 +459,7 @@ def _problem(tasks: str, gamma: float):
 
 
 @functools.lru_cache(maxsize=2)
-def _built_problem(tasks: str, gamma: float):
+def _built_problem(tasks: str, gamma: float) -> MultiTaskMDP:
     """:func:`_problem`, kept for the next runs of this worker: the settings and seeds of one
     problem follow each other in a sweep, and problems are immutable. Two at most, since a large
     one holds hundreds of megabytes."""
@@ -466,7 +472,7 @@ def _problem_key(problem: dict) -> str:
     return hashlib.sha256(json.dumps(problem, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _compute_optimum(mdp) -> float:
+def _compute_optimum(mdp: MultiTaskMDP) -> float:
     """f* = f(π*) of ``mdp``, the one computation that the problem cache saves (π* by policy
     iteration: 25 s a run at 10⁵ states)."""
     from ..evaluation.exact import optimal_objective
@@ -486,7 +492,7 @@ def _cached_optimum(path: Path, problem: dict) -> float | None:
     return value if consistent and record.get("problem") == problem else None
 
 
-def _optimum(mdp, problem: dict, out: Path) -> tuple[float, dict | None]:
+def _optimum(mdp: MultiTaskMDP, problem: dict, out: Path) -> tuple[float, dict | None]:
     """f* of the sweep's ``problem`` (``{"tasks": …, "gamma": …}``, built as ``mdp``), read from
     ``out/problems/<key>.json`` or computed; with the record for the caller to write there (None
     if it was read). A file that cannot be read back to the same problem and a consistent value
@@ -508,10 +514,12 @@ class _OneBlasThread:
     and reading the found libraries costs microseconds, and the limit is lifted after each run,
     so a serial sweep leaves the caller's threads as they were."""
 
-    def __init__(self):
-        self._controller, self._modules, self._pid = None, -1, None
+    def __init__(self) -> None:
+        self._controller: Any = None  # a threadpoolctl.ThreadpoolController (no annotations)
+        self._modules: int = -1
+        self._pid: int | None = None
 
-    def _current(self):
+    def _current(self) -> Any:
         from threadpoolctl import ThreadpoolController
 
         if self._controller is None or self._modules != len(sys.modules) or self._pid != os.getpid():
@@ -522,7 +530,7 @@ class _OneBlasThread:
         return self._controller
 
     @contextmanager
-    def limit(self):
+    def limit(self) -> Iterator[int]:
         """Within: BLAS on one thread; yields the largest thread count of any found library."""
         controller = self._current()
         with controller.limit(limits=1):
@@ -550,7 +558,8 @@ def _execute(job: dict, out: str) -> dict:
         try:
             problem = {"tasks": setting["tasks"].replace("{seed}", str(seed)), "gamma": setting["gamma"]}
             mdp = _built_problem(problem["tasks"], problem["gamma"])
-            step = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
+            # None for the methods that take no schedule (adaptive PMD, federated NPG), which do not use it.
+            step: Any = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
                 parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
             method = setting["method"]
             linear = setting.get("solver", "auto")  # the linear solver of the exact evaluations
@@ -703,7 +712,8 @@ def _compatible(old: dict, new: dict, path: str = "") -> None:
                              f"may grow); use a new --out directory")
 
 
-def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd.DataFrame:
+def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, scheduler: str | None = None,
+          progress: bool = True) -> pd.DataFrame:
     """Run every (setting, seed) of ``spec`` not yet finished in ``out``; returns the tidy
     results (``results.parquet``).
 
@@ -778,7 +788,8 @@ def sweep(spec, out, jobs: int = 1, scheduler=None, progress: bool = True) -> pd
     return _assemble(out, all_runs, spec["name"])
 
 
-def _run_all(jobs_to_run, out: Path, workers: int, scheduler, desc: str, progress: bool) -> None:
+def _run_all(jobs_to_run: list[dict], out: Path, workers: int, scheduler: str | None, desc: str,
+             progress: bool) -> None:
     """Dispatch the jobs and store each result as it arrives, with a progress bar."""
     bar = tqdm(total=len(jobs_to_run), desc=desc, disable=not progress, unit="run")
 
@@ -874,7 +885,8 @@ def _remove_temporaries(out: Path) -> None:
                 path.unlink(missing_ok=True)
 
 
-def _dispatch(jobs_to_run, out: Path, workers: int, scheduler, store) -> None:
+def _dispatch(jobs_to_run: list[dict], out: Path, workers: int, scheduler: str | None,
+              store: Callable[[dict], None]) -> None:
     """Run the jobs, passing each result to ``store`` (in this process) as it arrives."""
     if scheduler is not None:
         return _dispatch_dask(jobs_to_run, out, workers, scheduler, store)
@@ -894,7 +906,7 @@ def _worker_start() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
+def _dispatch_loky(jobs_to_run: list[dict], out: Path, workers: int, store: Callable[[dict], None]) -> None:
     """On loky's reusable process pool (joblib's), with at most two runs a worker in flight (so a
     large sweep holds no million futures, and an interrupt finds few to drop)."""
     from concurrent.futures import FIRST_COMPLETED, wait
@@ -922,7 +934,7 @@ def _dispatch_loky(jobs_to_run, out: Path, workers: int, store) -> None:
 
 
 @contextmanager
-def _quiet_trackers():
+def _quiet_trackers() -> Iterator[None]:
     """Within: processes started inherit ``PYTHONWARNINGS`` that silence the resource trackers'
     "leaked semaphore" warnings, which they print at exit after the pool's workers were killed
     (the trackers then free those semaphores themselves)."""
@@ -946,7 +958,7 @@ def _died(error: BaseException) -> str:
     return f"a worker process died (killed, or out of memory{detail})"
 
 
-def _stop_loky(executor) -> None:
+def _stop_loky(executor: Any) -> None:  # a loky executor (no annotations)
     """Kill the workers and wait until they are gone; the runs not started fail with them.
     (Cancelling the futures first would crash loky's manager thread, which then never kills
     the workers, and the interpreter's exit would wait on them for ever.)"""
@@ -955,7 +967,8 @@ def _stop_loky(executor) -> None:
 
     hook = threading.excepthook
 
-    def quiet(arguments):  # loky's manager thread may trip over the runs it is told to drop
+    # loky's manager thread may trip over the runs it is told to drop
+    def quiet(arguments: threading.ExceptHookArgs) -> None:
         if arguments.thread is None or arguments.thread.name != "ExecutorManagerThread":
             hook(arguments)
 
@@ -968,7 +981,8 @@ def _stop_loky(executor) -> None:
         threading.excepthook = hook
 
 
-def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) -> None:
+def _dispatch_dask(jobs_to_run: list[dict], out: Path, workers: int, scheduler: str,
+                   store: Callable[[dict], None]) -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as error:
@@ -1000,7 +1014,7 @@ def _dispatch_dask(jobs_to_run, out: Path, workers: int, scheduler: str, store) 
 
 
 @contextmanager
-def _interrupts_blocked():
+def _interrupts_blocked() -> Iterator[None]:
     """Within: SIGINT ignored, so that the processes started meanwhile ignore it for good (a
     terminal's Ctrl-C signals the whole process group, and a Dask worker would die of it with
     a page of traceback; this process stops them), and blocked, so that a Ctrl-C meanwhile
@@ -1020,7 +1034,7 @@ def _interrupts_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
-def _stop_dask(client, cluster, futures) -> None:
+def _stop_dask(client: Any, cluster: Any, futures: Any) -> None:  # distributed's objects (no annotations)
     """Cancel the futures, close the client and the local cluster (its processes), with
     distributed's loggers silenced meanwhile (closing a cluster mid-run logs dozens of lines)."""
     import logging
@@ -1110,7 +1124,7 @@ def _record_solvers(manifest: Path, rows: list[dict]) -> None:
     atomic_write_text(manifest, json.dumps(record, indent=1, default=str))
 
 
-def _scalar_kind(value):
+def _scalar_kind(value: object) -> str:
     """The class of a JSON value that decides the dtype pandas gives a column filled with it:
     an int is int64 if it fits, uint64 above 2⁶³ − 1 (most replicate seeds) and object beyond."""
     if type(value) is int:
@@ -1133,7 +1147,9 @@ def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
 
     if not rows:
         return pd.DataFrame()
-    groups, order, columns = {}, [], {}  # columns: the union of the runs' columns in order of appearance
+    groups: dict[Any, Any] = {}
+    order: list[Any] = []
+    columns: dict[Any, Any] = {}  # columns: the union of the runs' columns in order of appearance
     for row in rows:
         path = runs / f"{row['run']}.parquet"
         try:
@@ -1177,7 +1193,7 @@ def _results_table(runs: Path, rows: list[dict]) -> pd.DataFrame:
     return results[list(columns)]
 
 
-def _specs_dir(directory) -> Path:
+def _specs_dir(directory: PathLike | None) -> Path:
     """Where the notebooks' sweep specs are: ``directory`` or ``<repository>/notebooks/sweeps``."""
     if directory is not None:
         return Path(directory)
@@ -1187,7 +1203,8 @@ def _specs_dir(directory) -> Path:
 
 
 def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_problem: dict | None = None, *,
-                   directory=None, **fast_solver):
+                   directory: PathLike | None = None,
+                   **fast_solver: Any) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
     """For the notebooks: run ``<directory>/<name>.toml`` (by default the repository's
     ``notebooks/sweeps``) on every core, keeping finished runs in ``<figures>/.sweeps/<name>``; in
     the fast setting in this process (no pool to start) with at most ``fast_seeds`` seeds, the
@@ -1223,7 +1240,7 @@ def _computation_digest() -> str:
         simd = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
     except (ImportError, AttributeError):  # pragma: no cover - a numpy without the runtime feature table
         simd = None
-    versions = {}
+    versions: dict[str, str | None] = {}
     for name in ("numpy", "scipy", "numba", "kvxopt", "pypardiso"):
         try:
             versions[name] = metadata.version(name)
@@ -1255,7 +1272,8 @@ def _forget_if_the_code_changed(out: Path) -> None:
 
 
 def committed_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_problem: dict | None = None, *,
-                    directory=None, **fast_solver):
+                    directory: PathLike | None = None,
+                    **fast_solver: Any) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
     """For studies too long for ``make figures``: the tables that ``ipmd sweep
     notebooks/sweeps/<name>.toml --out notebooks/sweeps/<name>`` wrote, committed next to the spec
     (``directory`` replaces ``notebooks/sweeps``). Refused, with the command that recomputes them,
@@ -1287,7 +1305,7 @@ def committed_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_pro
     return results, runs, spec
 
 
-def _committed_seeds(results: pd.DataFrame, runs: pd.DataFrame, out) -> pd.DataFrame:
+def _committed_seeds(results: pd.DataFrame, runs: pd.DataFrame, out: Path) -> pd.DataFrame:
     """``results`` with each row's seed taken, by run id, from ``runs`` (exact) as
     :data:`SEED_DTYPE`. Tables written before seeds were stored as one dtype hold float64 seeds
     in results.parquet when a sweep mixed seeds below and above 2⁶³ (a float cannot hold them:
