@@ -94,12 +94,16 @@ docs-serve: $(STAMP)
 	$(PY) -m http.server --bind 127.0.0.1 --directory build/docs $(DOCS_PORT)
 
 # Appendix A's own code (Tk, SLSQP; 600 updates): outside CI, needs Xvfb (apt-get install xvfb).
-# It takes about 10 minutes. It writes build/appendix/appendix_run.csv and .log; only
-# `make appendix UPDATE=1` rewrites the committed reference/appendix_a/appendix_run.csv and .log.
+# It takes about 10 minutes (issue 23's measure; 6 min on a busy 2-core machine with one BLAS
+# thread, and 24 min there with OpenBLAS's two threads, hence OPENBLAS_NUM_THREADS=1). It writes
+# build/appendix/appendix_run.csv and .log; only `make appendix UPDATE=1` rewrites the committed
+# reference/appendix_a/appendix_run.csv and .log. SLSQP's path depends on the BLAS kernel and
+# thread count, so a run elsewhere can differ from the committed one (as the figures' SLSQP line).
 APPENDIX_OUT := $(if $(UPDATE),$(CURDIR)/reference/appendix_a,$(CURDIR)/build/appendix)
 appendix: $(STAMP)
 	mkdir -p $(APPENDIX_OUT)
-	cd reference/appendix_a && xvfb-run -a $(CURDIR)/$(PY) run_appendix.py 100 $(APPENDIX_OUT)/appendix_run.csv
+	cd reference/appendix_a && OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 \
+	  xvfb-run -a $(CURDIR)/$(PY) run_appendix.py 100 $(APPENDIX_OUT)/appendix_run.csv
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis build
