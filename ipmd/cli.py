@@ -20,7 +20,7 @@ import sys
 TYPE_CHECKING = False  # typing itself is not imported: the command line starts before any heavy import
 if TYPE_CHECKING:
     import argparse
-    from collections.abc import Iterable
+    from collections.abc import Iterable, Sequence
     from typing import Any
 
 __all__ = ["main"]
@@ -377,7 +377,7 @@ def _parser():
     return parser
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status: 0, 1 when runs of a sweep failed, 2 for a
     bad argument, 130 after Ctrl-C (SIGINT) and 143 after SIGTERM, each reported in one line."""
     import signal
