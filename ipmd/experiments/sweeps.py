@@ -558,12 +558,12 @@ def _execute(job: dict, out: str) -> dict:
         try:
             problem = {"tasks": setting["tasks"].replace("{seed}", str(seed)), "gamma": setting["gamma"]}
             mdp = _built_problem(problem["tasks"], problem["gamma"])
-            # None for the methods that take no schedule (adaptive PMD, federated NPG), which do not use it.
-            step: Any = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
+            step = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
                 parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
             method = setting["method"]
             linear = setting.get("solver", "auto")  # the linear solver of the exact evaluations
             if method == "pmd":
+                assert step is not None  # parsed for every method but adaptive PMD and federated NPG
                 result = pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"),
                                   solver=linear)
             elif method == "adaptive_pmd":
@@ -572,7 +572,8 @@ def _execute(job: dict, out: str) -> dict:
                 result = baselines.federated_npg(mdp, setting["iterations"], _constant(setting["step"]),
                                                  graph=setting.get("graph", "ring"), solver=linear)
             else:
-                options = {"solver": linear}
+                assert step is not None
+                options: dict[str, Any] = {"solver": linear}
                 if setting["order"] in ("bounded", "block"):
                     options["tau"] = setting.get("tau", mdp.n_tasks)
                 if method in ("ipmd", "aggregated_ipmd"):
