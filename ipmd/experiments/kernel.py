@@ -23,7 +23,7 @@ PROVISIONER_NAME = "ipmd-encrypted-provisioner"
 
 
 class EncryptedProvisioner(LocalProvisioner):
-    """A :class:`jupyter_client.provisioning.LocalProvisioner` whose kernels get CurveZMQ keys
+    """A ``jupyter_client.provisioning.LocalProvisioner`` whose kernels get CurveZMQ keys
     from the kernel manager unless the client chose a transport-encryption policy itself."""
 
     async def pre_launch(self, **kwargs: Any) -> dict[str, Any]:
