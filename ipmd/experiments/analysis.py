@@ -12,10 +12,12 @@ resample indices from NumPy's global random state, so a seed cannot be passed to
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
 
 import numpy as np
+import numpy.typing as npt
 import pandas as pd
 import scipy.stats
 
@@ -40,7 +42,7 @@ def log_spaced(n: int, points: int = 200) -> np.ndarray:
     return np.unique(np.concatenate(([0], np.geomspace(1, n, points).astype(int) - 1, [n - 1])))
 
 
-def iterations_to_error(errors, target: float) -> int | None:
+def iterations_to_error(errors: npt.ArrayLike, target: float) -> int | None:
     """The first k (1-based) from which ``errors[k-1:]`` all stay ≤ ``target``; None if the
     last error is above it. ``errors[k-1]`` is the error after update k (``Run.objective``)."""
     errors = np.asarray(errors, dtype=np.float64)
@@ -78,7 +80,7 @@ def spread(frame: pd.DataFrame, low: float = 0.1, high: float = 0.9) -> pd.DataF
     return out
 
 
-def iqm(values, *, axis: int | None = None):
+def iqm(values: npt.ArrayLike, *, axis: int | None = None) -> float | np.ndarray:
     """The interquartile mean: the mean of the middle 50% of ``values``.
 
     IQM(x) = (1 / (n − 2⌊n/4⌋)) Σ_{i = ⌊n/4⌋+1}^{n − ⌊n/4⌋} x₍ᵢ₎, with x₍₁₎ ≤ … ≤ x₍ₙ₎ the sorted
@@ -112,20 +114,20 @@ def _iqm(values: np.ndarray, *, axis: int | None) -> np.ndarray:
     return np.sort(values, axis=-1)[..., cut:n - cut].mean(axis=-1)
 
 
-def _median(values, *, axis: int | None = None):
+def _median(values: np.ndarray, *, axis: int | None = None) -> np.ndarray:
     return np.median(values, axis=axis)
 
 
-def _mean(values, *, axis: int | None = None):
+def _mean(values: np.ndarray, *, axis: int | None = None) -> np.ndarray:
     return np.mean(values, axis=axis)
 
 
-_STATISTIC_OF = {"iqm": _iqm, "median": _median, "mean": _mean}
+_STATISTIC_OF: dict[str, Callable[..., np.ndarray]] = {"iqm": _iqm, "median": _median, "mean": _mean}
 STATISTICS = tuple(_STATISTIC_OF)
 """The point estimates :func:`interval_estimate` and :func:`interval_bands` take by name."""
 
 
-def _finite_reals(values, name: str) -> np.ndarray:
+def _finite_reals(values: npt.ArrayLike, name: str) -> np.ndarray:
     array = np.asarray(values)
     if array.dtype == object or not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
         raise TypeError(f"{name} must be an array of real numbers, got dtype {array.dtype}")
@@ -153,7 +155,8 @@ class IntervalEstimate:
     reps: int
 
 
-def interval_estimate(values, *, seed: int, statistic: str = "iqm", strata=None, reps: int = BOOTSTRAP_REPS,
+def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm",
+                      strata: npt.ArrayLike | None = None, reps: int = BOOTSTRAP_REPS,
                       confidence: float = 0.95) -> IntervalEstimate:
     """A point estimate over seeds with a stratified percentile-bootstrap confidence interval.
 
@@ -273,20 +276,20 @@ def interval_bands(frame: pd.DataFrame, *, seed: int, statistic: str = "iqm", re
     return pd.concat(parts, ignore_index=True)
 
 
-def run_errors(run: Run, optimum: float, group: str, seed) -> pd.DataFrame:
+def run_errors(run: Run, optimum: float, group: str, seed: object) -> pd.DataFrame:
     """A run's errors as tidy rows for :func:`spread` (x = iteration k, 1-based, of each
     recorded update)."""
     return pd.DataFrame({"group": group, "seed": seed, "x": run.updates, "error": optimum - run.objective})
 
 
-def thin(frame: pd.DataFrame, by, points: int = 200) -> pd.DataFrame:
+def thin(frame: pd.DataFrame, by: Hashable | Sequence[Hashable], points: int = 200) -> pd.DataFrame:
     """Keep about ``points`` log-spaced rows of each group of ``frame`` (grouped by ``by``, in
     their order of appearance), with every column."""
     parts = [group.iloc[log_spaced(len(group), points)] for _, group in frame.groupby(by, sort=False)]
     return pd.concat(parts, ignore_index=True)
 
 
-def linear_rate(x, error, low: float, high: float) -> float:
+def linear_rate(x: npt.ArrayLike, error: npt.ArrayLike, low: float, high: float) -> float:
     """The linear rate r of ``error ≈ C·exp(−r·x)``: minus the least-squares slope of log(error)
     against x over the points with ``low ≤ error ≤ high`` (the window where a geometric decay
     is measured, above the floor of rounding and below the transient). NaN if fewer than three
