@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import matplotlib
 import numpy as np
@@ -23,6 +24,14 @@ from matplotlib import colors as mcolors
 
 from .._core.io import atomic_path, atomic_write_text, json_plain
 from .._core.paths import repository_root, scratch
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.collections import Collection
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
 __all__ = ["figures_dir", "fast", "save_figure", "save_table", "record_settings", "record_sweep", "check_figure",
            "series_styles", "PALETTE", "LINESTYLES"]
@@ -60,7 +69,7 @@ def _record(path: Path) -> None:
             stream.write(f"{path.name}\n")
 
 
-def save_figure(fig, name: str) -> list[Path]:
+def save_figure(fig: Figure, name: str) -> list[Path]:
     """Write ``name.pdf`` and ``name.png``, byte-for-byte reproducible, each atomically.
 
     The figure must stand alone: :func:`check_figure` runs first, and a figure it rejects is not
@@ -83,7 +92,7 @@ def save_figure(fig, name: str) -> list[Path]:
 _SETTINGS: dict = {}
 
 
-def record_settings(**settings) -> None:
+def record_settings(**settings: Any) -> None:
     """Register settings behind the tables this notebook writes next (iterations, γ, step, …):
     :func:`save_table` writes them beside each CSV. Values must be JSON-serialisable (numpy
     scalars are converted); a key registered again is replaced. ``sweeps`` is reserved for the
@@ -141,53 +150,56 @@ def series_styles(n: int) -> list[dict]:
     return [{"color": PALETTE[i % len(PALETTE)], "ls": LINESTYLES[i // len(PALETTE)]} for i in range(n)]
 
 
-def _no_label(label) -> bool:
+def _no_label(label: object) -> bool:
     return not label or str(label).startswith("_")
 
 
-def _colour(colour, alpha=None) -> str:
+def _colour(colour: Any, alpha: float | None = None) -> str:  # any matplotlib colour
     rgba = mcolors.to_rgba(colour, alpha)
     return mcolors.to_hex(rgba, keep_alpha=rgba[3] < 1)
 
 
-def _name(label) -> str:
+def _name(label: object) -> str:
     return "(unlabelled)" if _no_label(label) else repr(str(label))
 
 
-def _marker(marker) -> str:
+def _marker(marker: object) -> str:
     return "none" if marker in (None, "", " ", "None", "none") else str(marker)
 
 
-def _line_style(line) -> tuple:
+def _line_style(line: Line2D) -> tuple:
     return (_colour(line.get_color(), line.get_alpha()), line.get_linestyle(), _marker(line.get_marker()))
 
 
-def _collection_colour(collection) -> str:
+def _collection_colour(collection: Collection) -> str:
     face = collection.get_facecolor()
     colours = face if len(face) else collection.get_edgecolor()
-    return _colour(tuple(colours[0])) if len(colours) else "none"
+    return _colour(tuple(colours[0])) if len(colours) else "none"  # type: ignore[arg-type]  # RGBA rows
 
 
-def _collection_style(collection) -> tuple:
+def _collection_style(collection: Collection) -> tuple:
     from matplotlib.collections import LineCollection, PathCollection
 
     if isinstance(collection, PathCollection):
         paths = collection.get_paths()
-        shape = str(hash(np.round(paths[0].vertices, 3).tobytes())) if paths else "none"
+        shape = str(hash(np.round(np.asarray(paths[0].vertices), 3).tobytes())) if paths else "none"
         return (_collection_colour(collection), "None", f"scatter {shape}")
     if isinstance(collection, LineCollection):
         colours = collection.get_color()
-        offset, dashes = collection.get_linestyle()[0]
-        return (_colour(tuple(colours[0])) if len(colours) else "none", "-" if dashes is None else str(dashes),
+        # A LineCollection's get_linestyle() gives (offset, dashes) pairs, and get_color() RGBA rows;
+        # matplotlib's annotations say line-style strings and any colour.
+        offset, dashes = collection.get_linestyle()[0]  # type: ignore[misc, str-unpack]
+        return (_colour(tuple(colours[0])) if len(colours) else "none",  # type: ignore[arg-type]
+                "-" if dashes is None else str(dashes),
                 "lines")
     return (_collection_colour(collection), "fill", str(collection.get_hatch()))
 
 
-def _patch_style(patch) -> tuple:
+def _patch_style(patch: Patch) -> tuple:
     return (_colour(patch.get_facecolor()), "patch", str(patch.get_hatch()))
 
 
-def _style_of(artist) -> tuple | None:
+def _style_of(artist: Artist) -> tuple | None:
     from matplotlib.collections import Collection
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -214,9 +226,9 @@ def _describe(style: tuple) -> str:
     return f"colour {colour}, line {line!r}, marker {marker!r}"
 
 
-def _legend_entries(fig) -> list[tuple[str, tuple | None]]:
+def _legend_entries(fig: Figure) -> list[tuple[str, tuple | None]]:
     """(text, style of the drawn handle) of every entry of every legend of the figure."""
-    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    legends = list(fig.legends) + [legend for ax in fig.axes if (legend := ax.get_legend()) is not None]
     entries = []
     for legend in legends:
         for handle, text in zip(legend.legend_handles, legend.get_texts()):
@@ -225,18 +237,20 @@ def _legend_entries(fig) -> list[tuple[str, tuple | None]]:
     return entries
 
 
-def _axes_series(ax) -> tuple[list, list, list]:
+def _axes_series(ax: Axes) -> tuple[list, list, list]:
     """(series, reference lines, patch groups) of one axes, each item (label, style, what)."""
     from matplotlib.collections import LineCollection, PolyCollection
 
-    in_containers = set()
-    series, references, patches = [], [], {}
+    in_containers: set[int] = set()
+    series: list[tuple[Any, tuple, str]] = []
+    references: list[tuple[Any, tuple, str]] = []
+    patches: dict[tuple, tuple[Any, tuple, str]] = {}
     for container in ax.containers:
         children = [child for child in container.get_children() if child is not None]
         in_containers.update(id(child) for child in children)
         styled = [child for child in children if _style_of(child) is not None]
         if styled and any(child.get_visible() for child in styled):
-            series.append((container.get_label(), _style_of(styled[0]), type(container).__name__))
+            series.append((container.get_label(), cast(tuple, _style_of(styled[0])), type(container).__name__))
     line_colours = set()
     for line in ax.lines:
         if id(line) in in_containers or not line.get_visible():
@@ -272,7 +286,7 @@ def _axes_series(ax) -> tuple[list, list, list]:
     return series, references, list(patches.values())
 
 
-def check_figure(fig, *, name: str | None = None) -> None:
+def check_figure(fig: Figure, *, name: str | None = None) -> None:
     """Check that a figure stands alone (issue 23): raise ValueError listing what does not.
 
     What is checked, per axes of ``fig`` (``fig.axes``, twins included):
@@ -320,7 +334,7 @@ def check_figure(fig, *, name: str | None = None) -> None:
         raise TypeError(f"check_figure: fig must be a matplotlib Figure, got {type(fig).__name__}")
     entries = _legend_entries(fig)
     texts = {text for text, _ in entries}
-    styles_by_text = {}
+    styles_by_text: dict[str, list[tuple | None]] = {}
     for text, style in entries:
         styles_by_text.setdefault(text, []).append(style)
     entry_styles = {style for _, style in entries if style is not None}
@@ -344,14 +358,14 @@ def check_figure(fig, *, name: str | None = None) -> None:
         items = series + patches + references
         if items and not suptitle and tuple(np.round(ax.get_position().bounds, 6)) not in positions_with_titles:
             problems.append(f"{where}: no title, and the figure has no suptitle")
-        seen = {}
+        seen: dict[tuple, Any] = {}
         for label, style, kind in series + patches:
             if style in seen:
                 problems.append(f"{where}: {kind} {_name(seen[style])} and {_name(label)} share the style "
                                 f"{_describe(style)}")
             else:
                 seen[style] = label
-        reference_groups = {}
+        reference_groups: dict[tuple, list[Any]] = {}
         for label, style, _ in references:
             if style in seen and style not in reference_groups:
                 problems.append(f"{where}: reference line {_name(label)} has the style of series {_name(seen[style])}: "
@@ -375,17 +389,19 @@ def check_figure(fig, *, name: str | None = None) -> None:
         raise ValueError(f"figure {name or '(unnamed)'} does not stand alone:\n- " + "\n- ".join(problems))
 
 
-def _legend_problem(where, kind, label, style, texts, styles_by_text, entry_styles) -> list[str]:
+def _legend_problem(where: str, kind: str, label: Any, style: tuple, texts: set[str],
+                    styles_by_text: dict[str, list[tuple | None]], entry_styles: set[tuple]) -> list[str]:
     if _no_label(label):
         if style in entry_styles:
             return []
         return [f"{where}: unlabelled {kind} ({_describe(style)}) has no legend entry in its style"]
     if label not in texts:
         return [f"{where}: {kind} {label!r} ({_describe(style)}) has no legend entry"]
-    def family(s):  # entries are compared in style only with what they draw alike: lines, patches
+    def family(s: tuple | None) -> bool | None:  # entries are compared in style only with what they draw alike
         return None if s is None or s[1] == "fill" or s[2] == "lines" or s[2].startswith("scatter") else s[1] == "patch"
 
-    comparable = [s for s in styles_by_text[label] if family(s) is not None and family(s) == family(style)]
+    comparable = [s for s in styles_by_text[label]
+                  if s is not None and family(s) is not None and family(s) == family(style)]
     if comparable and style not in comparable:
         return [f"{where}: {kind} {label!r} is drawn in {_describe(style)}, its legend entry in "
                 f"{_describe(comparable[0])}"]
