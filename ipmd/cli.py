@@ -21,7 +21,11 @@ TYPE_CHECKING = False  # typing itself is not imported: the command line starts 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterable, Sequence
-    from typing import Any
+    from types import FrameType
+    from typing import Any, NoReturn
+
+    from .problems.mdp import MultiTaskMDP
+    from .schedules.steps import StepSize
 
 __all__ = ["main"]
 
@@ -38,11 +42,11 @@ class Terminated(KeyboardInterrupt):
     cleans up after an interrupt (a sweep stopping its workers) does so on either signal."""
 
 
-def _raise_terminated(signum, frame):
+def _raise_terminated(signum: int, frame: FrameType | None) -> NoReturn:
     raise Terminated()
 
 
-def _parser_class():
+def _parser_class() -> type[argparse.ArgumentParser]:
     import argparse  # here, not at the top: main() installs its signal handler before any import
 
     class DefaultsFormatter(argparse.HelpFormatter):
@@ -64,13 +68,13 @@ def _parser_class():
             kwargs.setdefault("formatter_class", DefaultsFormatter)
             super().__init__(*args, **kwargs)
 
-        def error(self, message):  # argparse would print the usage too; one line is the contract
+        def error(self, message: str) -> NoReturn:  # argparse would print the usage too; one line is the contract
             raise UsageError(f"{self.prog}: {message}")
 
     return Parser
 
 
-def _problem_and_step(args):
+def _problem_and_step(args: argparse.Namespace) -> tuple[MultiTaskMDP, StepSize]:
     """The problem of ``--tasks`` and the schedule of ``--step`` (:mod:`ipmd.problems.specs`)."""
     from .problems.specs import SpecError, parse_step, parse_task_spec
 
@@ -85,7 +89,7 @@ def _problem_and_step(args):
         raise UsageError(f"ipmd run: --{error}") from None
 
 
-def _check_flags(command: str, args, **flags) -> None:
+def _check_flags(command: str, args: argparse.Namespace, **flags: Any) -> None:
     """Refuse bad values with the flag's name: ``flags`` maps a flag to (value, test, wanted)."""
     import math
 
@@ -96,7 +100,7 @@ def _check_flags(command: str, args, **flags) -> None:
             raise UsageError(f"ipmd {command}: --{flag} must be {wanted}, got {value}")
 
 
-def _bound(args) -> int:
+def _bound(args: argparse.Namespace) -> int:
     from .theory import bounds
     _check_flags("bound", args,
                  N=(args.N, lambda v: 1 <= v <= 2**53, "an integer in [1, 2**53]"),
@@ -135,7 +139,7 @@ def _bound(args) -> int:
     return 0
 
 
-def _run(args) -> int:
+def _run(args: argparse.Namespace) -> int:
     from ._core.io import atomic_path, check_output_file
     from .evaluation.exact import optimal_objective
     from .solvers.methods import ipmd, pmd
@@ -199,7 +203,7 @@ def _realised_tau_text(tau: int, tasks: Iterable[int], n_tasks: int) -> str:
     return text + ")"
 
 
-def _sweep(args) -> int:
+def _sweep(args: argparse.Namespace) -> int:
     from .experiments.sweeps import sweep
     try:
         results = sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
@@ -215,7 +219,7 @@ def _sweep(args) -> int:
     return 0
 
 
-def _figures(args) -> int:
+def _figures(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ._core.io import check_output_dir
@@ -280,7 +284,7 @@ def _cite(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     Parser = _parser_class()
     from ._core.version import __version__
 
