@@ -48,12 +48,14 @@ lock:
 	mv $(LOCK).tmp $(LOCK); \
 	echo "wrote $(LOCK): $$(grep -vc '^#' $(LOCK)) packages"
 
-# The linter (pyproject.toml's [tool.ruff]), the layer contracts ([tool.importlinter]), then the
-# tests: one BLAS thread per test worker, two workers on two cores, no oversubscription; worksteal
-# re-balances when one worker runs out of tests.
+# The linter (pyproject.toml's [tool.ruff]), the layer contracts ([tool.importlinter]), the type
+# checker ([tool.mypy]: ipmd/ fully annotated; its cache in build/, so a second run takes seconds),
+# then the tests: one BLAS thread per test worker, two workers on two cores, no oversubscription;
+# worksteal re-balances when one worker runs out of tests.
 test: $(STAMP)
 	$(VENV)/bin/ruff check --no-cache .
 	$(VENV)/bin/lint-imports --no-cache
+	$(VENV)/bin/mypy
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider
 
 # Execute every notebook whose source, the package or the environment changed; figures, PDFs,
