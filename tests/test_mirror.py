@@ -29,18 +29,21 @@ def test_closed_form_matches_the_textbook_formula():
 
 
 @given(step_problems())
-def test_closed_form_is_at_least_as_good_as_slsqp_and_agrees_to_its_accuracy(problem):
+def test_closed_form_is_at_least_as_good_as_slsqp_and_slsqp_is_as_far_as_its_gap_allows(problem):
     """Eq. (3.1) per state: the closed form attains the argmax objective at least as well as
-    Appendix A's SLSQP solve, and agrees with it to SLSQP's accuracy. The objective is
-    1-strongly concave in ‖·‖₁ on the simplex (Pinsker, Eq. 2.6), so an objective gap g forces
-    ‖x − x*‖₁ ≤ √(2g)."""
+    Appendix A's SLSQP solve. The objective is 1-strongly concave in ‖·‖₁ on the simplex
+    (Pinsker, Eq. 2.6), so SLSQP's objective gap g forces ‖x − x*‖₁ ≤ √(2g). How small g is
+    depends on where SLSQP stops, which its ftol = 1e-6 does not bound: for one state that
+    hypothesis generated (5 actions, α = 3, αQ up to 28) and perturbations of it by 10⁻⁹, g
+    ranged from 6.3 × 10⁻⁶ to 0.086 and changed with OpenBLAS's kernel (Haswell, Sandybridge,
+    Prescott) and thread count: last-bit differences steer its line search (measured; it is why
+    the SLSQP line of Figure 4.2 moves between machines). So no bound on g is asserted."""
     pi, q, step = problem
     exact = ipmd.mirror_step(pi, q, step)
     slsqp = ipmd.slsqp_mirror_step(pi, q, step)
     slsqp_on_simplex = np.clip(slsqp, 0, None) / np.clip(slsqp, 0, None).sum(axis=1, keepdims=True)
     gap = mirror_objective(exact, pi, q, step) - mirror_objective(slsqp_on_simplex, pi, q, step)
     assert np.all(gap >= -1e-12)
-    assert np.all(gap <= 1e-5)  # SLSQP stops at ftol = 1e-6
     distance = np.abs(exact - slsqp_on_simplex).sum(axis=1)
     assert np.all(distance <= np.sqrt(2 * np.maximum(gap, 0)) + 1e-7)
 

@@ -398,7 +398,9 @@ def test_save_table_and_figure_are_atomic(tmp_path, monkeypatch):
         outputs.save_table(pd.DataFrame({"a": [3]}), "numbers")
     assert (tmp_path / "numbers.csv").read_bytes() == good
     fig, ax = plt.subplots()
-    ax.plot([0, 1])
+    ax.plot([0, 1], label="a line")  # a figure that stands alone (outputs.check_figure)
+    ax.legend()
+    ax.set_title("γ = 0.9")
     outputs.save_figure(fig, "picture")
     png = (tmp_path / "picture.png").read_bytes()
     monkeypatch.setattr(fig, "savefig", lambda path, **kw: (Path(path).write_bytes(b"\x89PNG half"), 1 / 0))
