@@ -95,6 +95,19 @@ def _allowed(rules: list[Tolerance], file: str, column: str, frame: pd.DataFrame
     return rtol, atol
 
 
+def _exactly(file: str, column: str, new: pd.Series, old: pd.Series, kind: str) -> dict:
+    """Text, truth values and integers: equal, or the first cell that differs."""
+    if kind == "integers":
+        differ = new.to_numpy() != old.to_numpy()
+    else:
+        differ = (new.astype(str) != old.astype(str)).to_numpy()
+    if not differ.any():
+        return _row(file, column, "identical", len(new))
+    first = int(np.flatnonzero(differ)[0])
+    return _row(file, column, "exceeds", len(new), int(differ.sum()),
+                detail=f"{kind}: differs first at row {first + 1}: {new.iloc[first]!r} against {old.iloc[first]!r}")
+
+
 def _compare_table(file: str, built: Path, committed: Path, rules: list[Tolerance]) -> list[dict]:
     new = pd.read_csv(built, keep_default_na=False, na_values=[""])
     old = pd.read_csv(committed, keep_default_na=False, na_values=[""])
@@ -105,25 +118,9 @@ def _compare_table(file: str, built: Path, committed: Path, rules: list[Toleranc
     for column in old.columns:
         a, b = new[column], old[column]
         numeric = all(pd.api.types.is_numeric_dtype(c) and not pd.api.types.is_bool_dtype(c) for c in (a, b))
-        if all(pd.api.types.is_integer_dtype(c) for c in (a, b)):  # seeds, counts: exact, beyond float64's 2⁵³
-            differ = a.to_numpy() != b.to_numpy()
-            if differ.any():
-                first = int(np.flatnonzero(differ)[0])
-                rows.append(_row(file, column, "exceeds", len(a), int(differ.sum()),
-                                 detail=f"integers differ, first at row {first + 1}: {a.iloc[first]} "
-                                        f"against {b.iloc[first]}"))
-            else:
-                rows.append(_row(file, column, "identical", len(a)))
-            continue
-        if not numeric:
-            differ = (a.astype(str) != b.astype(str)).to_numpy()
-            if differ.any():
-                first = int(np.flatnonzero(differ)[0])
-                rows.append(_row(file, column, "exceeds", len(a), int(differ.sum()),
-                                 detail=f"text differs, first at row {first + 1}: {a.iloc[first]!r} "
-                                        f"against {b.iloc[first]!r}"))
-            else:
-                rows.append(_row(file, column, "identical", len(a)))
+        integers = all(pd.api.types.is_integer_dtype(c) for c in (a, b))  # seeds, counts: beyond float64's 2⁵³
+        if integers or not numeric:
+            rows.append(_exactly(file, column, a, b, "integers" if integers else "text"))
             continue
         x, y = a.to_numpy(dtype=float), b.to_numpy(dtype=float)
         same = (x == y) | (np.isnan(x) & np.isnan(y))  # an infinity or a NaN only equals itself
