@@ -103,6 +103,20 @@ def test_text_seeds_missing_values_infinities_and_shapes_are_compared_exactly(tm
     assert _status(report, "infinite.csv", "*") == "exceeds" and "shape 2×" in report.detail.iloc[-1]
 
 
+def test_a_skipped_column_is_reported_as_moved_and_not_judged(tmp_path, committed):
+    reference, frame = committed
+    moved = frame.assign(line=["exact", "exact", "SLSQP"], error=[1.0, 1e-3, 0.9])
+    rules = [Tolerance(column="line", skip=True), Tolerance(column="error", where={"line": "slsqp"}, skip=True)]
+    report = compare_figures(_built(tmp_path, moved), reference, rules).set_index(["file", "column"])
+    assert report.loc[("figure.csv", "line"), "status"] == "within"
+    assert report.loc[("figure.csv", "line"), "detail"] == "1 cells moved, not judged"
+    assert report.loc[("figure.csv", "error"), "status"] == "within"
+    unskipped = compare_figures(_built(tmp_path, moved), reference, rules[:1]).set_index(["file", "column"])
+    assert unskipped.loc[("figure.csv", "error"), "status"] == "exceeds"
+    with pytest.raises(TypeError, match="skip must be true or false"):
+        Tolerance(skip="yes")
+
+
 def test_a_file_on_one_side_only_and_other_settings_exceed(tmp_path, committed):
     reference, frame = committed
     built = _built(tmp_path, frame, settings={"setting": "full", "gamma": 0.99})
@@ -138,6 +152,16 @@ def test_the_committed_tolerances_load_and_state_their_reasons():
     committed = {path.name for path in (ROOT / "paper_figures").glob("*.csv")}
     for rule in rules:  # a rule naming a table that no longer exists would silently cover nothing
         assert any(Path(name).match(rule.file) for name in committed), rule.file
+
+
+def test_the_measured_build_with_other_kernels_is_within_the_committed_tolerances():
+    """notebooks/tolerances.measured.csv: compare_figures' report of a full build with the
+    Sandybridge kernels and numpy's baseline loops against the committed figures (docs/figures.md).
+    Every committed table was compared, and every cell was within its tolerance."""
+    report = pd.read_csv(ROOT / "notebooks" / "tolerances.measured.csv", keep_default_na=False)
+    assert set(report.status) <= {"identical", "within"} and (report.status == "within").any()
+    committed = {path.name for path in (ROOT / "paper_figures").glob("*.csv")}
+    assert committed <= set(report.file)  # every committed table was compared
 
 
 def test_kernels_are_pinned_on_x86_64_with_avx2_unless_the_caller_chose(monkeypatch):

@@ -31,14 +31,17 @@ class Tolerance:
 
     ``file`` and ``column`` are glob patterns (``*`` matches every table or column); ``where``
     restricts the rule to the rows whose columns equal the given text (e.g. one line of
-    Figure 4.2). Of the rules that match a cell, the last one in the file applies. ``reason``
-    says why the tolerance is what it is, with the difference measured."""
+    Figure 4.2). Of the rules that match a cell, the last one in the file applies. ``skip``
+    leaves the cells it matches unjudged, numbers and text alike (a column that names where a
+    near-tie was won, which another kernel may win elsewhere); they are reported as moved.
+    ``reason`` says why the tolerance is what it is, with the difference measured."""
 
     file: str = "*"
     column: str = "*"
     where: dict[str, str] = field(default_factory=dict)
     rtol: float = 0.0
     atol: float = 0.0
+    skip: bool = False
     reason: str = ""
 
     def __post_init__(self) -> None:
@@ -46,6 +49,8 @@ class Tolerance:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"tolerance {name} must be a finite number ≥ 0, got {value!r}")
+        if not isinstance(self.skip, bool):
+            raise TypeError(f"tolerance skip must be true or false, got {self.skip!r}")
         if not isinstance(self.where, dict) or not all(isinstance(v, str) for v in self.where.values()):
             raise TypeError(f"tolerance where must map column names to text, got {self.where!r}")
 
@@ -80,10 +85,12 @@ def _row(file: str, column: str, status: str, cells: int = 0, exceeding: int = 0
             "max_abs": max_abs, "max_rel": max_rel, "detail": detail}
 
 
-def _allowed(rules: list[Tolerance], file: str, column: str, frame: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """The (rtol, atol) of every row of ``column`` of ``file``: the last matching rule wins."""
+def _allowed(rules: list[Tolerance], file: str, column: str,
+             frame: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (rtol, atol, skip) of every row of ``column`` of ``file``: the last matching rule wins."""
     rtol = np.zeros(len(frame))
     atol = np.zeros(len(frame))
+    skip = np.zeros(len(frame), dtype=bool)
     for rule in rules:
         if not (fnmatch.fnmatchcase(file, rule.file) and fnmatch.fnmatchcase(column, rule.column)):
             continue
@@ -92,17 +99,21 @@ def _allowed(rules: list[Tolerance], file: str, column: str, frame: pd.DataFrame
             rows &= (frame[name].astype(str) == value).to_numpy() if name in frame else False
         rtol[rows] = rule.rtol
         atol[rows] = rule.atol
-    return rtol, atol
+        skip[rows] = rule.skip
+    return rtol, atol, skip
 
 
-def _exactly(file: str, column: str, new: pd.Series, old: pd.Series, kind: str) -> dict:
-    """Text, truth values and integers: equal, or the first cell that differs."""
+def _exactly(file: str, column: str, new: pd.Series, old: pd.Series, kind: str, skip: np.ndarray) -> dict:
+    """Text, truth values and integers: equal, or the first cell that differs (outside ``skip``)."""
     if kind == "integers":
         differ = new.to_numpy() != old.to_numpy()
     else:
         differ = (new.astype(str) != old.astype(str)).to_numpy()
     if not differ.any():
         return _row(file, column, "identical", len(new))
+    if not (differ & ~skip).any():
+        return _row(file, column, "within", len(new), detail=f"{int(differ.sum())} cells moved, not judged")
+    differ = differ & ~skip
     first = int(np.flatnonzero(differ)[0])
     return _row(file, column, "exceeds", len(new), int(differ.sum()),
                 detail=f"{kind}: differs first at row {first + 1}: {new.iloc[first]!r} against {old.iloc[first]!r}")
@@ -120,16 +131,17 @@ def _compare_table(file: str, built: Path, committed: Path, rules: list[Toleranc
         numeric = all(pd.api.types.is_numeric_dtype(c) and not pd.api.types.is_bool_dtype(c) for c in (a, b))
         integers = all(pd.api.types.is_integer_dtype(c) for c in (a, b))  # seeds, counts: beyond float64's 2⁵³
         if integers or not numeric:
-            rows.append(_exactly(file, column, a, b, "integers" if integers else "text"))
+            rows.append(_exactly(file, column, a, b, "integers" if integers else "text",
+                                 _allowed(rules, file, column, old)[2]))
             continue
         x, y = a.to_numpy(dtype=float), b.to_numpy(dtype=float)
         same = (x == y) | (np.isnan(x) & np.isnan(y))  # an infinity or a NaN only equals itself
         finite = np.isfinite(x) & np.isfinite(y)
         with np.errstate(divide="ignore", invalid="ignore"):
             delta = np.where(finite & ~same, np.abs(x - y), 0.0)
-            relative = np.where(delta > 0, delta / np.abs(y), 0.0)
-        rtol, atol = _allowed(rules, file, column, old)
-        exceeding = ~same & (~finite | (delta > atol + rtol * np.abs(np.where(finite, y, 0.0))))
+            relative = np.where((delta > 0) & (y != 0), delta / np.abs(y), 0.0)  # of a committed 0: none
+        rtol, atol, skip = _allowed(rules, file, column, old)
+        exceeding = ~same & ~skip & (~finite | (delta > atol + rtol * np.abs(np.where(finite, y, 0.0))))
         status = "exceeds" if exceeding.any() else ("identical" if not delta.any() else "within")
         detail = ""
         if exceeding.any():
