@@ -162,6 +162,12 @@ def test_the_measured_build_with_other_kernels_is_within_the_committed_tolerance
     assert set(report.status) <= {"identical", "within"} and (report.status == "within").any()
     committed = {path.name for path in (ROOT / "paper_figures").glob("*.csv")}
     assert committed <= set(report.file)  # every committed table was compared
+    tables = report[report.file.str.endswith(".csv")].groupby("file").status
+    same = tables.apply(lambda status: (status == "identical").all())
+    page = (ROOT / "docs" / "figures.md").read_text()
+    assert f"{same.sum()} of the {len(same)} tables were the same to the last printed digit" in page
+    settings = report[report.file.str.endswith(".settings.json")]
+    assert (settings.status == "identical").all() and "and every settings file" in page
 
 
 def test_kernels_are_pinned_on_x86_64_with_avx2_unless_the_caller_chose(monkeypatch):
