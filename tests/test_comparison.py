@@ -270,3 +270,11 @@ def test_ipmd_figures_check_refuses_bad_combinations_in_one_line(args, message):
     done = _cli(*args)
     assert done.returncode == 2 and message in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
+
+
+def test_the_slsqp_line_of_figure_4_2_ends_where_the_reproduction_page_says():
+    figure = pd.read_csv(ROOT / "paper_figures" / "figure_4_2.csv")
+    slsqp = figure[figure.line.str.startswith("SLSQP")]
+    final = slsqp.loc[slsqp.k.idxmax(), "objective"]
+    page = " ".join((ROOT / "docs" / "reproduction.md").read_text().split())
+    assert f"(SLSQP step) at {final:.4f} with the pinned kernels of `make figures`" in page
