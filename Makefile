@@ -19,10 +19,11 @@ ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 .PHONY: test bench figures figures-fast check-figures lab lock appendix clean docs docs-serve
 
 # The venv's Jupyter set-up: the python3 kernel registered with this venv's interpreter (so that
-# `jupytext --execute` finds the kernel the sources expect; its provisioner, ipmd.experiments.kernel,
-# gives every kernel CurveZMQ keys, so jupytext's route does not warn of plain-text TCP), notebooks/*.py opening as notebooks
-# in JupyterLab (jupyter/overrides.json), and the server's kernels on 127.0.0.1 with
-# manager-provisioned CurveZMQ keys (jupyter/jupyter_server_config.json).
+# `jupytext --execute` finds the kernel the sources expect), its kernelspec naming the provisioner
+# of ipmd.experiments.kernel (CurveZMQ keys for every kernel, so that jupytext's route does not warn
+# of plain-text TCP), notebooks/*.py opening as notebooks in JupyterLab (jupyter/overrides.json),
+# and the server's kernels on 127.0.0.1 with manager-provisioned CurveZMQ keys
+# (jupyter/jupyter_server_config.json).
 $(STAMP): pyproject.toml $(LOCK) jupyter/overrides.json jupyter/jupyter_server_config.json
 	$(PYTHON) -m venv --clear $(VENV)
 	$(PIP) install --quiet uv==$(UV_VERSION)
