@@ -396,6 +396,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(parser.format_help(), end="", file=sys.stderr)
             return 2
         return args.handler(args)
+    except (ImportError, SystemError) as error:
+        # A signal during a compiled module's initialisation (scipy's, numpy's) comes out as
+        # "ImportError: initialization failed" (or a SystemError) caused by the interrupt.
+        interrupt = _interrupt_behind(error)
+        if interrupt is None:
+            raise
+        print("ipmd: terminated" if isinstance(interrupt, Terminated) else "ipmd: interrupted", file=sys.stderr)
+        return 143 if isinstance(interrupt, Terminated) else 130
     except UsageError as error:
         print(error, file=sys.stderr)
         return 2
@@ -417,6 +425,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt_behind(error: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt (or :class:`Terminated`) that ``error`` was raised from, if any."""
+    seen: set[int] = set()
+    cause: BaseException | None = error
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return None
 
 
 def _one_line(error: BaseException) -> str:

@@ -289,3 +289,38 @@ def test_the_appendix_duration_the_docs_state_is_the_committed_runs():
     page = " ".join((ROOT / "docs" / "reproduction.md").read_text().split())
     assert f"600 updates alone took {updates.seconds.sum():.0f} s" in page
     assert "about 10 minutes" in page and "make appendix UPDATE=1" in page
+
+
+@pytest.mark.parametrize("interrupt, status, line", [
+    (KeyboardInterrupt, 130, "ipmd: interrupted"),
+    ("terminated", 143, "ipmd: terminated"),
+])
+def test_a_signal_during_a_compiled_modules_initialisation_is_the_interrupt_it_was(monkeypatch, capsys, interrupt,
+                                                                                   status, line):
+    """A signal while a compiled module initialises (scipy.optimize's HiGHS wrapper, caught by
+    tests/test_signals.py once) surfaces as "ImportError: initialization failed" caused by the
+    KeyboardInterrupt: still one line and 130 (143 after SIGTERM), no traceback."""
+    from ipmd import cli
+
+    cause = cli.Terminated() if interrupt == "terminated" else interrupt()
+
+    def failing_import(args):
+        try:
+            raise cause
+        except KeyboardInterrupt as error:
+            raise ImportError("initialization failed") from error
+
+    monkeypatch.setattr(cli, "_run", failing_import)
+    assert cli.main(["run", "--iterations", "1"]) == status
+    assert capsys.readouterr().err.strip().splitlines() == [line]
+
+
+def test_an_import_error_of_its_own_is_not_taken_for_an_interrupt(monkeypatch):
+    from ipmd import cli
+
+    def missing(args):
+        raise ImportError("no module named gymnasium")
+
+    monkeypatch.setattr(cli, "_run", missing)
+    with pytest.raises(ImportError, match="gymnasium"):
+        cli.main(["run", "--iterations", "1"])
