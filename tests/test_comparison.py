@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ipmd.experiments import notebooks, sweeps
+from ipmd.experiments import notebooks
 from ipmd.experiments.comparison import Tolerance, compare_figures, load_tolerances, summarise
 
 ROOT = Path(__file__).parents[1]
@@ -207,28 +207,6 @@ def test_the_notebooks_kernel_runs_with_the_pinned_variables_and_the_provenance_
         assert {library["architecture"] for library in record["blas"]} == {"Haswell"}
         assert {library["num_threads"] for library in record["blas"]} == {1}
         assert "X86_V4" not in record["numpy_simd"]
-
-
-def test_a_notebook_sweep_cache_is_forgotten_when_the_kernels_change(tmp_path, monkeypatch):
-    import threadpoolctl
-
-    monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path / "figures"))
-    specs = tmp_path / "specs"
-    specs.mkdir()
-    (specs / "tiny.toml").write_text('name = "tiny"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
-                                     '[solver]\niterations = 3\n')
-    sweeps.notebook_sweep("tiny", directory=specs)
-    record = next((tmp_path / "figures" / ".sweeps" / "tiny" / "runs").glob("*.json"))
-    kept = json.loads(record.read_text())
-    kept["objective"] = 123.0  # a result these kernels would not give
-    record.write_text(json.dumps(kept))
-    _, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
-    assert runs.objective.iloc[0] == 123.0  # the same code and kernels: resumed
-    real = threadpoolctl.threadpool_info
-    monkeypatch.setattr(threadpoolctl, "threadpool_info",
-                        lambda: [{**library, "architecture": "SkylakeX"} for library in real()])
-    _, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
-    assert runs.objective.iloc[0] != 123.0
 
 
 TINY = """# %%

@@ -483,7 +483,22 @@ def test_an_interrupt_in_the_caller_stops_the_pool_before_it_propagates(tmp_path
     assert len(stored) == 1 and listing(tmp_path) == after
 
 
-def test_a_notebook_sweep_forgets_runs_made_by_other_code(tmp_path, monkeypatch):
+def _other_sources(monkeypatch):
+    import ipmd._core.paths as paths
+
+    monkeypatch.setattr(paths, "source_digest", lambda: "0" * 64)  # the package changed
+
+
+def _other_kernels(monkeypatch):
+    import threadpoolctl
+
+    real = threadpoolctl.threadpool_info
+    monkeypatch.setattr(threadpoolctl, "threadpool_info",  # OpenBLAS picked another CPU kernel
+                        lambda: [{**library, "architecture": "SkylakeX"} for library in real()])
+
+
+@pytest.mark.parametrize("change", [_other_sources, _other_kernels], ids=["sources", "kernels"])
+def test_a_notebook_sweep_forgets_runs_made_by_other_code_or_kernels(tmp_path, monkeypatch, change):
     monkeypatch.setenv("IPMD_FIGURES_DIR", str(tmp_path / "figures"))
     specs = tmp_path / "specs"
     specs.mkdir()
@@ -497,9 +512,7 @@ def test_a_notebook_sweep_forgets_runs_made_by_other_code(tmp_path, monkeypatch)
     record.write_text(json.dumps(kept))
     again, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)  # same code: the kept run is resumed
     assert runs.objective.iloc[0] == 123.0
-    import ipmd._core.paths as paths
-
-    monkeypatch.setattr(paths, "source_digest", lambda: "0" * 64)  # the package changed
+    change(monkeypatch)
     fresh, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
     assert runs.objective.iloc[0] != 123.0
     pd.testing.assert_frame_equal(fresh, first)

@@ -128,3 +128,27 @@ def flush_subnormals() -> Iterator[bool]:
         return
     with _blas().limit(limits=1, user_api="blas"), _ftz_daz(libm) as set_:
         yield set_
+
+
+#: What :func:`loaded_kernels` reports of each BLAS library (threadpoolctl's keys).
+BLAS_KEYS = ("user_api", "internal_api", "prefix", "version", "threading_layer", "architecture", "num_threads")
+
+
+def loaded_kernels() -> dict[str, Any]:
+    """The CPU kernels this process computes with: each BLAS library numpy and scipy load
+    (threadpoolctl: library, version, threading layer, CPU kernel, threads) and numpy's SIMD
+    dispatch groups in use (after ``NPY_DISABLE_CPU_FEATURES``). What a figures build pins
+    (``ipmd.experiments.notebooks.PINNED_KERNELS``) and the notebook-sweep cache is keyed by."""
+    import importlib
+
+    import scipy.linalg  # noqa: F401  (threadpoolctl sees only the libraries already loaded)
+    from threadpoolctl import threadpool_info
+
+    simd: list[str] | None
+    try:
+        umath = importlib.import_module("numpy._core._multiarray_umath")  # numpy's runtime SIMD table
+        simd = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
+    except (ImportError, AttributeError):  # pragma: no cover - a numpy without the runtime feature table
+        simd = None
+    return {"blas": [{key: library.get(key) for key in BLAS_KEYS} for library in threadpool_info()],
+            "numpy_simd": simd}

@@ -109,17 +109,7 @@ def pinned_kernels(environ: Mapping[str, str] | None = None) -> dict[str, str]:
 
 
 #: Run in a fresh interpreter with a build's environment: what the kernels will load.
-_KERNEL_PROBE = """
-import json, os
-import numpy, scipy.linalg
-from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-from threadpoolctl import threadpool_info
-keys = ("user_api", "internal_api", "prefix", "version", "threading_layer", "architecture", "num_threads")
-print(json.dumps({
-    "blas": [{key: library.get(key) for key in keys} for library in threadpool_info()],
-    "numpy_simd": [name for name in __cpu_dispatch__ if __cpu_features__.get(name)],
-}))
-"""
+_KERNEL_PROBE = "import json; from ipmd._core.floating import loaded_kernels; print(json.dumps(loaded_kernels()))"
 
 
 def _kernels(variables: dict[str, str]) -> dict:

@@ -1228,28 +1228,21 @@ def _computation_digest() -> str:
     """The SHA-256 of what a run's numbers depend on besides its setting and seed: the package's
     sources, the versions of the numerical libraries, and the BLAS and numpy SIMD kernels this
     process loaded (the sweep's workers inherit its environment, hence its kernels)."""
-    import importlib
     from importlib import metadata
 
-    from threadpoolctl import threadpool_info
-
+    from .._core.floating import loaded_kernels
     from .._core.paths import source_digest
 
-    simd: list[str] | None
-    try:
-        umath = importlib.import_module("numpy._core._multiarray_umath")  # numpy's runtime SIMD table
-        simd = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
-    except (ImportError, AttributeError):  # pragma: no cover - a numpy without the runtime feature table
-        simd = None
     versions: dict[str, str | None] = {}
     for name in ("numpy", "scipy", "numba", "kvxopt", "pypardiso"):
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = None
-    blas = sorted(json.dumps({key: library.get(key) for key in ("internal_api", "version", "architecture")},
-                             sort_keys=True) for library in threadpool_info())
-    record = {"sources": source_digest(), "versions": versions, "blas": blas, "simd": simd}
+    kernels = loaded_kernels()  # the threads are the workers' own (one each): not part of the key
+    blas = sorted(json.dumps({key: library[key] for key in ("internal_api", "version", "architecture")},
+                             sort_keys=True) for library in kernels["blas"])
+    record = {"sources": source_digest(), "versions": versions, "blas": blas, "simd": kernels["numpy_simd"]}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 

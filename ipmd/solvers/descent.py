@@ -163,7 +163,7 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool = Fals
     log_pi = np.log(pi0) if exact else None
     objective = np.empty(K)
     transitions = np.zeros(K, dtype=np.int64)
-    q_errors = np.empty(K) if descent.estimate is not None else None
+    q_errors = np.empty(K)  # filled, and returned, only when Q is estimated
     policies = np.empty((K + 1,) + pi0.shape) if keep_policies else None
     if policies is not None:  # keep_policies
         policies[0] = pi0
@@ -173,7 +173,6 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool = Fals
         # step [2]: Q_{π_k} of the drawn task
         if descent.estimate is not None:
             q, transitions[k] = descent.estimate(pi, k)  # from samples; its error, for the record:
-            assert q_errors is not None  # made whenever there is an estimate
             q_errors[k] = np.abs(q - evaluator.q(index[k], v)).max()  # ε_k of docs/theorem_3_6.md §8
         elif exact:
             q = evaluator.q(index[k], v)  # exactly, from the last factorization
@@ -193,5 +192,5 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool = Fals
         if policies is not None:  # keep_policies
             policies[k + 1] = pi
     wall_time = time.perf_counter() - start
-    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions, q_errors,
-                      evaluator.solver_name)
+    return Trajectory(objective0, objective, pi, log_pi, policies, wall_time, transitions,
+                      q_errors if descent.estimate is not None else None, evaluator.solver_name)
