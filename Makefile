@@ -16,7 +16,7 @@ UV     := $(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -
 # Jupyter refuses to run as root without --allow-root (CI and containers run as root).
 ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 
-.PHONY: test bench figures figures-fast check-figures lab lock appendix clean docs docs-serve
+.PHONY: test test-shuffled bench figures figures-fast check-figures lab lock appendix clean docs docs-serve
 
 # The venv's Jupyter set-up: the python3 kernel registered with this venv's interpreter (so that
 # `jupytext --execute` finds the kernel the sources expect), its kernelspec naming the provisioner
@@ -57,7 +57,14 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check --no-cache .
 	$(VENV)/bin/lint-imports --no-cache
 	$(VENV)/bin/mypy
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider -p no:randomly
+
+# The tests alone in a shuffled order (pytest-randomly; its seed is printed at the top, and
+# RANDOMLY_SEED=N repeats an order): no test may depend on another's having run first (issue 29).
+RANDOMLY_SEED ?= $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
+test-shuffled: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist worksteal -p no:cacheprovider \
+	    -p randomly --randomly-seed=$(RANDOMLY_SEED)
 
 # Execute every notebook whose source, the package or the environment changed; figures, PDFs,
 # CSVs and provenance.json land in paper_figures/. Any failing assertion fails the target.
