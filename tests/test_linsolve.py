@@ -201,9 +201,9 @@ def test_gmres_columns_that_do_not_converge_are_solved_directly(monkeypatch):
 def test_the_cli_takes_and_reports_the_solver(capsys):
     from ipmd.cli import main
 
-    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2", "--iterations", "3"]) == 0
+    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0", "--iterations", "3"]) == 0
     assert "solver gmres" in capsys.readouterr().out
-    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2", "--iterations", "3",
+    assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0", "--iterations", "3",
                  "--solver", "superlu"]) == 0
     assert "solver superlu" in capsys.readouterr().out
     assert main(["run", "--tasks", "thesis:n=2", "--iterations", "2"]) == 0
@@ -219,7 +219,7 @@ def test_a_sweep_takes_the_solver_and_records_the_choice(tmp_path):
 
     from ipmd import experiments
 
-    spec = {"name": "solvers", "seeds": 1, "problem": {"tasks": "garnet:states=1000,actions=3,branching=4,tasks=2"},
+    spec = {"name": "solvers", "seeds": 1, "problem": {"tasks": "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0"},
             "solver": {"iterations": 4, "solver": ["auto", "superlu"]}}
     results = experiments.sweep(spec, tmp_path / "out", progress=False)
     runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
@@ -231,3 +231,55 @@ def test_a_sweep_takes_the_solver_and_records_the_choice(tmp_path):
     assert list(manifest["solvers"].values()) == [["gmres", "superlu"]]
     with pytest.raises(ValueError, match="spec solver.solver must be one of"):
         experiments.load_spec({**spec, "solver": {"iterations": 4, "solver": "lu"}})
+
+
+# -- the automatic choice near its edge (issue 29) ----------------------------------------------
+
+# Seed 11's probe stagnates at GMRES_RTOL itself (1.0036·10⁻¹³ from the spec string's assembly,
+# 0.998·10⁻¹³ from this file's): the old rule, "converged to GMRES_RTOL within the probe", gave it
+# SuperLU or GMRES by rounding.
+EDGE_SEEDS = range(12)
+
+
+def _uniform_system(mdp):
+    """I − γP_π and r_π of the uniform policy, assembled here from P (S·A, S) and R."""
+    S, A = mdp.n_states, mdp.n_actions
+    weights = sps.csr_matrix((np.full(S * A, 1.0 / A), (np.repeat(np.arange(S), A), np.arange(S * A))), shape=(S, S * A))
+    matrix = (sps.identity(S) - mdp.gamma * (weights @ sps.csr_matrix(mdp.P_flat))).tocsc()
+    return matrix, mdp.R.sum(axis=0).mean(axis=1)
+
+
+def test_gmres_at_its_stagnation_level_is_still_chosen_for_every_seed():
+    residuals = []
+    for seed in EDGE_SEEDS:
+        mdp = generators.garnet(1000, 3, 4, 2, seed=seed, gamma=0.99)
+        matrix, rhs = _uniform_system(mdp)
+        residuals.append(linsolve.probe_residual(matrix, rhs))
+        assert evaluation.solver_name(mdp) == "gmres", seed
+        # The GMRES backend converges on each: the same V as a direct solve, independently assembled.
+        V = ipmd.evaluate(mdp, ipmd.uniform_policy(mdp), solver="gmres")[0].sum(axis=0)  # (N, S) summed
+        np.testing.assert_allclose(V, splu(matrix).solve(rhs), rtol=0, atol=1e-9)
+    # The probes stop within a factor 4 of GMRES_RTOL (stagnation, not slow convergence), where
+    # rounding put some on either side of it: the margin above, not rounding, decides them.
+    assert linsolve.GMRES_RTOL / 4 < min(residuals) and max(residuals) < 4 * linsolve.GMRES_RTOL
+
+
+def test_the_probe_measures_the_residual_it_reports():
+    mdp = generators.garnet(1000, 3, 4, 2, seed=3, gamma=0.99)
+    matrix, rhs = _uniform_system(mdp)
+    # One cycle of 40 iterations from 0 is the minimal-residual vector of the Krylov space K₄₀:
+    # its residual is at most that of the Neumann partial sum Σ_{j<40} (I − A)ʲ b ∈ K₄₀.
+    x, term = np.zeros_like(rhs), rhs.copy()
+    for _ in range(linsolve.PROBE_ITERATIONS):
+        x += term
+        term = term - matrix @ term
+    neumann = np.linalg.norm(rhs - matrix @ x) / np.linalg.norm(rhs)
+    assert 0 < linsolve.probe_residual(matrix, rhs) <= neumann * (1 + 1e-6) + 1e-15
+    assert linsolve.probe_residual(matrix, np.zeros_like(rhs)) == 0.0
+
+
+def test_a_maze_stays_with_a_direct_solver_however_near_the_margin_it_is_measured():
+    mdp = gw.random_mazes(50, 2, seed=11)
+    matrix, rhs = _uniform_system(mdp)
+    assert linsolve.probe_residual(matrix, rhs) > 100 * linsolve.PROBE_ACCEPT  # far from the edge
+    assert evaluation.solver_name(mdp) in DIRECT

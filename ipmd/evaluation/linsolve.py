@@ -34,8 +34,11 @@ uniform policy (so the choice does not depend on which π is evaluated first):
 
 1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than GMRES's
    interpreted iterations), restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
-   system; if it converges, the problem is GMRES's (every GARNET of the tests and benchmarks
-   from that size; no maze);
+   system; if its relative residual is then at most :data:`PROBE_ACCEPT` (ten times
+   :data:`GMRES_RTOL`: a margin above float64's stagnation level, so that rounding does not
+   decide), the problem is GMRES's (every GARNET of the tests and benchmarks from that size; no
+   maze). The choice is a deterministic function of the matrix: the same problem gets the same
+   solver in every process, whatever the BLAS thread count;
 2. otherwise a direct solver: PARDISO if installed, else UMFPACK if installed, else SuperLU,
    each from :data:`DIRECT_FROM` non-zeros of the matrix (SuperLU below, where all three cost
    about the same and SuperLU's start-up is the smallest);
@@ -63,8 +66,8 @@ from .._core.floating import flush_subnormals, rescan_blas, single_threaded_blas
 from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
 
-__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
-           "requested_solver", "solve"]
+__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
+           "probe_residual", "requested_solver", "solve"]
 
 #: The names ``solver=`` accepts.
 SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
@@ -82,6 +85,19 @@ GMRES_RESTART, GMRES_CYCLES = 50, 20
 #: cycle). Measured: 26 on a 2,000-state GARNET (|A| = 4, branching 5, γ = 0.99); hundreds on the
 #: random mazes, which do not converge within it.
 PROBE_ITERATIONS = 40
+
+#: The automatic choice takes GMRES when the probe's relative residual ‖b − Ax‖₂/‖b‖₂ after
+#: :data:`PROBE_ITERATIONS` iterations is at most this: ten times :data:`GMRES_RTOL`, a margin
+#: above the level where float64 GMRES stagnates. Without it the rule was decided by rounding:
+#: on 1,000-state GARNETs (|A| = 3, branching 4, γ = 0.99) GMRES reaches that level in 33–34
+#: iterations and stops there, at 4.1·10⁻¹⁴ to 1.8·10⁻¹³ by seed, so that "converged to
+#: GMRES_RTOL" picked SuperLU for 5 seeds in 40 and GMRES for the rest, though every solve of
+#: the GMRES backend (restarted, to GMRES_RTOL) converges on all of them (issue 29). A problem
+#: whose residual at iteration 40 is near the margin is one on which GMRES needs about 40
+#: iterations: the residual falls by a decade every few iterations there, so rounding cannot
+#: carry it across, and the probe runs on one BLAS thread, so the answer does not depend on the
+#: thread count either.
+PROBE_ACCEPT = 10 * GMRES_RTOL
 
 #: Non-zeros of I − γP_π from which "auto" tries GMRES. Below, SuperLU: on a 6×6 maze (36 states)
 #: GMRES converges within the probe, but each of its solves costs several times a factorisation.
@@ -169,14 +185,28 @@ def solve(matrix: Sparse, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
     return PatternSolver(matrix, probe, solver).solve(matrix.data, rhs)
 
 
+def probe_residual(matrix: Sparse, rhs: np.ndarray) -> float:
+    """The relative residual ‖b − Ax‖₂/‖b‖₂ of one cycle of :data:`PROBE_ITERATIONS` GMRES
+    iterations on A x = b from x = 0 (``matrix`` A, ``rhs`` b), computed on one BLAS thread:
+    what the automatic choice compares with :data:`PROBE_ACCEPT`."""
+    rhs = np.asarray(rhs, dtype=np.float64)
+    norm = float(np.linalg.norm(rhs))
+    if norm == 0.0:
+        return 0.0
+    with single_threaded_blas():
+        x, _ = gmres(matrix, rhs, rtol=GMRES_RTOL, atol=0.0, restart=PROBE_ITERATIONS, maxiter=1)
+        return float(np.linalg.norm(rhs - matrix @ x)) / norm
+
+
 def _choose(matrix: Sparse, rhs: np.ndarray) -> tuple[str, str]:
     """The automatic rule of the module docstring, on ``matrix`` and ``rhs``."""
     if matrix.nnz < GMRES_FROM:
         return "superlu", f"below {GMRES_FROM:,} non-zeros"
-    _, info = gmres(matrix, rhs, rtol=GMRES_RTOL, atol=0.0, restart=PROBE_ITERATIONS, maxiter=1)
-    if info == 0:
-        return "gmres", f"GMRES converged within {PROBE_ITERATIONS} iterations on the uniform policy"
-    slow = f"GMRES did not converge within {PROBE_ITERATIONS} iterations"
+    residual = probe_residual(matrix, rhs)
+    if residual <= PROBE_ACCEPT:
+        return "gmres", (f"GMRES converged within {PROBE_ITERATIONS} iterations on the uniform policy "
+                         f"(relative residual {residual:.2g} ≤ {PROBE_ACCEPT:.0e})")
+    slow = f"GMRES did not converge within {PROBE_ITERATIONS} iterations (relative residual {residual:.2g})"
     if matrix.nnz >= DIRECT_FROM:
         for name in ("pardiso", "umfpack"):
             if installed(name):
