@@ -219,7 +219,8 @@ def test_a_sweep_takes_the_solver_and_records_the_choice(tmp_path):
 
     from ipmd import experiments
 
-    spec = {"name": "solvers", "seeds": 1, "problem": {"tasks": "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0"},
+    spec = {"name": "solvers", "seeds": 1,
+            "problem": {"tasks": "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0"},
             "solver": {"iterations": 4, "solver": ["auto", "superlu"]}}
     results = experiments.sweep(spec, tmp_path / "out", progress=False)
     runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
@@ -244,7 +245,8 @@ EDGE_SEEDS = range(12)
 def _uniform_system(mdp):
     """I − γP_π and r_π of the uniform policy, assembled here from P (S·A, S) and R."""
     S, A = mdp.n_states, mdp.n_actions
-    weights = sps.csr_matrix((np.full(S * A, 1.0 / A), (np.repeat(np.arange(S), A), np.arange(S * A))), shape=(S, S * A))
+    weights = sps.csr_matrix((np.full(S * A, 1.0 / A), (np.repeat(np.arange(S), A), np.arange(S * A))),
+                             shape=(S, S * A))  # W[s, s·A + a] = π(a|s): P_π = W P
     matrix = (sps.identity(S) - mdp.gamma * (weights @ sps.csr_matrix(mdp.P_flat))).tocsc()
     return matrix, mdp.R.sum(axis=0).mean(axis=1)
 

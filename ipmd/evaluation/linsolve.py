@@ -66,8 +66,8 @@ from .._core.floating import flush_subnormals, rescan_blas, single_threaded_blas
 from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
 
-__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed",
-           "probe_residual", "requested_solver", "solve"]
+__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver",
+           "installed", "probe_residual", "requested_solver", "solve"]
 
 #: The names ``solver=`` accepts.
 SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
