@@ -1,5 +1,6 @@
 """Gymnasium ids (ipmd.gym = ipmd.sampling.gym): registered on import, Gymnasium's env checker
-passes on each without a warning, episodes follow the thesis' maze semantics (Appendix A's
+passes on each without a warning (in every render mode too), the pictures show the obstacles
+and the agent where they are, episodes follow the thesis' maze semantics (Appendix A's
 maze_env.py, re-derived here from the obstacle lists, not from the package's transition table)
 and the reward tables of the problems built directly by their generators, and seeds repeat."""
 
@@ -182,7 +183,11 @@ def test_the_default_horizon_is_the_smallest_with_gamma_h_at_most_1_percent():
     ("ipmd/ThesisMaze-v0", {"continuing": "yes"}, TypeError, "continuing must be a bool"),
     ("ipmd/ThesisMaze-v0", {"gamma": 1.0}, ValueError, "gamma"),
     ("ipmd/ThesisMaze-v0", {"horizon": 0}, ValueError, "horizon"),
-    ("ipmd/ThesisMaze-v0", {"render_mode": "human"}, ValueError, "render_mode must be None"),
+    ("ipmd/ThesisMaze-v0", {"render_mode": "human"}, ValueError, "render_mode must be None or one of"),
+    ("ipmd/ThesisMaze-v0", {"render_mode": 3}, ValueError, "render_mode must be None or one of"),
+    ("ipmd/RandomMaze-v0", {"render_mode": "rgb_array_list"}, ValueError, "render_mode must be None or one of"),
+    ("ipmd/Garnet-v0", {"render_mode": "rgb_array"}, ValueError,
+     "render_mode must be None or one of ['ansi'] for tasks 'garnet:"),
     ("ipmd/RandomMaze-v0", {"side": 0}, ValueError, "side"),
     ("ipmd/RandomMaze-v0", {"seed": -1}, ValueError, "seed"),
     ("ipmd/Garnet-v0", {"branching": 0}, ValueError, "branching"),
@@ -199,3 +204,133 @@ def test_an_action_outside_the_space_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action must lie in \[0, 3\], got 4"):
         env.step(4)
+
+
+# --- rendering (Gymnasium's render API) and reset's seed --------------------------------------
+
+def _expected_maze(side, obstacles, state=None):
+    """The text picture the module docstring describes, written out from the obstacle cells
+    [x, y]: row y = 0 first, S at (0, 0), G at (side − 1, side − 1), # an obstacle, A the agent."""
+    rows = [["." for _ in range(side)] for _ in range(side)]
+    for x, y in obstacles:
+        rows[y][x] = "#"
+    rows[0][0], rows[side - 1][side - 1] = "S", "G"
+    if state is not None:
+        rows[state // side][state % side] = "A"
+    return "".join("".join(row) + "\n" for row in rows)
+
+
+def test_the_render_modes_are_declared():
+    for env_id in IDS:
+        env = gymnasium.make(env_id)
+        expected = ["ansi"] if env_id == "ipmd/Garnet-v0" else ["ansi", "rgb_array"]
+        assert env.unwrapped.metadata["render_modes"] == expected
+        assert env.unwrapped.metadata["render_fps"] > 0 and env.unwrapped.render_mode is None
+    assert gym.TaskEnv.metadata["render_modes"] == ["ansi", "rgb_array"]  # the class's list is not changed
+
+
+RENDERED = [(env_id, kwargs, mode) for env_id, kwargs in SETTINGS for mode in ("ansi", "rgb_array")
+            if not (env_id == "ipmd/Garnet-v0" and mode == "rgb_array")]  # a GARNET has no picture
+
+
+@pytest.mark.parametrize("env_id, kwargs, mode", RENDERED, ids=[f"{i}-{k}-{m}" for i, k, m in RENDERED])
+def test_gymnasium_s_env_checker_passes_in_every_render_mode(env_id, kwargs, mode):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gymnasium.make(env_id, render_mode=mode, **kwargs)
+        check_env(env.unwrapped)
+        env.reset(seed=0)
+        frame = env.render()
+        env.close()
+    assert [str(warning.message) for warning in caught] == []
+    assert isinstance(frame, str) if mode == "ansi" else (frame.dtype == np.uint8 and frame.ndim == 3)
+
+
+@pytest.mark.parametrize("task", range(6))
+def test_a_thesis_maze_is_drawn_with_its_obstacles_and_the_agent(task):
+    env = gymnasium.make("ipmd/ThesisMaze-v0", task=task, render_mode="ansi")
+    assert env.unwrapped.render() == _expected_maze(10, gridworld.HELL_COORD[task])  # before reset: no agent
+    state, _ = env.reset(seed=0)
+    assert env.render() == _expected_maze(10, gridworld.HELL_COORD[task], state)
+    for action in (1, 1, 2, 2, 2):  # down, down, right, right, right from (0, 0)
+        state, *_ = env.step(action)
+    assert state == gridworld.state_of(3, 2)
+    picture = env.render()
+    assert picture == _expected_maze(10, gridworld.HELL_COORD[task], state)
+    assert picture.splitlines()[2][3] == "A"
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.3, 0.9])
+def test_a_random_maze_is_drawn_with_the_obstacles_its_generator_draws(slip):
+    """The obstacles as random_mazes documents drawing them (each cell with probability
+    ``density`` from default_rng(seed), never the start or the goal), against the picture the
+    environment reads off its reward table, where a slip mixes the cells' rewards."""
+    side, tasks, density, seed = 13, 3, 0.3, 4
+    drawn = np.random.default_rng(seed).random((tasks, side * side)) < density
+    drawn[:, [0, side * side - 1]] = False
+    for task in range(tasks):
+        env = gymnasium.make("ipmd/RandomMaze-v0", side=side, tasks=tasks, task=task, density=density, seed=seed,
+                             slip=slip, render_mode="ansi")
+        state, _ = env.reset(seed=task, options={"state": 5 * side + 7})
+        obstacles = [(s % side, s // side) for s in np.flatnonzero(drawn[task])]
+        assert env.render() == _expected_maze(side, obstacles, state)
+        np.testing.assert_array_equal(gym.cell_rewards(env.unwrapped.mdp.R[task], side, slip) < 0,
+                                      drawn[task].reshape(side, side))
+
+
+def test_the_rgb_array_colours_each_cell_as_the_text_picture_names_it():
+    env = gymnasium.make("ipmd/ThesisMaze-v0", task=1, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(2)  # right, to (1, 0)
+    image = env.render()
+    pixels = 256 // 10
+    assert image.shape == (10 * pixels, 10 * pixels, 3) and image.dtype == np.uint8
+    colour = {"free": (255, 255, 255), "obstacle": (64, 64, 64), "goal": (46, 160, 67), "agent": (214, 39, 40)}
+    def at(x, y):  # the centre pixel of cell [x, y]
+        return tuple(int(v) for v in image[y * pixels + pixels // 2, x * pixels + pixels // 2])
+    assert at(1, 0) == colour["agent"] and at(9, 9) == colour["goal"] and at(5, 5) == colour["free"]
+    assert all(at(x, y) == colour["obstacle"] for x, y in gridworld.HELL_COORD[1])
+    # every pixel of a cell has the cell's colour
+    assert len(np.unique(image[:pixels, pixels:2 * pixels].reshape(-1, 3), axis=0)) == 1
+
+
+def test_a_garnet_renders_one_line_naming_its_state():
+    env = gymnasium.make("ipmd/Garnet-v0", states=12, actions=3, branching=2, tasks=2, task=1, render_mode="ansi")
+    assert env.unwrapped.render() == "no state yet (call reset()): 12 states, task 1\n"
+    state, _ = env.reset(seed=3)
+    assert env.render() == f"state {state} of 12, task 1, step 0\n"
+    state, *_ = env.step(0)
+    assert env.render() == f"state {state} of 12, task 1, step 1\n"
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_render_without_a_render_mode_warns_and_returns_none(env_id):
+    """Gymnasium's convention (its toy-text environments): a warning through gymnasium.logger
+    naming render_mode, and None."""
+    env = gymnasium.make(env_id)
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode") as caught:
+        assert env.render() is None
+    assert env_id in str(caught[0].message)
+
+
+@pytest.mark.parametrize("seed, error, message", [
+    (True, TypeError, "seed must be an integer, got True"),
+    (False, TypeError, "seed must be an integer, got False"),
+    (1.5, TypeError, "seed must be an integer, got 1.5"),
+    ("3", TypeError, "seed must be an integer, got '3'"),
+    (-1, ValueError, "seed must be >= 0, got -1"),
+])
+def test_reset_refuses_a_seed_that_is_not_a_non_negative_integer(seed, error, message):
+    env = gymnasium.make("ipmd/Garnet-v0")
+    with pytest.raises(error) as raised:
+        env.reset(seed=seed)
+    assert message in str(raised.value)
+
+
+def test_reset_takes_a_numpy_integer_seed_as_the_same_integer():
+    def first_states(seed):
+        env = gymnasium.make("ipmd/Garnet-v0")
+        return [env.reset(seed=seed)[0]] + [env.step(0)[0] for _ in range(20)]
+
+    assert first_states(np.int64(5)) == first_states(5)
