@@ -87,9 +87,12 @@ lab: $(STAMP)
 	$(VENV)/bin/jupyter lab $(ALLOW_ROOT) --ServerApp.root_dir=$(CURDIR) \
 	    --ServerApp.default_url=/lab/tree/notebooks $(LAB_ARGS)
 
+# Every performance target, as ratios against a baseline run in the same process; and how long
+# each command the pages show takes (benchmarks/bench_commands.py writes build/bench/commands.csv).
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_commands.py
 
 # The documentation site into build/docs/, offline and strict: every warning an error (-W, all of
 # them reported: --keep-going), every cross-reference resolved (-n), always from scratch (-E, a

@@ -60,3 +60,23 @@ def random_policy(mdp, seed, floor=0.0):
 @pytest.fixture(scope="session")
 def thesis():
     return ipmd.gridworld.thesis_tasks()
+
+
+@pytest.fixture(autouse=True)
+def _random_problems_have_seeds(request, monkeypatch):
+    """Every random problem a test builds names its seed (issue 29: unseeded GARNETs drew another
+    problem in each xdist worker, and a rule on its edge failed one run in eight). The generators'
+    ``seed=None`` (fresh entropy) fails the test, unless it is marked ``unseeded``."""
+    if request.node.get_closest_marker("unseeded") is not None:
+        return
+    from ipmd.problems import generators, gridworld
+
+    for module in (generators, gridworld):
+        checked = module.random_seed
+
+        def refuse_none(name, value, _checked=checked, _module=module.__name__):
+            if value is None:
+                raise AssertionError(f"a random problem built in a test needs a seed ({_module}, {name}=None)")
+            return _checked(name, value)
+
+        monkeypatch.setattr(module, "random_seed", refuse_none)

@@ -1,53 +1,44 @@
-"""Every ``ipmd`` command the README and the docs' pages show runs, with the settings it shows, in the
-time it states (issue 23), and every example of Python on those pages runs.
+"""Every ``ipmd`` command the README and the docs' pages show runs, with the settings it shows, and
+exits 0 (issue 23), and every example of Python on those pages runs.
 
-The commands are the lines of the pages' shell blocks (```bash, ```console, ```sh, ```shell) that
-call ``ipmd`` or ``.venv/bin/ipmd``, a line ending in a backslash joined with the next; ``make``
-targets and other programs are not collected. A command that takes longer than :data:`TIMEOUT`
-says so with a comment on its line, ``# about 14 min`` (``about N s``, ``about N min`` or
-``about N h``: the duration measured on this project's 2-core machine). Such a command is not
-run; the test checks the form of its note, and for a sweep whose tables exist
+The commands are read by ``tests/page_commands.py``. A command that takes longer than
+:data:`page_commands.STATED_LIMIT` says so with a comment on its line, ``# about 14 min``. Such a
+command is not run; the test checks the form of its note, and for a sweep whose tables exist
 (``notebooks/sweeps/NAME/`` committed, or ``paper_figures/.sweeps/NAME/`` after ``make figures``)
 that the note agrees with its runs' recorded wall times shared by the machine's two cores: from
 half of that to twice it and a minute of start-up. Every other command is run, each in a scratch
 folder holding copies of the repository files it names (so that ``--out`` lands in the scratch
-folder, as in a fresh clone with no ``build/``, and a spec is read from its copy), under
-:data:`TIMEOUT`, and must exit 0. A command shown only in running text, in backquotes, must also be
-in a shell block, except the refusals of :data:`REFUSALS`, which are run and must be refused as
-the page says.
+folder, as in a fresh clone with no ``build/``, and a spec is read from its copy), and must exit 0.
+No test here times a command (issue 29: the 60 s limit, enforced as a timeout, failed at a load of
+7–10): how long each takes is ``make bench``'s (``benchmarks/bench_commands.py``), which writes the
+durations down and flags a command without a note that exceeds the limit. :data:`HANG_GUARD` only
+stops a command that hangs. A command shown only in running text, in backquotes, must also be in a
+shell block, except the refusals of :data:`REFUSALS`, which are run and must be refused as the page
+says.
 
 The quick start page's ``ipmd run`` and its Python are run by ``tests/test_quickstart.py``, which
 also compares their output with the page; they are not run again here. About 35 s in all."""
 
-import os
 import re
 import shlex
-import shutil
-import subprocess
-import sys
-from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
+from page_commands import PAGES, ROOT, Command, commands, run, run_in_scratch
 
-ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
-IPMD = Path(sys.executable).with_name("ipmd")
-PROGRAMS = ("ipmd", ".venv/bin/ipmd")
-#: Seconds a command without a duration note may take (the slowest shown runs in about 7 s).
-TIMEOUT = 60
+#: Seconds after which a command is taken to hang: a guard against a stuck CI run, not a timing
+#: (the slowest command run here takes about 7 s on the idle machine, 60 s at a load of 10).
+HANG_GUARD = 900
 #: The machine's cores, which a sweep's ``--jobs -1`` (or a two-worker cluster) shares its runs between.
 CORES = 2
 #: Seconds a sweep may take beyond its runs: starting the workers (a Dask cluster), building the
 #: problems and their f*, assembling the tables.
 START_UP = 60
-SHELL_BLOCK = re.compile(r"^```(?:bash|console|sh|shell)[ \t]*\n(.*?)^```", re.M | re.S)
 PYTHON_BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```", re.M | re.S)
 # `ipmd figures` is what make figures runs: its duration is make figures' (the README's Set up)
 INLINE = re.compile(r"(?<!`)`((?:\.venv/bin/)?ipmd (?:run|bound|sweep) [^`]*--[^`]*)`(?!`)")
-DURATION = re.compile(r"\babout (\d+(?:\.\d+)?) (s|min|h)\b")
-SECONDS = {"s": 1, "min": 60, "h": 3600}
 #: Run by another test, which also compares what they print with the page.
 ELSEWHERE = {
     "ipmd run --tasks thesis:n=3 --step theorem --iterations 300 --out run.csv": "tests/test_quickstart.py",
@@ -57,58 +48,6 @@ PYTHON_ELSEWHERE = {"docs/guide/quickstart.md": "tests/test_quickstart.py"}
 REFUSALS = {
     "ipmd run --iterations 10000000000000": (2, "would need 582 TiB"),
 }
-
-
-@dataclass(frozen=True)
-class Command:
-    page: str  # relative to the repository root
-    line: int  # the line of the page the command starts on
-    text: str  # as shown, continuation lines joined, without its comment
-    words: tuple[str, ...]
-    comment: str  # the comment on its line ("" without one)
-
-    @property
-    def seconds(self) -> float | None:
-        """The duration the comment states, or None."""
-        found = DURATION.search(self.comment)
-        return None if found is None else float(found[1]) * SECONDS[found[2]]
-
-
-def _comment(line: str) -> str:
-    """What follows the line's first ``#`` that starts a word outside quotes (the shell's comment)."""
-    quote = None
-    for i, char in enumerate(line):
-        if quote:
-            quote = None if char == quote else quote
-        elif char in "'\"":
-            quote = char
-        elif char == "#" and (i == 0 or line[i - 1].isspace()):
-            return line[i + 1:].strip()
-    return ""
-
-
-def commands(pages=PAGES, root=ROOT) -> list[Command]:
-    """Every ``ipmd`` command line of the pages' shell blocks."""
-    found = []
-    for page in pages:
-        text = page.read_text()
-        for block in SHELL_BLOCK.finditer(text):
-            first = text.count("\n", 0, block.start(1)) + 1
-            lines = block[1].splitlines()
-            i = 0
-            while i < len(lines):
-                start, line = i, lines[i]
-                while line.rstrip().endswith("\\") and i + 1 < len(lines):
-                    i += 1
-                    line = line.rstrip()[:-1] + " " + lines[i].strip()
-                i += 1
-                line = line.strip().removeprefix("$ ")
-                words = tuple(shlex.split(line, comments=True))
-                if not words or words[0] not in PROGRAMS:
-                    continue
-                found.append(Command(page=page.relative_to(root).as_posix(), line=first + start,
-                                     text=shlex.join(("ipmd", *words[1:])), words=words, comment=_comment(line)))
-    return found
 
 
 COMMANDS = commands()
@@ -144,33 +83,15 @@ def test_the_scan_joins_continuations_and_reads_the_duration_note(tmp_path):
     assert (second.line, second.text, second.seconds) == (7, "ipmd sweep s.toml --out o --jobs -1", 150.0)
 
 
-def _inputs(command: Command) -> list[str]:
-    """The repository files the command names, relative to the root."""
-    named = []
-    for word in command.words[1:]:
-        path = Path(word)
-        if not path.is_absolute() and ".." not in path.parts and (ROOT / path).is_file():
-            named.append(path.as_posix())
-    return named
-
-
-def _run(words, cwd: Path, timeout: float) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    return subprocess.run([str(IPMD), *words[1:]], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
-
-
 @pytest.mark.parametrize("command", RUN, ids=[c.text for c in RUN])
-def test_every_command_shown_runs_in_the_time_it_states(command, tmp_path):
-    for name in _inputs(command):
-        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / name, tmp_path / name)
-    done = _run(command.words, tmp_path, TIMEOUT)  # a command past the timeout raises TimeoutExpired
+def test_every_command_shown_runs(command, tmp_path):
+    done = run_in_scratch(command, tmp_path, HANG_GUARD)
     assert done.returncode == 0, f"{_where(command)}: {command.text}\n{done.stderr[-2000:]}"
 
 
 def test_every_long_command_states_its_duration_in_the_form_the_test_reads():
-    # a note that the pattern misreads ("about 3 hours", "~3 h") would make the command run here, and
-    # time out; a long note must also name a positive duration
+    # a note that the pattern misreads ("about 3 hours", "~3 h") would make the command run here;
+    # a long note must also name a positive duration
     for command in COMMANDS:
         if re.search(r"\babout\b|~|\bhours?\b|\bminutes?\b", command.comment):
             assert command.seconds is not None and command.seconds > 0, (_where(command), command.comment)
@@ -221,7 +142,7 @@ def test_every_command_in_running_text_is_in_a_shell_block_or_a_refusal():
 def test_a_refusal_in_running_text_is_refused_as_the_page_says(text, tmp_path):
     status, message = REFUSALS[text]
     assert any(f"`{text}`" in page.read_text() and message in page.read_text() for page in PAGES)
-    done = _run(shlex.split(text), tmp_path, TIMEOUT)
+    done = run(shlex.split(text), tmp_path, HANG_GUARD)
     assert done.returncode == status and message in done.stderr, done.stderr
     assert list(tmp_path.iterdir()) == []  # refused before anything is written
 
@@ -250,3 +171,28 @@ def test_every_python_example_runs(page, line, source, tmp_path, monkeypatch, ca
 def test_the_scan_finds_the_python_examples():
     pages = {page for page, _, _ in PYTHON}
     assert {"README.md", "docs/guide/solvers.md", "docs/guide/theory.md", "docs/performance.md"} <= pages
+
+
+def test_the_readme_maze_example_shows_a_maze_whose_optimum_is_not_zero(capsys):
+    """The README's 10⁴-state maze (issue 29: six tasks' obstacles at the default density made
+    never reaching the goal optimal, and the example printed f(π*) = 0.000000). Its comment states
+    f(π*); the command prints it, and an independent value iteration on the same maze agrees."""
+    from ipmd.cli import main
+    from ipmd.problems.specs import parse_tasks
+
+    (example,) = [c for c in COMMANDS if c.page == "README.md" and "maze:" in c.text and c.words[1] == "run"]
+    stated = float(re.search(r"f\(π\*\) = (-?\d+\.\d+)", example.comment)[1])
+    assert main(list(example.words[1:])) == 0
+    printed = float(re.search(r"f\(π\*\) = (-?\d+\.\d+)", capsys.readouterr().out)[1])
+    assert round(printed, 3) == stated and abs(stated) > 0.1
+    tasks = example.words[example.words.index("--tasks") + 1]
+    mdp = parse_tasks(tasks, 0.99)  # the command's default γ
+    # Value iteration on the summed reward (all tasks share P): V ← max_a R(s, a) + γ P V, from 0,
+    # until the sup-norm change is below 1e-12 (the error is then below 1e-12·γ/(1 − γ)).
+    P, R, V = mdp.P_flat, mdp.reward_sum, np.zeros(mdp.n_states)
+    for _ in range(100_000):
+        new = (R + mdp.gamma * (P @ V).reshape(R.shape)).max(axis=1)
+        done, V = np.abs(new - V).max() < 1e-12, new
+        if done:
+            break
+    assert abs(float(mdp.rho @ V) - printed) < 1e-5  # the command prints six decimals

@@ -523,10 +523,10 @@ def test_a_bad_argument_is_refused_by_name(call, error, fragment):
 def test_the_spec_strings_continuing_flag_still_builds_the_maze(flag, goal_goes_to):
     """``continuing=1`` sends the goal (state 8 of a 3×3 grid) back to the start (state 0) under
     every action; ``continuing=0`` keeps it absorbing: read from P, by the definition."""
-    mdp = parse_tasks(f"maze:side=3,tasks=1,continuing={flag}", 0.9)
+    mdp = parse_tasks(f"maze:side=3,tasks=1,continuing={flag},seed=0", 0.9)
     rows = mdp.P.toarray()[8 * 4:9 * 4]
     np.testing.assert_array_equal(rows, np.eye(9)[[goal_goes_to] * 4])
-    python = gridworld.random_mazes(3, 1, continuing=bool(flag), gamma=0.9)
+    python = gridworld.random_mazes(3, 1, continuing=bool(flag), gamma=0.9, seed=0)
     np.testing.assert_array_equal(python.P.toarray(), mdp.P.toarray())
 
 
