@@ -17,6 +17,13 @@ def test_import_ipmd_loads_no_heavy_module():
     assert not {name for name in loaded if name.split(".")[0] in HEAVY}
 
 
+def test_import_ipmd_loads_no_numerical_library_until_a_name_is_used():
+    """As the README says: ``import ipmd`` loads none of numpy, scipy, pandas; ``ipmd.ipmd`` does."""
+    numerical = {"numpy", "scipy", "pandas"}
+    assert not numerical & {name.split(".")[0] for name in _modules_after("import ipmd")}
+    assert numerical <= {name.split(".")[0] for name in _modules_after("import ipmd; ipmd.ipmd")}
+
+
 def test_the_subprocess_check_as_a_one_liner():
     code = ("import ipmd, sys; "
             "assert 'sympy' not in sys.modules and 'matplotlib' not in sys.modules and 'nbclient' not in sys.modules")
