@@ -155,7 +155,7 @@ def test_interval_of_constant_values_is_the_value():
     ({"values": np.zeros((0, 3))}, ValueError, "empty"),
     ({"values": 1.0}, ValueError, "axis of seeds"),
     ({"values": [1.0, np.nan, 2.0]}, ValueError, "NaN"),
-    ({"values": [1.0]}, ValueError, "at least 2 seeds"),
+    ({"values": [1.0]}, ValueError, "values must have at least 2 seeds"),
     ({"values": [1.0, 2.0, 3.0], "strata": [0, 0, 1]}, ValueError, "at least 2 seeds"),
     ({"values": [1.0, 2.0, 3.0], "strata": [0, 0]}, ValueError, "one label per row"),
     ({"values": ["x", "y"]}, TypeError, "real numbers"),
@@ -213,3 +213,153 @@ def test_interval_bands_rejects_bad_frames():
         analysis.interval_bands(pd.concat([frame, frame.iloc[:1]]), seed=0)
     with pytest.raises(ValueError, match="empty"):
         analysis.interval_bands(frame.iloc[:0], seed=0)
+
+
+# Issue 29: non-finite, huge, ragged and mistyped input, each refused naming what is wrong or
+# computed right, with no RuntimeWarning on the way.
+
+LARGEST = np.finfo(np.float64).max
+
+
+def _exact_iqm(values) -> float:
+    """The IQM in exact rational arithmetic, rounded once: the definition, not the code."""
+    from fractions import Fraction
+    ordered = sorted(Fraction(float(v)) for v in np.ravel(values))
+    cut = len(ordered) // 4
+    middle = ordered[cut:len(ordered) - cut]
+    return float(sum(middle) / len(middle))
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("bad, shown", [(np.inf, "inf"), (-np.inf, "-inf"), (np.nan, "NaN")])
+def test_non_finite_values_are_refused_by_every_statistic_naming_values(bad, shown):
+    values = [1.0, 2.0, bad, 3.0]
+    with pytest.raises(ValueError, match=f"^values must be finite real numbers, got {shown} at index 2$"):
+        analysis.iqm(values)
+    for statistic in analysis.STATISTICS:
+        with pytest.raises(ValueError, match=f"^values must be finite real numbers, got {shown} at index 2$"):
+            analysis.interval_estimate(values, seed=0, statistic=statistic)
+    with pytest.raises(ValueError, match=r"values must be finite real numbers, got -?inf at index \(1, 0\)"):
+        analysis.iqm([[1.0, 2.0], [-np.inf if bad != np.inf else np.inf, 0.0]], axis=0)
+    with pytest.raises(ValueError, match="values must be finite real numbers, got inf at index 0"):
+        analysis.iqm([np.inf, np.inf, -np.inf, -np.inf])  # its IQM would be NaN
+
+
+@pytest.mark.filterwarnings("error")
+def test_values_beyond_float64_are_named_as_such():
+    if np.finfo(np.longdouble).max <= LARGEST:
+        pytest.skip("long double is float64 here")
+    with pytest.raises(ValueError, match="values must be finite real numbers, got .*beyond float64's range"):
+        analysis.iqm(np.array([1.0, np.longdouble("1e400")]))
+
+
+@pytest.mark.filterwarnings("error")
+def test_the_iqm_of_values_near_the_largest_float_does_not_overflow():
+    assert analysis.iqm([1e308] * 4) == 1e308
+    assert analysis.iqm([-LARGEST] * 5) == -LARGEST
+    assert analysis.iqm([LARGEST, LARGEST, 0.0, LARGEST]) == LARGEST
+    rng = np.random.default_rng(29)
+    for n in (2, 4, 7, 12):
+        values = rng.uniform(0.5, 1.0, n) * LARGEST * rng.choice([-1.0, 1.0], n)
+        assert analysis.iqm(values) == pytest.approx(_exact_iqm(values), rel=4e-16 * n, abs=0)
+    table = rng.uniform(0.9, 1.0, (6, 3)) * LARGEST
+    expected = [_exact_iqm(table[:, j]) for j in range(3)]
+    np.testing.assert_allclose(analysis.iqm(table, axis=0), expected, rtol=1e-15, atol=0)
+
+
+@pytest.mark.filterwarnings("error")
+def test_an_interval_near_the_largest_float_is_the_exact_one_scaled():
+    """The tiny two-strata case above (the 95% percentile interval of the mean is exactly [5, 6.5],
+    the mean 5.75), every value times 2¹⁰²⁰: the values sum to 23·2¹⁰²⁰, beyond the largest float
+    (just under 2¹⁰²⁴), yet the interval is the same one times 2¹⁰²⁰, which is representable."""
+    scale = 2.0 ** 1020
+    values, strata = np.array([0.0, 1.0, 10.0, 12.0]) * scale, ["a", "a", "b", "b"]
+    assert sum(values.tolist()) == np.inf  # the overflow the scaling avoids
+    interval = analysis.interval_estimate(values, seed=1, statistic="mean", strata=strata, reps=20_000)
+    assert (interval.estimate, interval.low, interval.high) == (5.75 * scale, 5.0 * scale, 6.5 * scale)
+    for statistic in analysis.STATISTICS:  # wide values: no NaN end from a difference that overflows
+        wide = analysis.interval_estimate([-LARGEST, LARGEST, -LARGEST / 2, LARGEST / 2, 0.0], seed=0,
+                                          statistic=statistic)
+        assert -LARGEST <= wide.low <= wide.high <= LARGEST, statistic
+    same = analysis.interval_estimate([LARGEST] * 3, seed=0, statistic="mean")
+    assert (same.estimate, same.low, same.high) == (LARGEST, LARGEST, LARGEST)
+
+
+@pytest.mark.parametrize("values, axis, error, message", [
+    ([1.0, 2.0], 1, ValueError, r"^axis 1 is out of range for values of shape \(2,\) \(expected -1 <= axis < 1\)$"),
+    ([1.0, 2.0], -2, ValueError, r"^axis -2 is out of range for values of shape \(2,\)"),
+    (np.zeros((2, 3)), 2, ValueError, r"^axis 2 is out of range for values of shape \(2, 3\)"),
+    (3.0, 0, ValueError, r"^axis 0 is out of range: values is a scalar"),
+    ([1.0, 2.0], "0", TypeError, r"^axis must be an integer or None, got '0'$"),
+    ([1.0, 2.0], True, TypeError, r"^axis must be an integer or None, got True$"),
+    ([1.0, 2.0], 0.0, TypeError, r"^axis must be an integer or None, got 0.0$"),
+    ([1.0, 2.0], (0,), TypeError, r"^axis must be an integer or None"),
+])
+def test_iqm_names_a_bad_axis(values, axis, error, message):
+    with pytest.raises(error, match=message):
+        analysis.iqm(values, axis=axis)
+
+
+def test_a_numpy_integer_is_an_axis():
+    values = np.arange(12.0).reshape(3, 4)
+    np.testing.assert_array_equal(analysis.iqm(values, axis=np.int64(1)), [1.5, 5.5, 9.5])  # middle two of each row
+
+
+@pytest.mark.parametrize("call", [
+    lambda v: analysis.iqm(v),
+    lambda v: analysis.interval_estimate(v, seed=0),
+])
+def test_ragged_values_are_named(call):
+    with pytest.raises(ValueError, match="^values must be a rectangular array of real numbers: .*inhomogeneous"):
+        call([[1.0, 2.0], [3.0]])
+    with pytest.raises(TypeError, match="^values must be an array of real numbers, got dtype object"):
+        call([1.0, None])
+    with pytest.raises(TypeError, match="^values must be real, got dtype complex128"):
+        call([1.0, 2j])
+
+
+@pytest.mark.parametrize("strata, error, message", [
+    ([[0, 1], [0], [1]], ValueError, "^strata must be one label per row of values: .*inhomogeneous"),
+    ([0, "a", 1], TypeError, "^strata must be labels of one kind that sort"),
+    ([0.0, np.nan, 1.0], ValueError, "^strata must not contain NaN"),
+    ([[0, 1], [0, 1], [0, 1]], ValueError, r"^strata must give one label per row of values \(3\)"),
+])
+def test_bad_strata_are_named(strata, error, message):
+    with pytest.raises(error, match=message):
+        analysis.interval_estimate([1.0, 2.0, 3.0], seed=0, strata=np.array(strata, dtype=object)
+                                   if isinstance(strata[1], str) else strata)
+
+
+@pytest.mark.parametrize("change, error, message", [
+    (lambda f: f.assign(error=f.error.where(f.index != 4, np.nan)), ValueError,
+     r"^frame column 'error' must be finite, got NaN in row 5 \(group 'b', seed 1, x 2\)$"),
+    (lambda f: f.assign(error=f.error.where(f.index != 0, -np.inf)), ValueError,
+     r"^frame column 'error' must be finite, got -inf in row 1 \(group 'b', seed 0, x 1\)$"),
+    (lambda f: f.assign(error=f.error.astype(str)), TypeError,
+     r"^frame column 'error' must hold real numbers, got dtype (object|str) \('[0-9.]+' in row 1\)$"),
+    (lambda f: f.assign(error=[1.0] * 3 + ["high"] + [1.0] * (len(f) - 4)), TypeError,
+     r"^frame column 'error' must hold real numbers, got dtype object \('high' in row 4\)$"),
+    (lambda f: f.assign(error=f.error + 1j), TypeError,
+     r"^frame column 'error' must hold real numbers, got dtype complex"),
+    (lambda f: f.assign(group=f.group.where(f.index != 7, None)), ValueError,
+     r"^frame column 'group' must not have missing values \(NaN or None\), got one in row 8$"),
+    (lambda f: f.assign(seed=f.seed.where(f.index != 2, np.nan)), ValueError, r"^frame column 'seed' must not have"),
+    (lambda f: f.assign(x=f.x.astype(object).where(f.index != 1, "two")), ValueError,
+     r"^group 'b': every x must hold every seed \(some \(seed, x\) rows are missing\)$"),
+    (lambda f: f.to_dict(), TypeError, "^frame must be a pandas DataFrame, got dict$"),
+])
+def test_interval_bands_names_the_column_and_what_is_wrong(change, error, message):
+    with pytest.raises(error, match=message):
+        analysis.interval_bands(change(tidy_runs()), seed=0)
+
+
+def test_interval_bands_takes_an_object_column_of_numbers_and_huge_errors():
+    frame = tidy_runs()
+    as_objects = analysis.interval_bands(frame.assign(error=frame.error.astype(object)), seed=0)
+    pd.testing.assert_frame_equal(as_objects, analysis.interval_bands(frame, seed=0))
+    huge = pd.DataFrame({"group": "g", "seed": [0, 1, 2, 3], "x": 1, "error": [LARGEST, LARGEST, LARGEST / 2, LARGEST]})
+    with np.errstate(all="raise"):
+        bands = analysis.interval_bands(huge, seed=0, statistic="median")
+    # median of four: the mean of the middle two, LARGEST and LARGEST
+    assert bands["median"].tolist() == [LARGEST] and bands["ci_high"].tolist() == [LARGEST]
+    assert LARGEST / 2 <= bands["ci_low"].iloc[0] < LARGEST  # a resample's median: LARGEST/2 at the least

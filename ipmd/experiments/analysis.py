@@ -12,6 +12,7 @@ resample indices from NumPy's global random state, so a seed cannot be passed to
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
@@ -87,22 +88,44 @@ def iqm(values: npt.ArrayLike, *, axis: int | None = None) -> float | np.ndarray
     values: ``scipy.stats.trim_mean(values, 0.25, axis)``, the definition of ``rliable``'s
     ``aggregate_iqm`` (which trims over all runs and tasks at once: ``axis=None`` here). It is
     robust to outlying seeds, like the median, and uses half the sample rather than one or two
-    order statistics, so it varies less between repetitions of an experiment.
+    order statistics, so it varies less between repetitions of an experiment. Values near the
+    largest float are averaged scaled by a power of two, so the sum cannot overflow:
+    ``iqm([1e308] * 4)`` is 1e308.
 
     Parameters
     ----------
-    values : array_like of real numbers, non-empty, no NaN
+    values : array_like of real numbers, non-empty, finite (no NaN, no ±inf)
     axis : int or None
-        The axis to reduce (None: all values at once, as ``rliable``).
+        The axis to reduce, in [−ndim, ndim) (None: all values at once, as ``rliable``).
 
     Returns
     -------
     float, or an array with ``axis`` removed.
+
+    Raises
+    ------
+    TypeError
+        ``values`` not real numbers, or ``axis`` neither an integer nor None.
+    ValueError
+        ``values`` empty, ragged or not finite, or ``axis`` out of range.
     """
     values = _finite_reals(values, "values")
+    if axis is not None:
+        if isinstance(axis, bool) or not isinstance(axis, Integral):
+            raise TypeError(f"axis must be an integer or None, got {axis!r}")
+        if not -values.ndim <= axis < values.ndim:
+            raise ValueError(f"axis {axis} is out of range for values of shape {values.shape} "
+                             f"(expected -{values.ndim} <= axis < {values.ndim})" if values.ndim else
+                             f"axis {axis} is out of range: values is a scalar (use axis=None)")
+        axis = int(axis)
     if values.size == 0 or (axis is not None and values.shape[axis] == 0):
-        raise ValueError("values must not be empty")
-    result = _iqm(values, axis=axis)
+        raise ValueError(f"values must not be empty, got shape {values.shape}")
+    scale = _power_of_two_scale(values, values.size if axis is None else values.shape[axis])
+    if scale == 1.0:
+        result = _iqm(values, axis=axis)
+    else:  # scaled by 2⁻ᵏ (exact), then within the values' range (the scaled sum's rounding) and back
+        scaled = values * scale
+        result = np.clip(_iqm(scaled, axis=axis), scaled.min(axis=axis), scaled.max(axis=axis)) / scale
     return float(result) if np.ndim(result) == 0 else result
 
 
@@ -128,15 +151,45 @@ STATISTICS = tuple(_STATISTIC_OF)
 
 
 def _finite_reals(values: npt.ArrayLike, name: str) -> np.ndarray:
-    array = np.asarray(values)
-    if array.dtype == object or not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
+    """``values`` as a float64 array, or a TypeError/ValueError naming ``name``: real numbers only
+    (booleans count as 0 and 1), rectangular, and finite: a NaN or an infinity has no IQM, mean or
+    interval (the IQM of two +inf and two −inf would be NaN)."""
+    try:
+        array = np.asarray(values)
+    except ValueError as error:  # ragged nesting: numpy's "inhomogeneous shape"
+        raise ValueError(f"{name} must be a rectangular array of real numbers: {error}") from None
+    if array.dtype.kind not in "biufc":
         raise TypeError(f"{name} must be an array of real numbers, got dtype {array.dtype}")
-    if np.iscomplexobj(array):
+    if array.dtype.kind == "c":
         raise TypeError(f"{name} must be real, got dtype {array.dtype}")
-    array = array.astype(np.float64)
-    if np.isnan(array).any():
-        raise ValueError(f"{name} must not contain NaN")
-    return array
+    with np.errstate(over="ignore"):  # a long double beyond float64's range: reported below
+        converted = array.astype(np.float64)
+    bad = ~np.isfinite(converted)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        value = converted[where]
+        shown = "NaN" if np.isnan(value) else ("inf" if value > 0 else "-inf")
+        if np.isfinite(array[where]):  # e.g. a long double beyond float64's range
+            shown = f"{array[where]!r}, beyond float64's range,"
+        at = "" if not where else f" at index {where[0] if len(where) == 1 else where}"
+        raise ValueError(f"{name} must be finite real numbers, got {shown}{at}")
+    return converted
+
+
+_LARGEST = float(np.finfo(np.float64).max)
+
+
+def _power_of_two_scale(array: np.ndarray, count: int) -> float:
+    """1.0, or the power of two 2⁻ᵏ that brings max|array| below ``_LARGEST / (4·count)``, so that no
+    sum of ``count`` of the scaled values, no sum of two of them and no difference of two overflows.
+    Multiplying by a power of two is exact (short of the subnormal range), so a statistic of the
+    scaled values, multiplied back, is the statistic of the values, bit for bit."""
+    largest = float(np.max(np.abs(array), initial=0.0))
+    limit = _LARGEST / (4 * max(int(count), 2))
+    if largest <= limit:
+        return 1.0
+    _, exponent = math.frexp(largest / limit)  # largest / limit < 2**exponent
+    return math.ldexp(1.0, -exponent)
 
 
 @dataclass(frozen=True)
@@ -172,8 +225,8 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
     Parameters
     ----------
     values : array_like, shape (n_seeds, ...)
-        Real numbers, no NaN; one row per run. Trailing axes (e.g. iterations k) are estimated
-        independently, each from the same resampled rows.
+        Finite real numbers (no NaN, no ±inf); one row per run. Trailing axes (e.g. iterations
+        k) are estimated independently, each from the same resampled rows.
     seed : int
         Seeds the ``numpy.random.Generator`` of the resampling: required, so that a table is the
         same every time it is made.
@@ -190,12 +243,21 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
     Returns
     -------
     IntervalEstimate
-        The statistic of ``values`` and the interval's ends.
+        The statistic of ``values`` and the interval's ends. Values near the largest float are
+        resampled scaled by a power of two (exact), so no sum overflows.
+
+    Raises
+    ------
+    TypeError
+        ``values`` not real numbers, ``seed`` not a non-negative integer, or ``strata`` labels
+        that do not sort.
+    ValueError
+        ``values`` empty, ragged or not finite; another argument out of its range.
     """
     array = _finite_reals(values, "values")
     if array.ndim == 0:
         raise ValueError("values must have an axis of seeds, got a scalar")
-    if statistic not in STATISTICS:
+    if not isinstance(statistic, str) or statistic not in STATISTICS:
         raise ValueError(f"statistic must be one of {STATISTICS}, got {statistic!r}")
     if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0:
         raise TypeError(f"seed must be a non-negative integer, got {seed!r}")
@@ -205,14 +267,23 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
         raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     if array.shape[0] == 0 or 0 in array.shape:
         raise ValueError(f"values must not be empty, got shape {array.shape}")
-    labels = np.zeros(array.shape[0], dtype=int) if strata is None else np.asarray(strata)
+    labels = np.zeros(array.shape[0], dtype=int) if strata is None else _labels(strata)
     if labels.shape != (array.shape[0],):
         raise ValueError(f"strata must give one label per row of values ({array.shape[0]}), got shape {labels.shape}")
-    _, which = np.unique(labels, return_inverse=True)
+    try:
+        _, which = np.unique(labels, return_inverse=True)
+    except TypeError as error:  # labels of kinds that do not compare, e.g. 1 and "a"
+        raise TypeError(f"strata must be labels of one kind that sort (all numbers or all text): {error}") from None
+    # Values near the largest float: the whole computation on the values scaled by 2⁻ᵏ (exact), so
+    # that no pooled sum, median or percentile difference overflows; the ends are multiplied back.
+    scale = _power_of_two_scale(array, array.shape[0])
+    if scale != 1.0:
+        array = array * scale
     samples = tuple(array[which == s] for s in range(which.max() + 1))
     small = [len(sample) for sample in samples if len(sample) < 2]
     if small:
-        raise ValueError(f"every stratum needs at least 2 seeds to resample, got a stratum of {small[0]}")
+        raise ValueError(f"values must have at least 2 seeds (rows) in every stratum to resample, "
+                         f"got a stratum of {small[0]}")
     function = _STATISTIC_OF[statistic]
     point = function(array, axis=0)
 
@@ -221,16 +292,31 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
 
     # Resamples in batches of about 4·10⁶ values, so that long curves (many trailing values) fit in memory.
     batch = max(1, min(int(reps), 4_000_000 // max(1, array.size)))
-    result = scipy.stats.bootstrap(samples, pooled, n_resamples=int(reps), batch=batch, vectorized=True, paired=False,
-                                   axis=0, confidence_level=float(confidence), method="percentile",
-                                   rng=np.random.default_rng(seed))
+    with np.errstate(over="ignore"):  # the bootstrap's standard error (unused) squares values beyond 1e154
+        result = scipy.stats.bootstrap(samples, pooled, n_resamples=int(reps), batch=batch, vectorized=True,
+                                       paired=False, axis=0, confidence_level=float(confidence),
+                                       method="percentile", rng=np.random.default_rng(seed))
     low, high = result.confidence_interval
     # Where every seed gives the same value the interval is that value exactly (the resampled
     # statistic can differ from the point estimate in its last bit: other summation orders).
     constant = np.all(array == array[:1], axis=0)
     low, high = np.where(constant, point, low), np.where(constant, point, high)
+    if scale != 1.0:  # within the values' range (the scaled sums' rounding), then multiplied back
+        smallest, largest = array.min(axis=0), array.max(axis=0)
+        point, low, high = (np.clip(a, smallest, largest) / scale for a in (point, low, high))
     as_output = (lambda a: float(a)) if array.ndim == 1 else (lambda a: np.asarray(a, dtype=np.float64))
     return IntervalEstimate(as_output(point), as_output(low), as_output(high), statistic, float(confidence), int(reps))
+
+
+def _labels(strata: npt.ArrayLike) -> np.ndarray:
+    """``strata`` as an array of labels, or a ValueError/TypeError naming ``strata``."""
+    try:
+        labels = np.asarray(strata)
+    except ValueError as error:
+        raise ValueError(f"strata must be one label per row of values: {error}") from None
+    if labels.dtype.kind == "f" and np.isnan(labels).any():
+        raise ValueError("strata must not contain NaN (a missing label)")
+    return labels
 
 
 def interval_bands(frame: pd.DataFrame, *, seed: int, statistic: str = "iqm", reps: int = BOOTSTRAP_REPS,
@@ -254,14 +340,31 @@ def interval_bands(frame: pd.DataFrame, *, seed: int, statistic: str = "iqm", re
     pandas.DataFrame
         Columns group, x, <statistic> (e.g. ``iqm``), ci_low, ci_high, median, seeds; the groups
         in their order of appearance, x ascending.
+
+    Raises
+    ------
+    TypeError
+        ``frame`` not a DataFrame, or its ``error`` column not real numbers.
+    ValueError
+        A required column missing, a missing group, seed or x, an ``error`` that is NaN or ±inf
+        (named with its row), a (seed, x) row missing or repeated.
     """
+    if not isinstance(frame, pd.DataFrame):
+        raise TypeError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
     missing = set(REQUIRED_SPREAD_COLUMNS) - set(frame.columns)
     if missing:
         raise ValueError(f"frame is missing the columns {sorted(missing)}")
     if frame.empty:
         raise ValueError("frame must not be empty")
+    for name in ("group", "seed", "x"):  # groupby would drop a missing group silently
+        absent = frame[name].isna().to_numpy()
+        if absent.any():
+            raise ValueError(f"frame column {name!r} must not have missing values (NaN or None), "
+                             f"got one in row {int(np.flatnonzero(absent)[0]) + 1}")
+    errors = _error_column(frame)
     if frame.duplicated(["group", "seed", "x"]).any():
         raise ValueError("frame must hold one row per (group, seed, x)")
+    frame = frame.assign(error=errors)
     parts = []
     for group, rows in frame.groupby("group", sort=False):
         table = rows.pivot(index="seed", columns="x", values="error")
@@ -269,11 +372,41 @@ def interval_bands(frame: pd.DataFrame, *, seed: int, statistic: str = "iqm", re
             raise ValueError(f"group {group!r}: every x must hold every seed (some (seed, x) rows are missing)")
         values = table.to_numpy(dtype=np.float64)
         interval = interval_estimate(values, seed=seed, statistic=statistic, reps=reps, confidence=confidence)
+        scale = _power_of_two_scale(values, 2)  # the median of two values near the largest float overflows
+        median = np.median(values, axis=0) if scale == 1.0 else np.median(values * scale, axis=0) / scale
         parts.append(pd.DataFrame({"group": group, "x": table.columns.to_numpy(),
                                    statistic: np.atleast_1d(interval.estimate), "ci_low": np.atleast_1d(interval.low),
-                                   "ci_high": np.atleast_1d(interval.high), "median": np.median(values, axis=0),
+                                   "ci_high": np.atleast_1d(interval.high), "median": median,
                                    "seeds": values.shape[0]}))
     return pd.concat(parts, ignore_index=True)
+
+
+def _plain(value: object) -> object:
+    """A numpy scalar as the Python number it holds (for messages)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _error_column(frame: pd.DataFrame) -> np.ndarray:
+    """The ``error`` column as float64, or a TypeError/ValueError naming the column and the row: real
+    numbers (numeric dtype, or Python numbers in an object column), finite."""
+    column = frame["error"]
+    numeric = (pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_complex_dtype(column)
+               and not isinstance(column.dtype, pd.CategoricalDtype))
+    if not numeric:
+        reals = column.dtype == object and all(isinstance(v, Real) and not isinstance(v, str) for v in column)
+        if not reals:
+            first = next((i for i, v in enumerate(column) if not isinstance(v, Real)), 0)
+            raise TypeError(f"frame column 'error' must hold real numbers, got dtype {column.dtype} "
+                            f"({_plain(column.iloc[first])!r} in row {first + 1})")
+    with np.errstate(over="ignore"):
+        errors = column.to_numpy(dtype=np.float64, na_value=np.nan)
+    bad = ~np.isfinite(errors)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        shown = "NaN" if np.isnan(errors[row]) else ("inf" if errors[row] > 0 else "-inf")
+        labels = ", ".join(f"{name} {_plain(frame[name].iloc[row])!r}" for name in ("group", "seed", "x"))
+        raise ValueError(f"frame column 'error' must be finite, got {shown} in row {row + 1} ({labels})")
+    return errors
 
 
 def run_errors(run: Run, optimum: float, group: str, seed: object) -> pd.DataFrame:
