@@ -265,11 +265,17 @@ def test_bounded_order_with_an_enormous_tau_is_unconstrained():
     assert tasks.shape == (50,) and set(tasks) <= {0, 1, 2}
 
 
-def test_chernoff_rounds_are_found_at_once_for_a_huge_budget():
-    start = time.perf_counter()
+def test_chernoff_rounds_are_found_at_once_for_a_huge_budget(monkeypatch):
+    # A bisection, not a countdown: the tail bound is evaluated O(log budget) times (counted, not
+    # timed: issue 29 keeps timings out of the tests).
+    from ipmd.sampling import estimators
+
+    calls = []
+    tail = estimators._geometric_sum_tail
+    monkeypatch.setattr(estimators, "_geometric_sum_tail", lambda *args: calls.append(args) or tail(*args))
     with pytest.raises(ValueError, match="would need"):
         sampling.monte_carlo_q(small(), pi_small(), 0, 10**13)
-    assert time.perf_counter() - start < 30  # a bisection, not a countdown (generous for shared machines)
+    assert 0 < len(calls) <= 64  # ⌈log₂ 10¹³⌉ = 44 halvings of the range
 
 
 def test_td_randomness_across_step_table_growth_is_the_same_stream():
