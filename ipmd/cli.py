@@ -3,14 +3,23 @@
     ipmd bound --N 6 --tau 6 --gamma 0.99 --k 600 [--gap0 G --D0 D] [--r-min -1 --r-max 1] [--order cyclic]
     ipmd run --tasks thesis --order cyclic --step theorem --iterations 600 --out run.csv
     ipmd run --tasks maze:side=1000,tasks=6,seed=1 --iterations 5
-    ipmd sweep SPEC.toml --out DIR [--jobs N] [--scheduler ADDRESS]
-    ipmd figures [--fast] [--force] [--output DIR] [--notebooks DIR]
+    ipmd sweep SPEC.toml --out DIR [--jobs N] [--scheduler ADDRESS] [--quiet | --progress]
+    ipmd figures [--fast] [--force] [--output DIR] [--notebooks DIR] [--quiet | --progress]
     ipmd cite [--format bibtex|cff] [--cff CITATION.cff]
 
 Mistakes in the arguments print one line and exit with status 2. A bare ``ipmd`` (no command)
 prints the usage and the list of commands on stderr and exits with status 2 too: nothing was
 asked for, so a script that calls it should not read success (git exits 1 there, its generic
 failure; 2 is this command line's status for a usage mistake, and argparse's).
+
+Every command runs from a wheel installed with the core dependencies only, or refuses in one
+line naming the extra to install (status 2) before it writes anything: ``ipmd figures`` needs
+``ipmd[notebooks]``, ``ipmd sweep --scheduler`` needs ``ipmd[dask]``, a sweep or run on UMFPACK
+or PARDISO needs ``ipmd[umfpack]`` or ``ipmd[pardiso]``, and ``ipmd cite --cff FILE`` needs
+PyYAML (``ipmd cite`` itself prints the citation the package carries).
+
+Progress bars (``ipmd sweep``, ``ipmd figures``) go to stderr when it is a terminal, and not into
+a log file; ``--progress`` shows them anyway, ``--quiet`` never.
 """
 
 from __future__ import annotations
@@ -72,6 +81,34 @@ def _parser_class() -> type[argparse.ArgumentParser]:
             raise UsageError(f"{self.prog}: {message}")
 
     return Parser
+
+
+#: What each optional part of the command line needs: (the extra, what the extra's install
+#: provides, checked by module name without importing it).
+EXTRAS = {
+    "notebooks": ("ipmd[notebooks]", ("jupytext", "nbclient", "nbformat", "ipykernel")),
+    "dask": ("ipmd[dask]", ("dask", "distributed")),
+}
+
+
+def _require_extra(command: str, extra: str, what: str) -> None:
+    """Refuse, in one line naming the extra, a command whose optional dependencies are missing:
+    checked before anything is written (``importlib.util.find_spec``, nothing imported)."""
+    import importlib.util
+
+    install, modules = EXTRAS[extra]
+    missing = [module for module in modules if importlib.util.find_spec(module) is None]
+    if missing:
+        raise UsageError(f"ipmd {command}: {what} needs the {extra} extra ({', '.join(missing)} not installed): "
+                         f"pip install '{install}'")
+
+
+def _progress(args: argparse.Namespace) -> bool | None:
+    """``--progress``: True (a bar even when stderr is not a terminal); ``--quiet``: False;
+    neither: None, a bar only when stderr is a terminal (tqdm's ``disable=None``)."""
+    if args.progress:
+        return True
+    return False if args.quiet else None
 
 
 def _problem_and_step(args: argparse.Namespace) -> tuple[MultiTaskMDP, StepSize]:
@@ -204,10 +241,21 @@ def _realised_tau_text(tau: int, tasks: Iterable[int], n_tasks: int) -> str:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .experiments.sweeps import sweep
+    if args.scheduler is not None:
+        _require_extra("sweep", "dask", "--scheduler (a Dask cluster)")
+    from .evaluation.linsolve import requested_solver
+    from .experiments.sweeps import load_spec, sweep
+
+    spec = load_spec(args.spec)  # refuses a bad spec by its key, before anything is written
+    solvers = spec["solver"].get("solver", "auto")
+    for solver in solvers if isinstance(solvers, list) else [solvers]:
+        try:  # UMFPACK and PARDISO are extras: refused here, not in every run after the directory is made
+            requested_solver(solver)
+        except ValueError as error:  # "auto" fails only through IPMD_SPARSE_SOLVER, which the message names
+            where = "" if str(solver).lower() == "auto" else "spec solver.solver: "
+            raise UsageError(f"ipmd sweep: {where}{_one_line(error)}") from None
     try:
-        results = sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
-                                    progress=not args.quiet)
+        results = sweep(args.spec, args.out, jobs=args.jobs, scheduler=args.scheduler, progress=_progress(args))
     except RuntimeError as error:  # some runs failed (recorded in runs.parquet), or a worker died
         print(f"ipmd sweep: {_one_line(error)}", file=sys.stderr)
         return 1
@@ -222,6 +270,7 @@ def _sweep(args: argparse.Namespace) -> int:
 def _figures(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    _require_extra("figures", "notebooks", "executing the notebooks")  # before anything is imported or written
     from ._core.io import check_output_dir
     from ._core.paths import paper_figures, require_repository_root, scratch
     from .experiments import notebooks as runner
@@ -250,7 +299,7 @@ def _figures(args: argparse.Namespace) -> int:
         tolerances = load_tolerances(sources / "tolerances.toml")
     check_output_dir(output, "--output")
     print(f"ipmd figures: {sources} -> {output}{' (fast setting)' if args.fast else ''}", flush=True)
-    runner.build(sources, output, fast=args.fast, force=args.force, progress=not args.quiet)
+    runner.build(sources, output, fast=args.fast, force=args.force, progress=_progress(args))
     if against is None:
         return 0
     from ._core.io import atomic_path
@@ -270,17 +319,21 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _cite(args: argparse.Namespace) -> int:
+    import importlib.util
     from pathlib import Path
 
-    from ._core.citation import bibtex, load_cff
-    from ._core.paths import require_repository_root
+    from ._core.citation import PACKAGED_BIBTEX, PACKAGED_CFF, bibtex, load_cff
 
-    if args.cff:
-        path = Path(args.cff)
-    else:  # CITATION.cff is the repository's, not installed with the package
-        path = require_repository_root("ipmd cite: CITATION.cff (give --cff PATH)") / "CITATION.cff"
-    cff = load_cff(path)  # refuses a file that is not a CITATION.cff, in either format
-    print(path.read_text(encoding="utf-8") if args.format == "cff" else bibtex(cff), end="")
+    if not args.cff:  # the package's copies of CITATION.cff and its BibTeX: no YAML parser needed
+        print((PACKAGED_CFF if args.format == "cff" else PACKAGED_BIBTEX).read_text(encoding="utf-8"), end="")
+        return 0
+    if importlib.util.find_spec("yaml") is None:
+        raise UsageError("ipmd cite: --cff needs PyYAML to read a CITATION.cff: pip install pyyaml "
+                         "(without --cff, ipmd cite prints the citation the package carries)")
+    path = Path(args.cff)
+    cff = load_cff(path)  # refuses a file that is not a CITATION.cff, or a malformed field, in either format
+    print(path.read_text(encoding="utf-8") if args.format == "cff" else bibtex(cff, source=f"--cff {str(path)!r}"),
+          end="")
     return 0
 
 
@@ -351,7 +404,7 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--scheduler", default=None,
                      help="a Dask scheduler address tcp://host:port, or 'local' for a local Dask cluster "
                           "(default: none, joblib with --jobs workers)")
-    swp.add_argument("--quiet", action="store_true", help="no progress bar")
+    _progress_flags(swp)
     swp.set_defaults(handler=_sweep)
 
     figs = sub.add_parser("figures", help="regenerate the thesis' figures (what `make figures` does)",
@@ -363,7 +416,7 @@ def _parser() -> argparse.ArgumentParser:
                            "repository; with --fast, build/figures-fast/)")
     figs.add_argument("--fast", action="store_true", help="the small setting used by the tests")
     figs.add_argument("--force", action="store_true", help="re-execute every notebook")
-    figs.add_argument("--quiet", action="store_true", help="no progress bar")
+    _progress_flags(figs)
     figs.add_argument("--check", action="store_true",
                       help="build into build/figures-check/ (or --output) and compare every table with the committed "
                            "paper_figures/ within the tolerances of notebooks/tolerances.toml; exit 1 if one exceeds")
@@ -376,9 +429,19 @@ def _parser() -> argparse.ArgumentParser:
                                       "(the preferred citation), the software and the thesis' paper.")
     cite.add_argument("--format", choices=("bibtex", "cff"), default="bibtex",
                       help="bibtex: the entries, keys such as bai2024sample and ipmd2026; cff: the file itself")
-    cite.add_argument("--cff", default=None, help="the CITATION.cff to read (default: CITATION.cff of the repository)")
+    cite.add_argument("--cff", default=None,
+                      help="a CITATION.cff to read, with PyYAML (default: the package's copy of the repository's "
+                           "CITATION.cff)")
     cite.set_defaults(handler=_cite)
     return parser
+
+
+def _progress_flags(command: argparse.ArgumentParser) -> None:
+    """``--quiet`` and ``--progress``, one or neither (neither: a bar only on a terminal)."""
+    group = command.add_mutually_exclusive_group()
+    group.add_argument("--quiet", action="store_true", help="no progress bar")
+    group.add_argument("--progress", action="store_true",
+                       help="a progress bar even when stderr is not a terminal (without either flag, only on one)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

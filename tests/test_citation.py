@@ -260,3 +260,35 @@ def test_the_readme_and_the_cli_page_name_ipmd_cite():
     section = readme[readme.index("## Citing"):]
     assert "`ipmd cite`" in section.split("\n## ")[0]
     assert "## `ipmd cite`" in (ROOT / "docs" / "guide" / "cli.md").read_text()
+
+
+REGENERATE = ("regenerate the package's copies: cp CITATION.cff ipmd/_core/CITATION.cff && .venv/bin/python -c "
+              "\"from ipmd._core.citation import *; PACKAGED_BIBTEX.write_text(bibtex(load_cff('CITATION.cff')))\"")
+
+
+def test_the_package_carries_the_citation_file_unchanged():
+    """``ipmd cite --format cff`` from a wheel prints the package's copy: the root file, byte for byte."""
+    from ipmd._core.citation import PACKAGED_CFF
+
+    assert PACKAGED_CFF.read_bytes() == (ROOT / "CITATION.cff").read_bytes(), REGENERATE
+
+
+def test_the_package_carries_the_bibtex_of_the_citation_file():
+    """``ipmd cite`` prints the package's BibTeX (no YAML parser in the core dependencies): what
+    the root CITATION.cff gives, read here with PyYAML. Its fields are checked against the file
+    independently by test_ipmd_cite_prints_bibtex_with_real_keys_and_no_placeholder."""
+    from ipmd._core.citation import PACKAGED_BIBTEX, bibtex, load_cff
+
+    assert PACKAGED_BIBTEX.read_text(encoding="utf-8") == bibtex(load_cff(ROOT / "CITATION.cff")), REGENERATE
+
+
+def test_ipmd_cite_needs_no_yaml_parser(monkeypatch, capsys):
+    import sys
+
+    from ipmd.cli import main
+
+    monkeypatch.setitem(sys.modules, "yaml", None)  # import yaml raises ImportError
+    assert main(["cite"]) == 0
+    assert list(_bibtex_entries(capsys.readouterr().out)) == ["bai2024sample", "ipmd2026", "bai2024finitetime"]
+    assert main(["cite", "--format", "cff"]) == 0
+    assert capsys.readouterr().out == (ROOT / "CITATION.cff").read_text()

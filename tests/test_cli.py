@@ -324,3 +324,88 @@ def test_an_import_error_of_its_own_is_not_taken_for_an_interrupt(monkeypatch):
     monkeypatch.setattr(cli, "_run", missing)
     with pytest.raises(ImportError, match="gymnasium"):
         cli.main(["run", "--iterations", "1"])
+
+
+SPEC = ('name = "cli"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
+        '[solver]\nmethod = "ipmd"\norder = "cyclic"\nstep = "thesis"\niterations = 3\n')
+
+
+def _hide(monkeypatch, *modules):
+    """Make ``importlib.util.find_spec`` report ``modules`` as not installed, as in an environment
+    with the core dependencies only (tests/test_packaging.py runs the real one)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *args, **kwargs: None if name in modules else real(name, *args, **kwargs))
+
+
+@pytest.mark.parametrize("hidden, argv, extra", [
+    (("jupytext", "nbclient"), ["figures", "--fast", "--notebooks", str(ROOT / "notebooks"), "--output", "OUT"],
+     "pip install 'ipmd[notebooks]'"),
+    (("ipykernel",), ["figures", "--check", "--output", "OUT"], "pip install 'ipmd[notebooks]'"),
+    (("distributed",), ["sweep", "SPEC", "--out", "OUT", "--scheduler", "local"], "pip install 'ipmd[dask]'"),
+    (("kvxopt",), ["sweep", "UMFPACK", "--out", "OUT"], "pip install 'ipmd[umfpack]'"),
+    (("pypardiso",), ["sweep", "PARDISO", "--out", "OUT"], "pip install 'ipmd[pardiso]'"),
+    (("yaml",), ["cite", "--cff", str(ROOT / "CITATION.cff")], "pip install pyyaml"),
+])
+def test_a_command_without_its_extra_names_it_in_one_line_before_writing(hidden, argv, extra, monkeypatch, tmp_path,
+                                                                        capsys):
+    (tmp_path / "spec.toml").write_text(SPEC)
+    for solver in ("umfpack", "pardiso"):
+        (tmp_path / f"{solver}.toml").write_text(SPEC + f'solver = "{solver}"\n')
+    paths = {"OUT": tmp_path / "out", "SPEC": tmp_path / "spec.toml", "UMFPACK": tmp_path / "umfpack.toml",
+             "PARDISO": tmp_path / "pardiso.toml"}
+    _hide(monkeypatch, *hidden)
+    assert main([str(paths.get(arg, arg)) for arg in argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1 and extra in captured.err, captured.err
+    named = ["PyYAML"] if hidden == ("yaml",) else hidden  # and which module is missing
+    assert all(name in captured.err for name in named), captured.err
+    assert not paths["OUT"].exists()
+
+
+@pytest.mark.parametrize("flags, progress", [([], None), (["--quiet"], False), (["--progress"], True)])
+def test_sweep_and_figures_show_a_bar_on_a_terminal_unless_told(flags, progress, monkeypatch, tmp_path, capsys):
+    """Neither flag: None, the library's "a bar only when stderr is a terminal" (tqdm's
+    disable=None); --quiet: never; --progress: always, into a log file too."""
+    import pandas as pd
+
+    from ipmd.experiments import notebooks, sweeps
+
+    seen = {}
+
+    def sweep(*args, **kwargs):
+        seen["sweep"] = kwargs
+        return pd.DataFrame()
+
+    def build(*args, **kwargs):
+        seen["build"] = kwargs
+        return []
+
+    monkeypatch.setattr(sweeps, "sweep", sweep)
+    monkeypatch.setattr(notebooks, "build", build)
+    (tmp_path / "spec.toml").write_text(SPEC)
+    (tmp_path / "nb").mkdir()
+    (tmp_path / "nb" / "one.py").write_text("# %%\n1\n")
+    assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "sweep"), *flags]) == 0
+    assert main(["figures", "--notebooks", str(tmp_path / "nb"), "--output", str(tmp_path / "figs"), *flags]) == 0
+    assert seen["sweep"]["progress"] is progress and seen["build"]["progress"] is progress
+
+
+@pytest.mark.parametrize("command", ["sweep", "figures"])
+def test_quiet_and_progress_exclude_each_other(command, tmp_path, capsys):
+    argv = [command, *(["SPEC", "--out", str(tmp_path / "out")] if command == "sweep" else []), "--quiet", "--progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--progress: not allowed with argument --quiet" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_into_a_log_file_writes_a_bar_only_when_asked(tmp_path, capsys):
+    """stderr captured (not a terminal): no bar unless --progress."""
+    (tmp_path / "spec.toml").write_text(SPEC)
+    assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "quiet")]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "shown"), "--progress"]) == 0
+    assert "sweep cli: 100%" in capsys.readouterr().err

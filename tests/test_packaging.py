@@ -6,7 +6,13 @@ may predate PEP 639, which needs 77).
 The sdist must hold every source file, so that ``make test`` runs from it (MANIFEST.in), and none
 of the junk; the wheel must hold the package, every subpackage and the ``py.typed`` marker, and
 nothing else; both must carry the one version of ipmd/_core/version.py. About 7 s, most of it
-pip installing the backend."""
+pip installing the backend.
+
+The wheel must also work alone (issue 29): installed into a fresh virtual environment with the
+core dependencies only (pyproject's ``dependencies`` and what they require, at the versions of
+requirements.lock, installed by uv with ``--no-deps`` as the Makefile does, from uv's cache when
+it holds them), ``ipmd cite`` prints the citation and every command that needs an extra refuses
+in one line naming it, before it writes anything."""
 
 import email
 import email.message
@@ -111,6 +117,7 @@ class Built:
     pkg_info: email.message.Message
     wheel: list[str]
     metadata: email.message.Message
+    wheel_path: Path
 
 
 def _hook(backend: str, hook: str, path: Path, out: Path, backend_site: Path) -> str:
@@ -156,7 +163,7 @@ def built(tmp_path_factory) -> Built:
         metadata = email.message_from_bytes(archive.read(metadata))
     return Built(sources=sources, version=_version_source(), sdist=sorted(name.split("/", 1)[1] for name in members),
                  sdist_top=top, pkg_info=email.message_from_bytes((unpacked / "PKG-INFO").read_bytes()),
-                 wheel=wheel_names, metadata=metadata)
+                 wheel=wheel_names, metadata=metadata, wheel_path=wheel)
 
 
 def test_the_source_listing_sees_the_key_files_and_no_junk():
@@ -190,6 +197,7 @@ def test_the_wheel_holds_the_package_its_subpackages_and_py_typed(built):
     for folder in sorted(folders):
         assert f"{folder}/__init__.py" in built.wheel, folder
     assert "ipmd/py.typed" in built.wheel
+    assert {"ipmd/_core/CITATION.cff", "ipmd/_core/citation.bib"} <= set(built.wheel)  # ipmd cite from the wheel
     assert f"{dist_info}licenses/LICENSE" in built.wheel
     assert not [name for name in built.wheel if _is_junk(name)]
 
@@ -217,3 +225,118 @@ def test_the_readme_as_a_package_index_shows_it_links_only_files_the_sdist_holds
     relative = [t.split("#", 1)[0] for t in targets if not re.match(r"^([a-z][a-z0-9+.-]*:|#)", t)]
     assert "paper_figures/figure_4_2.png" in relative and "docs/theory.md" in relative
     assert sorted(set(relative) - set(built.sdist)) == []
+
+
+def _lock() -> dict[str, str]:
+    """{canonical name: version} of requirements.lock."""
+    from packaging.utils import canonicalize_name
+
+    pins = {}
+    for line in (ROOT / "requirements.lock").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, version = line.split("==")
+            pins[canonicalize_name(name)] = version.strip()
+    return pins
+
+
+def _core_closure() -> dict[str, str]:
+    """pyproject's ``dependencies`` and, recursively, what each requires without extras (the
+    environment markers evaluated here), each at its version in requirements.lock: what
+    ``pip install ipmd`` would install."""
+    from importlib import metadata
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    pins, closure = _lock(), {}
+    pending = [Requirement(text) for text in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+               ["dependencies"]]
+    while pending:
+        requirement = pending.pop()
+        if requirement.marker is not None and not requirement.marker.evaluate({"extra": ""}):
+            continue  # another platform's, or an extra's
+        name = canonicalize_name(requirement.name)
+        if name in closure:
+            continue
+        assert name in pins, f"{name}, a core dependency, is not in requirements.lock"
+        assert pins[name] in requirement.specifier or not requirement.specifier, (name, pins[name])
+        closure[name] = pins[name]
+        # the lock's version is the one installed here (make's venv), so its metadata names its requirements
+        assert metadata.version(requirement.name) == pins[name], name
+        pending += [Requirement(text) for text in metadata.requires(requirement.name) or []]
+    return closure
+
+
+def test_the_core_closure_holds_the_core_dependencies_and_none_of_the_extras():
+    closure = _core_closure()
+    assert {"numpy", "scipy", "pandas", "matplotlib", "numba", "llvmlite", "tqdm"} <= set(closure)
+    assert not {"pyyaml", "jupytext", "nbclient", "ipykernel", "dask", "distributed", "kvxopt"} & set(closure)
+
+
+@pytest.fixture(scope="module")
+def core_venv(built, tmp_path_factory) -> Path:
+    """A virtual environment holding the wheel and the core dependencies only: its bin/."""
+    uv = Path(sys.executable).with_name("uv")
+    if not uv.is_file():
+        pytest.skip("no uv in this environment (the Makefile installs it into .venv)")
+    venv = tmp_path_factory.mktemp("core") / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, capture_output=True)
+    pins = [f"{name}=={version}" for name, version in sorted(_core_closure().items())]
+    install = [str(uv), "pip", "install", "--quiet", "--no-deps", "--python", str(venv / "bin" / "python"),
+               *pins, str(built.wheel_path)]
+    done = subprocess.run([*install, "--offline"], capture_output=True, text=True, timeout=300)
+    if done.returncode != 0:  # uv's cache lacks a wheel of the lock: fetch it
+        done = subprocess.run(install, capture_output=True, text=True, timeout=300)
+        if done.returncode != 0:
+            pytest.skip(f"the core dependencies could not be installed: {done.stderr.strip()[-300:]}")
+    return venv / "bin"
+
+
+def _in(venv_bin: Path, cwd: Path, *argv: str) -> subprocess.CompletedProcess:
+    """``ipmd ARGV`` of the core environment, run in ``cwd``: nothing of this checkout or its venv on the path."""
+    env = {key: value for key, value in os.environ.items()
+           if key not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV") and not key.startswith("IPMD_")}
+    env.update(PYTHONNOUSERSITE="1", PATH=f"{venv_bin}{os.pathsep}{env.get('PATH', '')}")
+    return subprocess.run([str(venv_bin / "ipmd"), *argv], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_the_wheel_alone_cites_and_refuses_what_needs_an_extra_before_writing(core_venv, tmp_path):
+    from ipmd._core.citation import bibtex, load_cff
+
+    python = core_venv / "python"
+    # the environment is what it claims: the wheel's ipmd, outside any clone, and no extra installed
+    code = ("import importlib.util as u, ipmd; print(ipmd.__file__); "
+            "print(*[m for m in ('yaml', 'jupytext', 'nbclient', 'dask', 'kvxopt') if u.find_spec(m)])")
+    probe = subprocess.run([str(python), "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                           env={"PATH": os.environ.get("PATH", "")})
+    assert probe.returncode == 0, probe.stderr
+    where, extras = probe.stdout.splitlines()
+    assert Path(where).is_relative_to(core_venv.parent) and extras == ""
+
+    done = _in(core_venv, tmp_path, "cite")
+    assert (done.returncode, done.stderr) == (0, "")
+    assert done.stdout == bibtex(load_cff(ROOT / "CITATION.cff"))  # the repository's file, read here with PyYAML
+    done = _in(core_venv, tmp_path, "cite", "--format", "cff")
+    assert (done.returncode, done.stdout) == (0, (ROOT / "CITATION.cff").read_text(encoding="utf-8"))
+    done = _in(core_venv, tmp_path, "cite", "--cff", str(ROOT / "CITATION.cff"))
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "pip install pyyaml" in done.stderr
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('name = "wheel"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
+                    '[solver]\nmethod = "ipmd"\norder = "cyclic"\nstep = "thesis"\niterations = 3\n')
+    refusals = {
+        "ipmd[notebooks]": ["figures", "--fast", "--notebooks", str(ROOT / "notebooks"), "--output", "figs"],
+        "ipmd[dask]": ["sweep", str(spec), "--out", "figs", "--scheduler", "local"],
+    }
+    for extra, argv in refusals.items():
+        done = _in(core_venv, tmp_path, *argv)
+        assert done.returncode == 2, (argv, done.stderr)
+        assert done.stdout == "" and done.stderr.count("\n") == 1 and f"pip install '{extra}'" in done.stderr, argv
+        assert sorted(path.name for path in tmp_path.iterdir()) == ["spec.toml"], argv  # nothing written
+    # and a computation runs (about 3 s of CPU: numpy, scipy and numba imported for the first time)
+    done = _in(core_venv, tmp_path, "run", "--tasks", "thesis:n=2", "--iterations", "2", "--no-optimum",
+               "--out", "run.csv")
+    assert done.returncode == 0, done.stderr
+    header, *rows = (tmp_path / "run.csv").read_text().splitlines()
+    assert header.startswith("method,k,task,") and [row.split(",")[1] for row in rows] == ["0", "1"]

@@ -90,10 +90,20 @@ def random_seed(name: str, value: Any) -> Seed:
 
 
 def memory_limit() -> int:
-    """Bytes of physical memory on this machine (``IPMD_MEMORY_LIMIT`` overrides)."""
+    """Bytes of physical memory on this machine (``IPMD_MEMORY_LIMIT`` overrides).
+
+    ``IPMD_MEMORY_LIMIT`` is a positive whole number of bytes (``2000000000``, ``2_000_000_000``);
+    anything else is a ``ValueError`` naming the variable."""
     override = os.environ.get("IPMD_MEMORY_LIMIT")
-    if override:
-        return int(override)
+    if override is not None and override.strip():
+        try:
+            limit = int(override)
+        except ValueError:
+            raise ValueError(f"IPMD_MEMORY_LIMIT must be a positive whole number of bytes, such as 2000000000, "
+                             f"got {override!r}") from None
+        if limit < 1:
+            raise ValueError(f"IPMD_MEMORY_LIMIT must be a positive whole number of bytes, got {override!r}")
+        return limit
     try:
         return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
