@@ -256,3 +256,98 @@ def test_the_slsqp_line_of_figure_4_2_ends_where_the_reproduction_page_says():
     final = slsqp.loc[slsqp.k.idxmax(), "objective"]
     page = " ".join((ROOT / "docs" / "reproduction.md").read_text().split())
     assert f"(SLSQP step) at {final:.4f} with the pinned kernels of `make figures`" in page
+
+
+# Issue 29: every file the check reads that cannot be read is a ValueError naming it (and the
+# rule and field of a tolerances file), also through `ipmd figures --check`.
+
+@pytest.mark.parametrize("content, message", [
+    (b"tolerance = 3\n", r": field 'tolerance' must be a list of tables, each written \[\[tolerance\]\], got 3$"),
+    (b"[tolerance]\nrtol = 1e-11\n", r": field 'tolerance' must be a list of tables.*got \{'rtol': 1e-11\}$"),
+    (b"tolerance = [3]\n", r", rule 1: field 'tolerance' must hold tables of fields \(\[\[tolerance\]\]\), got 3$"),
+    (b'[[tolerance]]\nrtol = 1e-11\n[[tolerance]]\nfile = 3\n',
+     r", rule 2: tolerance file must be a glob pattern \(text\), got 3$"),
+    (b"[[tolerance]]\ncolumn = ['a']\n", r", rule 1: tolerance column must be a glob pattern \(text\), got \['a'\]$"),
+    (b"[[tolerance]]\nreason = 3\n", r", rule 1: tolerance reason must be text, got 3$"),
+    (b"[[tolerance]]\nrtol = nan\n", r", rule 1: tolerance rtol must be a finite number ≥ 0, got nan$"),
+    (b"[[tolerance]]\natol = 1" + b"0" * 400 + b"\n",
+     r", rule 1: tolerance atol must be a finite number ≥ 0, got 1000.*\(401 characters\)$"),
+    (b'[[tolerance]]\nwhere = {line = {a = "b"}}\n', r", rule 1: tolerance where must map column names to text"),
+    ("# é\n[[tolerance]]\nrtol = 1e-11\n".encode("latin-1"),
+     r" is not UTF-8 text \(TOML must be\): byte b'\\xe9' at offset 2$"),
+])
+def test_a_bad_tolerances_file_is_a_value_error_naming_the_file_rule_and_field(tmp_path, content, message):
+    path = tmp_path / "tolerances.toml"
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match="^tolerances file " + repr(str(path)).replace("\\", "\\\\") + message):
+        load_tolerances(path)
+
+
+@pytest.mark.parametrize("field, value, error", [
+    ("file", 3, TypeError), ("column", ["a"], TypeError), ("reason", None, TypeError),
+    ("where", {1: "a"}, TypeError), ("rtol", 10**400, ValueError), ("atol", float("inf"), ValueError),
+])
+def test_a_tolerance_refuses_fields_of_the_wrong_kind_naming_them(field, value, error):
+    with pytest.raises(error, match=f"^tolerance {field} must (be|map)"):
+        Tolerance(**{field: value})
+
+
+def test_the_committed_tolerances_load_whatever_the_locale():
+    """The committed file is UTF-8 with non-ASCII text (α_k): it is read as UTF-8, as TOML must be,
+    not in the locale's encoding (ASCII under LC_ALL=C without UTF-8 mode)."""
+    code = ("import locale, sys; from ipmd.experiments.comparison import load_tolerances; "
+            "print(locale.getpreferredencoding(False), len(load_tolerances(sys.argv[1])))")
+    env = {**os.environ, "LC_ALL": "C", "LANG": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"}
+    done = subprocess.run([sys.executable, "-c", code, str(ROOT / "notebooks" / "tolerances.toml")],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    encoding, count = done.stdout.split()
+    assert "utf" not in encoding.lower()  # the locale's encoding could not read the file
+    assert int(count) == len(load_tolerances(ROOT / "notebooks" / "tolerances.toml"))
+
+
+@pytest.mark.parametrize("side", ["built", "committed"])
+@pytest.mark.parametrize("name, content, message", [
+    ("figure.csv", b"", r"^table '{path}' is empty: no header row$"),
+    ("figure.csv", b"\n", r"^table '{path}' is empty: no header row$"),
+    ("figure.csv", b"line,k\n\xff\xfe\x00\x01,1\n", r"^table '{path}' is not UTF-8 text: byte b'\\xff'$"),
+    ("figure.csv", b"a,b\n1,2\n3,4,5,6\n", r"^table '{path}' cannot be read as CSV: Error tokenizing data"),
+    ("figure.settings.json", b'{"gamma": 0.9', r"^settings file '{path}' is not valid JSON: "),
+    ("figure.settings.json", b'{"gamma": "\xe9"}', r"^settings file '{path}' is not UTF-8 text: byte b'\\xe9'"),
+    ("figure.settings.json", b"[" * 100_000, r"^settings file '{path}' (nests too deeply|is not valid JSON)"),
+])
+def test_an_unreadable_table_or_settings_file_is_a_value_error_naming_it(tmp_path, committed, side, name, content,
+                                                                          message):
+    reference, frame = committed
+    built = _built(tmp_path, frame)
+    path = (built if side == "built" else reference) / name
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match=message.format(path=str(path))):
+        compare_figures(built, reference)
+
+
+def test_compare_figures_takes_tolerance_rules_only(tmp_path, committed):
+    reference, frame = committed
+    with pytest.raises(TypeError, match="^tolerances must be Tolerance rules, got dict at index 1$"):
+        compare_figures(_built(tmp_path, frame), reference, [Tolerance(), {"rtol": 1.0}])
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"tolerance = 3\n", "field 'tolerance' must be a list of tables"),
+    (b"[[tolerance]]\nfile = 3\n", "rule 1: tolerance file must be a glob pattern"),
+    (b"\xff\xfe", "is not UTF-8 text"),
+])
+def test_ipmd_figures_check_refuses_a_bad_tolerances_file_in_one_line_before_building(tmp_path, content, message):
+    sources = tmp_path / "notebooks"
+    sources.mkdir()
+    (sources / "tiny.py").write_text(TINY)
+    (sources / "tolerances.toml").write_bytes(content)
+    (tmp_path / "committed").mkdir()
+    out = tmp_path / "check"
+    done = _cli("--check", "--notebooks", str(sources), "--output", str(out), "--against", str(tmp_path / "committed"),
+                "--quiet")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ipmd: error: tolerances file ")
+    assert str(sources / "tolerances.toml") in lines[0] and message in lines[0]
+    assert not out.exists()  # refused before anything was built

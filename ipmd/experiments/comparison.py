@@ -45,36 +45,67 @@ class Tolerance:
     reason: str = ""
 
     def __post_init__(self) -> None:
+        for name in ("file", "column", "reason"):
+            value = getattr(self, name)
+            if not isinstance(value, str):
+                what = "text" if name == "reason" else "a glob pattern (text)"
+                raise TypeError(f"tolerance {name} must be {what}, got {value!r}")
         for name in ("rtol", "atol"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"tolerance {name} must be a finite number ≥ 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value) or value < 0:
+                shown = repr(value)
+                shown = shown if len(shown) <= 40 else f"{shown[:20]}… ({len(shown)} characters)"
+                raise ValueError(f"tolerance {name} must be a finite number ≥ 0, got {shown}")
         if not isinstance(self.skip, bool):
             raise TypeError(f"tolerance skip must be true or false, got {self.skip!r}")
-        if not isinstance(self.where, dict) or not all(isinstance(v, str) for v in self.where.values()):
+        if not isinstance(self.where, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                                       for k, v in self.where.items()):
             raise TypeError(f"tolerance where must map column names to text, got {self.where!r}")
+
+
+def _finite(value: int | float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond float's range
+        return False
 
 
 def load_tolerances(path: str | Path) -> list[Tolerance]:
     """The rules of a tolerances file: a TOML list ``[[tolerance]]`` of :class:`Tolerance` fields.
-    A missing file, bad TOML or an unknown field is a ``ValueError`` naming the file."""
+
+    Raises
+    ------
+    ValueError
+        Naming the file (and the rule and field where there is one): a missing or unreadable
+        file, one that is not UTF-8 (as TOML must be), bad TOML, ``tolerance`` that is not a list
+        of tables, an unknown field, or a field of the wrong type or range.
+    """
     path = Path(path)
     try:
-        document = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+        document = tomllib.loads(text)
     except OSError as error:
         raise ValueError(f"tolerances file {str(path)!r}: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f"tolerances file {str(path)!r} is not UTF-8 text (TOML must be): byte "
+                         f"{error.object[error.start:error.start + 1]!r} at offset {error.start}") from None
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"tolerances file {str(path)!r}: {error}") from None
     unknown = set(document) - {"tolerance"}
     if unknown:
         raise ValueError(f"tolerances file {str(path)!r}: unknown table(s) {sorted(unknown)}, expected [[tolerance]]")
+    entries = document.get("tolerance", [])
+    if not isinstance(entries, list):
+        raise ValueError(f"tolerances file {str(path)!r}: field 'tolerance' must be a list of tables, each "
+                         f"written [[tolerance]], got {entries!r}")
     rules = []
-    for index, entry in enumerate(document.get("tolerance", [])):
+    for index, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise ValueError(f"tolerances file {str(path)!r}, rule {index + 1}: field 'tolerance' must hold tables "
+                             f"of fields ([[tolerance]]), got {entry!r}")
         try:
             rules.append(Tolerance(**entry))
-        except TypeError as error:
-            raise ValueError(f"tolerances file {str(path)!r}, rule {index + 1}: {error}") from None
-        except ValueError as error:
+        except (TypeError, ValueError) as error:
             raise ValueError(f"tolerances file {str(path)!r}, rule {index + 1}: {error}") from None
     return rules
 
@@ -119,9 +150,39 @@ def _exactly(file: str, column: str, new: pd.Series, old: pd.Series, kind: str, 
                 detail=f"{kind}: differs first at row {first + 1}: {new.iloc[first]!r} against {old.iloc[first]!r}")
 
 
+def _read_table(path: Path) -> pd.DataFrame:
+    """A CSV table, or a ValueError naming the file (empty, not UTF-8, not CSV)."""
+    try:
+        return pd.read_csv(path, keep_default_na=False, na_values=[""])
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"table {str(path)!r} is empty: no header row") from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f"table {str(path)!r} is not UTF-8 text: byte {error.object[error.start:error.start + 1]!r}"
+                         ) from None
+    except (pd.errors.ParserError, ValueError) as error:
+        raise ValueError(f"table {str(path)!r} cannot be read as CSV: {_one_line(error)}") from None
+
+
+def _read_settings(path: Path) -> object:
+    """A settings JSON file, or a ValueError naming the file."""
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as error:
+        raise ValueError(f"settings file {str(path)!r} is not UTF-8 text: byte "
+                         f"{error.object[error.start:error.start + 1]!r} at offset {error.start}") from None
+    except json.JSONDecodeError as error:
+        raise ValueError(f"settings file {str(path)!r} is not valid JSON: {error}") from None
+    except RecursionError:
+        raise ValueError(f"settings file {str(path)!r} nests too deeply to be read") from None
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split())
+
+
 def _compare_table(file: str, built: Path, committed: Path, rules: list[Tolerance]) -> list[dict]:
-    new = pd.read_csv(built, keep_default_na=False, na_values=[""])
-    old = pd.read_csv(committed, keep_default_na=False, na_values=[""])
+    new = _read_table(built)
+    old = _read_table(committed)
     if list(new.columns) != list(old.columns) or len(new) != len(old):
         return [_row(file, "*", "exceeds", detail=f"shape {len(new)}×{list(new.columns)} against the committed "
                                                   f"{len(old)}×{list(old.columns)}")]
@@ -167,6 +228,9 @@ def compare_figures(built: str | Path, committed: str | Path,
         if not directory.is_dir():
             raise ValueError(f"{name} directory {str(directory)!r} does not exist")
     rules = list(tolerances or [])
+    for index, rule in enumerate(rules):
+        if not isinstance(rule, Tolerance):
+            raise TypeError(f"tolerances must be Tolerance rules, got {type(rule).__name__} at index {index}")
     patterns = ("*.csv", "*.json", "*.png", "*.pdf")
     names = {p.name for pattern in patterns for directory in (built, committed) for p in directory.glob(pattern)}
     names.discard("provenance.json")
@@ -181,7 +245,7 @@ def compare_figures(built: str | Path, committed: str | Path,
         elif new.read_bytes() == old.read_bytes():
             rows.append(_row(name, "", "identical"))
         elif name.endswith(".json"):
-            same = json.loads(new.read_text()) == json.loads(old.read_text())
+            same = _read_settings(new) == _read_settings(old)
             rows.append(_row(name, "", "identical" if same else "exceeds",
                              detail="" if same else "the recorded settings differ"))
         else:
