@@ -402,11 +402,11 @@ def test_a_umask_that_denies_the_owner_still_writes(tmp_path, umask):
 # Sizes refused before allocating, with an estimate that is honest about the peak.
 
 @pytest.mark.parametrize("build, fragment", [
-    (lambda: gridworld.random_mazes(5, 10**9), "random_mazes(side=5, n_tasks=1000000000) would need"),
-    (lambda: generators.garnet(10, 4, 2, 10**10), "garnet(n_states=10, n_actions=4, branching=2, n_tasks="
-                                                  "10000000000) would need"),
-    (lambda: generators.garnet(10**10, 4, 5, 1), "garnet(n_states=10000000000, n_actions=4, branching=5, n_tasks=1) "
-                                                 "would need"),
+    (lambda: gridworld.random_mazes(5, 10**9, seed=0), "random_mazes(side=5, n_tasks=1000000000) would need"),
+    (lambda: generators.garnet(10, 4, 2, 10**10, seed=0),
+     "garnet(n_states=10, n_actions=4, branching=2, n_tasks=10000000000) would need"),
+    (lambda: generators.garnet(10**10, 4, 5, 1, seed=0),
+     "garnet(n_states=10000000000, n_actions=4, branching=5, n_tasks=1) would need"),
     (lambda: baselines.mixing_matrix(10**6), f"mixing_matrix(1000000), a dense 1000000×1000000 matrix would need "
                                              f"{8 * 10**12 / 2**40:.3g} TiB"),
     (lambda: federated_npg(ipmd.MultiTaskMDP(np.ones((1, 1, 1)), np.zeros((10**6, 1, 1)), 0.5, [1.0]), 1, 1.0),
@@ -486,12 +486,13 @@ def test_numpy_integer_seeds_and_generators_are_seeds():
 
 
 @pytest.mark.parametrize("call, error, fragment", [
-    (lambda: gridworld.random_mazes(3, 1, continuing="False"), TypeError, "continuing must be a bool, got 'False'"),
-    (lambda: gridworld.random_mazes(3, 1, continuing=1), TypeError, "continuing must be a bool, got 1"),
+    (lambda: gridworld.random_mazes(3, 1, seed=0, continuing="False"), TypeError,
+     "continuing must be a bool, got 'False'"),
+    (lambda: gridworld.random_mazes(3, 1, seed=0, continuing=1), TypeError, "continuing must be a bool, got 1"),
     (lambda: gridworld.thesis_tasks(continuing="False"), TypeError, "continuing must be a bool, got 'False'"),
     (lambda: parse_tasks("maze:side=3,tasks=1,continuing=2", 0.9), SpecError, "continuing must be 0 or 1, got '2'"),
     (lambda: parse_tasks("maze:side=3,tasks=1,continuing=yes", 0.9), SpecError, "continuing must be int"),
-    (lambda: gridworld.random_mazes(3, 1, rho=np.ones(9) / 9), ValueError, "rho must be 'start' or 'uniform'"),
+    (lambda: gridworld.random_mazes(3, 1, seed=0, rho=np.ones(9) / 9), ValueError, "rho must be 'start' or 'uniform'"),
     (lambda: federated_npg(two_tasks(), 20, 1e308), ValueError, "step 1e+308 is too large for federated_npg"),
     (lambda: federated_npg(chain(), 10**6, 1e295), ValueError, "is too large for federated_npg"),
     (lambda: federated_npg(two_tasks(), 5, 1.0, graph=np.eye(2)), TypeError, "graph must be one of"),

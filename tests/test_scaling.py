@@ -57,7 +57,7 @@ def test_uniform_rho_mazes_weigh_every_state():
     V = ipmd.evaluate(start, pi)[0].sum(axis=0)
     assert ipmd.objective(uniform, pi) == pytest.approx(V.mean(), abs=1e-12)
     with pytest.raises(ValueError, match="rho must be 'start' or 'uniform'"):
-        gw.random_mazes(5, 2, rho="corner")
+        gw.random_mazes(5, 2, seed=3, rho="corner")
 
 
 def _spec(**extra):
