@@ -69,7 +69,8 @@ for name, run in runs.items():
                               "theorem_3_6": bound, "trivial": trivial}))
 table = pd.concat(rows, ignore_index=True)
 print(f"at k = {ITERATIONS}: bound {bounds.theorem_3_6(N, TAU, mdp.gamma, ITERATIONS, gap0, D0):.4g}, "
-      f"trivial {trivial:.4g}; informative from: {bounds.informative_from(N, TAU, mdp.gamma, gap0, D0, 1, -1)}")
+      f"trivial {trivial:.4g}; informative from: "
+      f"{bounds.informative_from(N, TAU, mdp.gamma, gap0, D0, r_min=-1, r_max=1)}")
 
 # %%
 fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))

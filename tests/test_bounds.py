@@ -242,3 +242,182 @@ def test_stationary_distribution_is_exactly_zero_on_transient_states():
 def test_k_must_be_numeric(k):
     with pytest.raises(TypeError, match="k must be an integer"):
         bounds.theorem_3_6(6, 6, 0.99, k, 1, 1)
+
+
+# --- extreme but accepted arguments (issue 29) ---------------------------------------------------
+
+def independent_forms_mp(N, t, g, k, G, D):
+    """``independent_forms`` in mpmath at 60 digits (unbounded exponents): the printed form, the
+    proof's last display and the corrected chain, for k ≥ 2."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        N, t, g, k, G, D = (mpmath.mpf(x) for x in (N, t, g, k, G, D))
+        printed = (mpmath.sqrt(8) * G + N * D) / (2 * (1 - g) * mpmath.sqrt(k)) + (
+            4 * mpmath.sqrt(2) * N + N * t * (8 * (t + 1) + mpmath.log(k))) / (2 * (1 - g) ** 3 * mpmath.sqrt(k))
+        a0 = 2 / mpmath.sqrt(t + 1)
+        d = 4 * (1 - g) * t * (mpmath.sqrt(k + t + 2) - mpmath.sqrt(t + 3))
+        last = (g * t * a0 * G + N * t * D + 4 * N * g * mpmath.sqrt(t) / (1 - g)
+                + 4 * N * (1 + g) * t**2 * (1 + mpmath.log(k + t)) / (1 - g) ** 2) / d
+        fixed = (g * t * a0 * G + N * t * D + t * 4 * N * g * mpmath.sqrt(t) / (1 - g)
+                 + 4 * N * (1 + g) * t**2 * (1 + mpmath.log(k + t)) / (1 - g) ** 3) / d
+        return float(printed), float(last), float(fixed)
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("G, D", [(1e308, 1e308), (1e308, 0.0), (0.0, 1.7e308), (1e300, 1e305)])
+@pytest.mark.parametrize("k", [2, 10, 10**6, 1e300])
+def test_the_thesis_forms_with_extreme_terms_are_their_high_precision_values(G, D, k):
+    """gap0 and D0 near the largest float64: float64 overflows on the way (√8·gap0 alone is
+    beyond it); each form is its value computed independently in mpmath, rounded, which is +inf
+    only where the form itself exceeds float64."""
+    expected = independent_forms_mp(2, 2, 0.5, k, G, D)
+    got = (bounds.theorem_3_6(2, 2, 0.5, k, G, D), bounds.proof_final(2, 2, 0.5, k, G, D),
+           bounds.corrected(2, 2, 0.5, k, G, D))
+    for value, want in zip(got, expected):
+        assert value == want or value == pytest.approx(want, rel=1e-12)
+
+
+def test_the_extreme_cases_above_reach_beyond_float64_and_stay_below_it():
+    assert math.inf in independent_forms_mp(2, 2, 0.5, 2, 1e308, 1e308)
+    assert all(map(math.isfinite, independent_forms_mp(2, 2, 0.5, 1e300, 1e308, 1e308)))
+
+
+def test_informative_from_takes_the_reward_range_by_keyword_only():
+    """Before issue 29 ``informative_from(N, τ, γ, gap0, D0, r_max, r_min)`` took the range
+    positionally in the reverse order of ``repaired(…, *, r_min, r_max)``."""
+    with pytest.raises(TypeError, match="positional argument"):
+        bounds.informative_from(1, 1, 0.5, 1.0, 0.5, 1, -1)
+    with pytest.raises(TypeError, match="positional argument"):
+        bounds.informative_from(1, 1, 0.5, 1.0, 0.5, 1, -1, 10**6, "theorem_3_6")
+    found = bounds.informative_from(1, 1, 0.5, 1.0, 0.5, r_min=-1, r_max=1)
+    trivial = 1 * (1 - (-1)) / (1 - 0.5)
+    first = next(kk for kk in range(1, 10**6) if independent_forms(1, 1, 0.5, kk, 1.0, 0.5)[0] < trivial)
+    assert found.trivial == trivial and found.k == first
+    assert bounds.informative_from(1, 1, 0.5, 1.0, 0.5, r_max=1, r_min=-1) == found  # keywords in any order
+
+
+def test_first_k_below_refuses_a_horizon_beyond_float64():
+    with pytest.raises(ValueError, match="horizon must be at most the largest float64.*a 401-digit number"):
+        bounds.first_k_below("theorem_3_6", 1e-3, 2, 2, 0.5, 1.0, 1.0, horizon=10**400)
+    with pytest.raises(ValueError, match="horizon must be at most the largest float64"):
+        bounds.informative_from(2, 2, 0.5, 1.0, 1.0, horizon=10**400)
+    # the largest horizon it takes is searched (Python integers beyond 2**63)
+    assert bounds.first_k_below("theorem_3_6", 1e-140, 1, 1, 0.5, 0.0, 0.0, horizon=10**300) is not None
+
+
+def test_the_trivial_bound_refuses_to_overflow():
+    with pytest.raises(ValueError, match=r"the trivial bound .* overflows for N=2, r_max=1e\+308, r_min=-1e\+308"):
+        bounds.trivial_bound(2, 0.5, r_max=1e308, r_min=-1e308)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: bounds.theorem_3_6(2, 2, 0.5, 10, 10**400, 1.0), "gap0 is too large for float64, got a 401-digit"),
+    (lambda: bounds.repaired(2, 2, 0.5, 10, 0.0, 10**400), "D0 is too large for float64"),
+    (lambda: bounds.repaired(2, 2, 0.5, 10, 0.0, 1.0, r_max=10**400), "r_max is too large for float64"),
+    (lambda: bounds.repaired(2, 2, 0.5, 10, 0.0, 1.0, q_error=10**400), "q_error is too large for float64"),
+    (lambda: bounds.theorem_3_6(2, 2, 10**400, 10, 1.0, 1.0), "gamma is too large for float64"),
+])
+def test_integers_beyond_float64_are_refused_by_name(call, message):
+    """A Python integer beyond float64 gave numpy's "ufunc 'isfinite' not supported", naming nothing."""
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def hoeffding_mp(budget, delta, gamma, pairs, r_min, r_max, horizon, iterations=1, modulo_constants=False):
+    """E7 for truncated rollouts, transcribed from the docstring of ``bounds.monte_carlo_error``
+    in mpmath at 60 digits: ε = b + W·√(ln(2|𝒮||𝒜|·iterations/δ)/(2m)), m = ⌊budget/(|𝒮||𝒜|H)⌋."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        g, lo, hi = mpmath.mpf(gamma), mpmath.mpf(r_min), mpmath.mpf(r_max)
+        m = budget // (pairs * horizon)
+        scale = (hi - lo) / 2 if modulo_constants else max(abs(lo), abs(hi))
+        width = (hi - lo) * (1 - g**horizon) / (1 - g)
+        bias = g**horizon * scale / (1 - g)
+        return bias + width * mpmath.sqrt(mpmath.log(mpmath.mpf(2 * pairs * iterations) / mpmath.mpf(delta)) / (2 * m))
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("delta", [1e-300, 1e-310, 1e-320, 5e-324])
+def test_monte_carlo_error_at_a_subnormal_delta(delta):
+    """δ = 1e-320: 2|𝒮||𝒜|/δ overflows float64 before the logarithm (inf before issue 29)."""
+    value = bounds.monte_carlo_error(10**6, delta, 0.5, 2, 2, 0.0, 1.0, horizon=20)
+    assert math.isfinite(value)
+    assert value == pytest.approx(float(hoeffding_mp(10**6, delta, 0.5, 4, 0.0, 1.0, 20)), rel=1e-12)
+    spread = bounds.monte_carlo_error(10**6, delta, 0.5, 2, 2, 0.0, 1.0, horizon=20, iterations=10**9)
+    assert spread == pytest.approx(float(hoeffding_mp(10**6, delta, 0.5, 4, 0.0, 1.0, 20, 10**9)), rel=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("kwargs", [
+    dict(budget=10**400),  # m beyond float64: the √ term is 0
+    dict(iterations=10**400),  # δ/iterations below every float64
+    dict(horizon=10**5, budget=10**12),
+    dict(r_min=-1e308, r_max=1e308),  # ΔR beyond float64, ε is not
+    dict(r_min=1e307, r_max=1.5e308, modulo_constants=True),
+])
+def test_monte_carlo_error_with_extreme_arguments_is_its_high_precision_value(kwargs):
+    arguments = dict(budget=10**6, delta=0.05, gamma=0.9, r_min=0.0, r_max=1.0, horizon=3, iterations=1,
+                     modulo_constants=False) | kwargs
+    value = bounds.monte_carlo_error(arguments["budget"], arguments["delta"], arguments["gamma"], 2, 3,
+                                     arguments["r_min"], arguments["r_max"], arguments["horizon"],
+                                     iterations=arguments["iterations"], modulo_constants=arguments["modulo_constants"])
+    expected = float(hoeffding_mp(pairs=6, **arguments))
+    assert value == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+def test_monte_carlo_error_for_geometric_lengths_with_extreme_arguments():
+    """Geometric lengths: rewards near float64's largest are scaled and ε scaled back (ε is
+    homogeneous in the rewards); γ = 1 − 10⁻¹² scans a grid of levels instead of 10¹³ of them; a
+    budget beyond monte_carlo_q's int64 is refused by name."""
+    ordinary = bounds.monte_carlo_error(10**6, 0.05, 0.9, 2, 3, -1.0, 1.0)
+    huge = bounds.monte_carlo_error(10**6, 0.05, 0.9, 2, 3, -2.0**1020, 2.0**1020)
+    assert huge == 2.0**1020 * ordinary  # a power of two: exact
+    near_one = bounds.monte_carlo_error(10**18, 0.1, 1 - 1e-12, 1, 1, 0.0, 1.0)
+    rounds = ipmd.sampling.monte_carlo_rounds(10**18, 1 - 1e-12, 1)
+    # at most the ε of the grid's first level ℓ₀ = the smallest with nγ^ℓ < δ − 10⁻⁹ (E7, by hand)
+    g, room = 1 - 1e-12, 0.1 - bounds.MONTE_CARLO_DROP_PROBABILITY
+    level = math.floor(math.log(rounds / room) / -math.log(g)) + 1
+    at_level = g**level * 1.0 / (1 - g) + level * math.sqrt(math.log(2 / (room - rounds * g**level)) / (2 * rounds))
+    assert math.isfinite(near_one) and near_one <= at_level * (1 + 1e-12)
+    with pytest.raises(ValueError, match=r"budget must be at most 2\*\*63 - 1"):
+        bounds.monte_carlo_error(2**63, 0.1, 0.5, 1, 1, 0.0, 1.0)
+
+
+def test_sample_complexity_at_a_tiny_delta():
+    """δ = 1e-300: 2·pairs·k/δ overflowed before the logarithm, and a reachable target was said
+    "not reached" (issue 29). The point returned is checked by hand: its ε is E7's at 60 digits,
+    the bound by R7 + E6 transcribed independently (tests/test_repaired.py) is ≤ the target, and
+    one round fewer would not reach it."""
+    from test_repaired import by_hand_mp
+
+    target, delta, N, gamma, D0, S, A = 2.0, 1e-300, 2, 0.9, math.log(4), 100, 4
+    result = bounds.sample_complexity(target, delta, N, N, gamma, D0, S, A, r_min=0.0, r_max=1.0)
+    k, H, m = result.iterations, result.horizon, result.rounds
+    assert result.budget == m * S * A * H and result.transitions == k * result.budget
+    eps = hoeffding_mp(result.budget, delta, gamma, S * A, 0.0, 1.0, H, iterations=k, modulo_constants=True)
+    assert result.q_error == pytest.approx(float(eps), rel=1e-12)
+    assert by_hand_mp(N, N, gamma, k, D0, eps=eps) <= target
+    fewer = hoeffding_mp((m - 1) * S * A * H, delta, gamma, S * A, 0.0, 1.0, H, iterations=k, modulo_constants=True)
+    assert by_hand_mp(N, N, gamma, k, D0, eps=fewer) > target
+    # a subnormal δ is handled the same way
+    assert bounds.sample_complexity(1.0, 1e-320, 1, 1, 0.5, 1.0, 2, 2, r_min=0.0, r_max=1.0).bound <= 1.0
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: bounds.sample_complexity(1.0, 0.1, 1, 1, 0.5, 1.0, 2**40, 2**20, r_min=0.0, r_max=1.0),
+     r"n_states·n_actions must be at most 2\*\*53"),
+    (lambda: bounds.sample_complexity(1.0, 0.1, 1, 1, 0.5, 1.0, 10**200, 10**200, r_min=0.0, r_max=1.0),
+     r"n_states·n_actions must be at most 2\*\*53"),
+    (lambda: bounds.sample_complexity(1e3, 0.1, 1, 1, 1 - 1e-9, 1.0, 1, 1, r_min=0.0, r_max=1.0),
+     r"sample_complexity with horizon=None \(every H up to \d+ .*pass a horizon\) would need"),
+    (lambda: bounds.sample_complexity(1.0, 0.1, 1, 1, 0.5, 1.0, 2, 2, r_min=0.0, r_max=1.0, horizon=2**60),
+     "horizon must be <= 9007199254740992"),
+])
+def test_sample_complexity_refuses_what_float64_or_memory_cannot_hold(call, message):
+    """n_states = 10²⁰⁰ gave "int too large to convert to float"; γ = 1 − 10⁻⁹ with horizon=None
+    tried to allocate 274 GiB."""
+    with pytest.raises(ValueError, match=message):
+        call()

@@ -406,3 +406,27 @@ def test_run_errors_follow_the_recorded_updates(small):
     run = ipmd.actor_critic(small, 50, 0.5, seed=0, record_every=20)
     frame = ipmd.analysis.run_errors(run, ipmd.optimal_objective(small), "ac", 0)
     assert frame.x.tolist() == [20, 40, 50]
+
+
+def test_the_largest_budget_fits_the_kernels_integer_type(small):
+    """td_q refuses budgets above 2**63 − 1 (issue 29: 10**30 failed inside numba with a
+    TypingError); the largest it accepts types in the kernel: with a step table of 1024 + 1
+    entries the kernel stops after the rounds that fit, and hands back control."""
+    from ipmd._core import compiled
+
+    model = sampling.TransitionModel(small, 0)
+    next_states, next_cdf, terminal, rho_cdf = model.flat
+    pi_cdf = np.cumsum(ipmd.uniform_policy(small), axis=1)
+    pi_cdf[:, -1] = np.inf
+    q = compiled.sequence(np.zeros(small.n_states * small.n_actions))
+    visits = compiled.sequence(np.zeros(small.n_states * small.n_actions, dtype=np.int64), np.int64)
+    steps = compiled.sequence(np.full(1025, 0.5))
+    states = compiled.sequence(np.zeros(1, dtype=np.int64), np.int64)
+    rng = np.random.default_rng(0)
+    with compiled.uniforms(rng) as stream:
+        done, most = compiled.td_chains(q, visits, steps, compiled.sequence(small.R[0]), small.gamma, 0.1,
+                                        compiled.sequence(pi_cdf), small.n_actions, next_states, next_cdf, model.width,
+                                        terminal, rho_cdf, small.n_states, True, states,
+                                        sampling.estimators.MAX_BUDGET, stream, 0)
+    assert most == 1024 and 1024 <= done <= 1024 * small.n_states * small.n_actions
+    assert int(np.sum(compiled.array(visits, np.int64))) == done

@@ -301,3 +301,72 @@ def test_the_stated_asymptote_is_the_closed_forms():
         assert ratios[-1] == pytest.approx(1, abs=0.01) and abs(ratios[-1] - 1) < abs(ratios[0] - 1)
         if t == 1:  # with τ in place of τ + 2 the constant is 3 times too small
             assert ratios[-1] * (t + 2) / t == pytest.approx(3, rel=0.01)
+
+
+# --- extreme but accepted arguments (issue 29): the correct value, or +inf where it exceeds float64 ---
+
+def by_hand_mp(N, t, g, k, D0, r_min=0.0, r_max=1.0, eps=0.0):
+    """R7's last display plus E6's closed form for a constant ε, as the docstring of
+    ``bounds.repaired`` writes them, transcribed in mpmath at 60 digits (unbounded exponents)."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        N, t, g, D0, eps = (mpmath.mpf(x) for x in (N, t, g, D0, eps))
+        dR = mpmath.mpf(r_max) - mpmath.mpf(r_min)
+        if k < t:
+            return N * dR / (1 - g)
+        B = mpmath.floor(mpmath.mpf(k) / t)
+        denominator = 4 * mpmath.sqrt(t) * (1 - g) * (mpmath.sqrt(B + 2) - mpmath.sqrt(2))
+        main = N * (D0 + dR * (t - 1) * 2 / mpmath.sqrt(t + 1) + dR**2 * (t + 2) * (1 + mpmath.log(B))
+                    / (2 * (1 - g) ** 2)) / denominator
+        c = dR / (2 * (1 - g))
+        extra = N * (8 * eps * mpmath.sqrt(t) * (mpmath.sqrt(B + 1) - 1) + c * eps * (2 * t + 6) * (1 + mpmath.log(B))
+                     + 2 * eps**2 * mpmath.log(B + 1)) / denominator
+        return main + extra
+
+
+def test_by_hand_mp_is_the_float_formula_at_ordinary_arguments():
+    """The transcription above is the one the float64 path computes (so it can judge the rest)."""
+    for args in [(2, 2, 0.9, 100, 1.0), (6, 6, 0.99, 600, math.log(4)), (3, 3, 0.5, 10**9, 0.2)]:
+        for eps in (0.0, 0.03, 2.0):
+            assert bounds.repaired(*args[:4], 0.0, args[4], r_min=-1.0, q_error=eps) == pytest.approx(
+                float(by_hand_mp(*args, r_min=-1.0, eps=eps)), rel=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+def test_a_huge_q_error_gives_the_correct_bound_not_an_overflow_error():
+    """q_error = 1e200: ε² = 1e400 overflows float64 (an OverflowError before issue 29). At
+    k = 100 the bound itself is about 10⁴⁰⁰, beyond float64: +inf. At k = 10³⁰⁰ it is finite,
+    about 7·10²⁵³, and comes out correctly."""
+    small, large = by_hand_mp(2, 2, 0.9, 100, 1.0, eps=1e200), by_hand_mp(2, 2, 0.9, 10**300, 1.0, eps=1e200)
+    assert small > 1e308 and 1e250 < large < 1e260  # the independent values: one beyond float64, one not
+    assert bounds.repaired(2, 2, 0.9, 100, 0.0, 1.0, q_error=1e200) == math.inf
+    assert bounds.repaired(2, 2, 0.9, 10**300, 0.0, 1.0, q_error=1e200) == pytest.approx(float(large), rel=1e-12)
+    both = bounds.repaired(2, 2, 0.9, np.array([100.0, 1e300]), 0.0, 1.0, q_error=1e200)
+    assert both[0] == math.inf and both[1] == pytest.approx(float(large), rel=1e-12)
+    # below the overflow the float64 path is used as before, and agrees
+    assert bounds.repaired(2, 2, 0.9, 100, 0.0, 1.0, q_error=1e150) == pytest.approx(
+        float(by_hand_mp(2, 2, 0.9, 100, 1.0, eps=1e150)), rel=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("kwargs", [dict(D0=1e308), dict(r_min=-1e200, r_max=1e200), dict(r_min=-1e308, r_max=1e308),
+                                    dict(D0=1e300, eps=1e160)])
+def test_repaired_with_extreme_terms_is_its_high_precision_value(kwargs):
+    """D0 near the largest float64, a reward range whose square (or the range itself) overflows:
+    the bound is its value computed independently in mpmath, rounded (+inf beyond float64)."""
+    D0, eps = kwargs.get("D0", 1.0), kwargs.get("eps", 0.0)
+    r = dict(r_min=kwargs.get("r_min", 0.0), r_max=kwargs.get("r_max", 1.0))
+    for k in (1, 2, 100, 10**12, 10**300):
+        expected = float(by_hand_mp(2, 2, 0.5, k, D0, eps=eps, **r))
+        value = bounds.repaired(2, 2, 0.5, k, 0.0, D0, q_error=eps, **r)
+        assert value == expected or value == pytest.approx(expected, rel=1e-12), (k, value, expected)
+
+
+@pytest.mark.filterwarnings("error")
+def test_an_overflowing_q_error_array_gives_inf():
+    """An array of ε_t whose error sum overflows float64: +inf, a valid (vacuous) bound, no warning."""
+    value = bounds.repaired(2, 2, 0.9, np.array([10, 20]), 0.0, 1.0, q_error=np.full(20, 1e200))
+    assert np.all(value == math.inf)
+    steps = bounds.repaired_from_steps(2, 2, 0.5, [1e300] * 4, 1.0, q_error=1e200)
+    assert np.all(steps == math.inf)

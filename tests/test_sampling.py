@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 from conftest import random_mdp
@@ -218,3 +220,61 @@ def test_td_does_not_bootstrap_from_an_absorbing_goal():
     q, _ = sampling.td_q(mdp, pi, 0, 200_000, seed=0, q0=np.ones((4, 4)), restart="rho")
     goal = gw.state_of(1, 1, 2)
     np.testing.assert_allclose(np.delete(q, goal, axis=0), np.delete(Q[0], goal, axis=0), atol=0.02)
+
+
+# --- integers beyond int64 and extreme discounts (issue 29) ------------------------------------------
+
+BEYOND_INT64 = r"budget must be at most 2\*\*63 - 1 = 9223372036854775807 \(transitions are counted in int64\)"
+
+
+@pytest.mark.parametrize("call", [
+    lambda m, p: sampling.td_q(m, p, 0, 10**30),  # a numba TypingError before issue 29
+    lambda m, p: sampling.td_q(m, p, 0, 2**63),
+    lambda m, p: sampling.td_q(m, p, 0, 10**30, chains=4),
+    lambda m, p: sampling.td_q(m, p, 0, np.uint64(2**63)),
+    lambda m, p: sampling.monte_carlo_q(m, p, 0, 10**30, horizon=10**25),  # rollouts would fit in memory
+    lambda m, p: sampling.monte_carlo_q(m, p, 0, 2**63),
+    lambda m, p: sampling.monte_carlo_rounds(10**400, 0.5, 1),  # "int too large to convert to float" before
+    lambda m, p: ipmd.ipmd(m, 2, 0.5, q_estimator="td", q_budget=10**30),
+])
+def test_budgets_beyond_int64_are_refused_by_name(small, call):
+    with pytest.raises(ValueError, match=BEYOND_INT64):
+        call(small, ipmd.uniform_policy(small))
+
+
+def test_the_largest_budget_is_accepted_by_the_check():
+    assert sampling.estimators.check_budget(2**63 - 1) == 2**63 - 1 == np.iinfo(np.int64).max
+    assert sampling.estimators.check_budget(np.int64(2**63 - 1)) == 2**63 - 1
+    with pytest.raises(TypeError, match="budget must be an integer"):
+        sampling.estimators.check_budget(1e30)
+
+
+def test_monte_carlo_rounds_with_more_pairs_than_any_float():
+    """n_pairs = 10⁴⁰⁰ raised "int too large to convert to float"; not one round fits."""
+    with pytest.raises(ValueError, match="budget 1000000 is too small for one rollout per"):
+        sampling.monte_carlo_rounds(10**6, 0.5, 10**400)
+    with pytest.raises(ValueError, match="smaller than one rollout of horizon 3"):
+        sampling.monte_carlo_rounds(10**6, 0.5, 10**400, horizon=3)
+
+
+@pytest.mark.filterwarnings("error")
+def test_a_discount_below_rounding_gives_rollouts_of_one_step():
+    """γ = 1e-300: 1 − γ rounds to 1, every geometric length is 1 and Q = R exactly. The Chernoff
+    bound took log(0) (a warning, then "too small for one rollout") before issue 29."""
+    assert sampling.monte_carlo_rounds(1000, 1e-300, 7) == 1000 // 7  # every rollout is one transition
+    rng = np.random.default_rng(3)
+    P = rng.dirichlet(np.ones(3), size=(3, 2))
+    R = rng.random((1, 3, 2))
+    mdp = ipmd.MultiTaskMDP(P, R, 1e-300, np.full(3, 1 / 3))
+    q, used = sampling.monte_carlo_q(mdp, ipmd.uniform_policy(mdp), 0, 600, seed=0)
+    np.testing.assert_allclose(q, R[0], rtol=1e-13)  # the mean of 100 equal returns: R up to rounding
+    assert used == 600
+
+
+@pytest.mark.filterwarnings("error")
+def test_truncation_bias_bound_at_extreme_arguments():
+    """γᴴ with H = 10⁴⁰⁰ raised OverflowError; it underflows to 0. A bound beyond float64 is +inf."""
+    assert sampling.truncation_bias_bound(0.5, 10**400) == 0.0
+    assert sampling.truncation_bias_bound(1 - 2**-53, 10**400, 1e300) == 0.0
+    assert sampling.truncation_bias_bound(0.5, 0, 1e308) == math.inf  # 2·10³⁰⁸ > the largest float64
+    assert sampling.truncation_bias_bound(0.5, 1, 1e308) == 1e308  # exactly: 0.5·1e308/0.5

@@ -11,6 +11,7 @@ number it did; Q is (n_states, n_actions). Pass one to ``ipmd.ipmd(..., q_estima
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Protocol, TypeAlias
@@ -28,6 +29,7 @@ from ..problems.mdp import MultiTaskMDP, multitask_mdp
 __all__ = [
     "Simulator", "as_gymnasium", "monte_carlo_q", "monte_carlo_rounds", "td_q", "truncation_bias_bound", "ESTIMATORS",
     "resolve_estimator", "TransitionModel", "td_transition", "StepTable", "check_exploration", "visit_schedule",
+    "MAX_BUDGET", "check_budget",
 ]  # fmt: skip
 
 if TYPE_CHECKING:
@@ -35,6 +37,22 @@ if TYPE_CHECKING:
 
 #: An estimator of Qⁱ_π: ``estimator(mdp, pi, task, budget, seed=None, **options) -> (Q, transitions)``.
 Estimator: TypeAlias = Callable[..., tuple[FloatArray, int]]
+
+#: The largest ``budget`` an estimator takes, 2⁶³ − 1: the compiled kernels count transitions,
+#: rounds and visits in int64 (a larger Python int fails inside numba), and the Monte Carlo
+#: estimator keeps rollout lengths in an int64 array. Both paths, compiled or not, refuse more.
+MAX_BUDGET = 2**63 - 1
+
+
+def check_budget(budget: int) -> int:
+    """``budget`` as an int in [1, :data:`MAX_BUDGET`]: TypeError for a non-integer, ValueError
+    (naming ``budget``) below 1 or beyond int64."""
+    budget = integer("budget", budget, minimum=1)
+    if budget > MAX_BUDGET:
+        shown = str(budget) if budget < 10**40 else f"a {len(str(budget))}-digit integer"
+        raise ValueError(f"budget must be at most 2**63 - 1 = {MAX_BUDGET} (transitions are counted in int64), "
+                         f"got {shown}")
+    return budget
 
 
 class VisitSchedule(Protocol):
@@ -243,7 +261,10 @@ def as_gymnasium(simulator: Simulator) -> gymnasium.Env[int, int]:
 
 def _geometric_sum_tail(n: int, p: float, budget: int) -> float:
     """Chernoff bound on P(L₁ + … + L_n > budget) for i.i.d. L ∼ Geometric(p) on {1, 2, …}:
-    min over θ of exp(−θ(budget + 1))·E[e^{θL}]ⁿ, E[e^{θL}] = p·e^θ/(1 − (1−p)e^θ)."""
+    min over θ of exp(−θ(budget + 1))·E[e^{θL}]ⁿ, E[e^{θL}] = p·e^θ/(1 − (1−p)e^θ). At p = 1
+    (γ below 1.1·10⁻¹⁶, where 1 − γ rounds to 1) every L is 1: the probability is 0 or 1."""
+    if p >= 1.0:
+        return 0.0 if n <= budget else 1.0
     theta = np.linspace(0.0, -np.log1p(-p), 402)[1:-1]
     log_mgf = np.log(p) + theta - np.log1p(-(1 - p) * np.exp(theta))
     return float(np.exp(min(np.min(-theta * (budget + 1) + n * log_mgf), 700.0)))  # ≥ 1 above e⁷⁰⁰: no overflow
@@ -251,11 +272,24 @@ def _geometric_sum_tail(n: int, p: float, budget: int) -> float:
 
 def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> float:
     """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps
-    (``r_max`` bounds |ℛ|)."""
+    (``r_max`` bounds |ℛ|).
+
+    +inf where the bound exceeds the largest float64. Where γᴴ is below the smallest normal
+    float64 (it would lose digits or underflow to 0 while γᴴ·r_max/(1 − γ) need not: r_max = 1e300)
+    it is computed as exp(H ln γ + ln r_max − ln(1 − γ)); otherwise as the product, bit for bit as
+    before issue 29. Any integer H ≥ 0 is taken (10⁴⁰⁰ raised OverflowError before).
+    """
     gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
     horizon = integer("horizon", horizon, minimum=0)
     r_max = real("r_max", r_max, 0.0)
-    return gamma**horizon * r_max / (1 - gamma)
+    try:
+        power = gamma**horizon
+    except OverflowError:  # an exponent beyond float64
+        power = 0.0
+    if power < np.finfo(np.float64).tiny and r_max > 0:
+        exponent = -math.inf if horizon > 2**1000 else horizon * math.log(gamma)
+        return math.exp(exponent + math.log(r_max) - math.log1p(-gamma))
+    return power * r_max / (1 - gamma)
 
 
 def monte_carlo_rounds(budget: int, gamma: float, n_pairs: int, horizon: int | None = None) -> int:
@@ -264,9 +298,10 @@ def monte_carlo_rounds(budget: int, gamma: float, n_pairs: int, horizon: int | N
     rollouts truncated at H steps; for geometric lengths (``horizon=None``) the largest m whose
     total length exceeds the budget with probability at most 10⁻⁹ by a Chernoff bound, fixed
     from the budget alone, before any length is drawn (keeping the rounds that happen to fit
-    would favour short rollouts and bias Q down). Raises ValueError when not even one round fits.
+    would favour short rollouts and bias Q down). Raises ValueError when not even one round fits,
+    and for a budget beyond :data:`MAX_BUDGET`, as :func:`monte_carlo_q` does.
     ``bounds.monte_carlo_error`` uses the same m."""
-    budget = integer("budget", budget, minimum=1)
+    budget = check_budget(budget)
     gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
     n_pairs = integer("n_pairs", n_pairs, minimum=1)
     if horizon is not None:
@@ -278,14 +313,15 @@ def monte_carlo_rounds(budget: int, gamma: float, n_pairs: int, horizon: int | N
                              f"({n_pairs * horizon} transitions)")
         return rounds
     # The tail bound grows with the number of rollouts: bisect for the largest safe m.
-    low, high = 0, int(budget * (1 - gamma) // n_pairs)
+    low, high = 0, 0 if n_pairs > budget else int(budget * (1 - gamma) // n_pairs)
     while low < high:
         middle = (low + high + 1) // 2
         safe = _geometric_sum_tail(middle * n_pairs, 1 - gamma, budget) <= 1e-9
         low, high = (middle, high) if safe else (low, middle - 1)
     if low < 1:
+        expected = n_pairs / (1 - gamma) if n_pairs <= MAX_BUDGET else float("inf")
         raise ValueError(f"budget {budget} is too small for one rollout per (s, a) without risking "
-                         f"the budget (expected length {n_pairs / (1 - gamma):.0f} transitions)")
+                         f"the budget (expected length {expected:.0f} transitions)")
     return low
 
 
@@ -309,7 +345,8 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, 
     m, the number of rounds (one rollout per (s, a) each), is fixed from ``budget`` before any
     length is drawn: the largest m whose total length exceeds the budget with probability
     below 1e-9 (a Chernoff bound; in that event whole rounds are dropped). With truncation
-    m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together as arrays.
+    m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together as arrays. ``budget`` is at most
+    :data:`MAX_BUDGET` = 2⁶³ − 1 (and the rollouts held at once must fit in memory).
 
     Returns (Q, transitions): Q (n_states, n_actions) and the transitions sampled (≤ budget).
 
@@ -325,7 +362,7 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, 
     """
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
-    budget = integer("budget", budget, minimum=1)
+    budget = check_budget(budget)
     rng = np.random.default_rng(random_seed("seed", seed))
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     pairs = S * A
@@ -521,11 +558,14 @@ def td_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, seed: See
     after chain within a round. Memory: 16·|𝒮|·|𝒜| + 8·M bytes, and the step table: a callable
     ``step_size`` is evaluated for every count up to about twice the largest reached so far.
 
+    ``budget`` is at most :data:`MAX_BUDGET` = 2⁶³ − 1: the kernel counts in int64, and a larger
+    budget is refused with a ValueError before it is reached, compiled or not.
+
     Returns (Q, transitions): Q (n_states, n_actions) and M·⌊budget/M⌋.
     """
     task = _check_task(mdp, task)
     pi = check_policy(pi, mdp)
-    budget = integer("budget", budget, minimum=1)
+    budget = check_budget(budget)
     chains = _check_chains(chains, budget)
     check_exploration(epsilon, restart)
     schedule = visit_schedule("step_size", step_size)

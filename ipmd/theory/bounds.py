@@ -53,6 +53,7 @@ Forms
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -62,7 +63,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .._core.types import FloatArray
-from .._core.validate import integer, is_integer, is_real, real
+from .._core.validate import check_memory, integer, is_integer, is_real, real
 from ..evaluation.exact import evaluate, optimal_policy, transition_matrix
 from ..evaluation.policy import bregman_kl, check_policy, uniform_policy
 from ..problems.mdp import MultiTaskMDP
@@ -326,6 +327,109 @@ def _extra_numeric() -> Callable[..., Any]:
     return s.sp.lambdify((s.N, s.tau, s.gamma, s.B_, s.r_range, s.q_error), chain_inexact()["extra"], modules="numpy")
 
 
+# --- where float64 overflows: the same expressions in high precision --------------------------
+#
+# The forms are sums of non-negative terms, evaluated in float64. With extreme arguments that the
+# checks accept (q_error = 1e200, D0 = 1e308, r_max − r_min = 1e300), an intermediate such as ε² can
+# overflow although the bound itself may be representable: float64 then gives inf, NaN (inf − inf,
+# inf/inf) or, for a Python float power, an OverflowError. There, and only there, the same sympy
+# expression is evaluated again with mpmath (unbounded exponents, _DIGITS significant digits) and
+# rounded to float64: the correct value, +inf when it exceeds the largest float64 (a valid, if
+# vacuous, upper bound). Every finite float64 result is kept as it was, bit for bit.
+
+_DIGITS = 40
+
+
+@functools.cache
+def _numeric_mp() -> dict[str, Callable[..., Any]]:
+    """:func:`_numeric`'s forms and the inexact extra (key ``"extra"``), lambdified for mpmath."""
+    s = _sympy()
+    symbols = (s.N, s.tau, s.gamma, s.k, s.gap0, s.D0, s.r_range)
+    functions = {name: s.sp.lambdify(symbols, form.expression, modules="mpmath") for name, form in _forms().items()}
+    functions["extra"] = s.sp.lambdify((s.N, s.tau, s.gamma, s.B_, s.r_range, s.q_error), chain_inexact()["extra"],
+                                       modules="mpmath")
+    return functions
+
+
+def _where_overflowing(compute: Callable[[], Any], shape: tuple[int, ...], exact: Callable[[int], float], *,
+                       also: np.ndarray | None = None) -> FloatArray:
+    """``compute()`` (float64, broadcast to ``shape``) with every entry that is not finite, or all
+    of them if it raises OverflowError, and those where ``also`` is True, replaced by
+    ``exact(index)`` (a flat index into ``shape``)."""
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            value = np.array(np.broadcast_to(np.asarray(compute(), dtype=np.float64), shape))
+    except OverflowError:  # a Python float power beyond float64, e.g. q_error**2 at q_error = 1e200
+        value = np.full(shape, np.nan)
+    flat = value.reshape(-1)
+    redo = ~np.isfinite(flat) if also is None else ~np.isfinite(flat) | np.broadcast_to(also, shape).reshape(-1)
+    for index in np.flatnonzero(redo):
+        flat[index] = exact(int(index))
+    return value
+
+
+def _high_precision(function: Callable[..., Any], *arguments: float | tuple[float, float]) -> float:
+    """``function`` (lambdified for mpmath) at ``arguments`` (Python ints or floats, or a
+    ``(r_max, r_min)`` pair for ΔR, subtracted in high precision), rounded to float64 (inf
+    beyond the largest float64)."""
+    import mpmath  # type: ignore[import-untyped]  # sympy's dependency, without stubs
+
+    with mpmath.workdps(_DIGITS):
+        values = [mpmath.mpf(a[0]) - mpmath.mpf(a[1]) if isinstance(a, tuple) else mpmath.mpf(a) for a in arguments]
+        return float(function(*values))
+
+
+def _float(value: int) -> float:
+    """An integer as a float64, +inf beyond the largest (``float`` raises OverflowError there)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
+def _power(base: float, exponent: int) -> float:
+    """base**exponent for 0 < base < 1 and an integer exponent ≥ 0 of any size (0.0 where Python's
+    power refuses an exponent beyond float64: base ≤ 1 − 2⁻⁵³ makes the power underflow long before)."""
+    try:
+        return float(base**exponent)
+    except OverflowError:
+        return 0.0
+
+
+def _one_minus_power(base: float, exponent: int) -> float:
+    """1 − base**exponent for 0 < base < 1 and an integer exponent ≥ 1: as that difference where
+    it is at least 10⁻⁴ (bit for bit as before issue 29), else as −expm1(exponent·log1p(base − 1)),
+    without the cancellation that costs the difference its digits (γ = 1 − 10⁻¹², H = 3: 1 − γ³
+    loses 5 of its 16 digits)."""
+    difference = 1 - _power(base, exponent)
+    if difference >= 1e-4:
+        return difference
+    return -math.expm1(float(exponent) * math.log1p(base - 1))
+
+
+def _square(x: float) -> float:
+    """x**2 as Python computes it, +inf where that overflows (Python raises OverflowError)."""
+    try:
+        return x**2
+    except OverflowError:
+        return math.inf
+
+
+def _log_union(count: int, delta: float, iterations: int = 1) -> float:
+    """ln(count·iterations/δ), the logarithm of a union bound, for positive integers of any size
+    and δ in (0, 1). As ``np.log(count/(δ/iterations))``, the form used before, where that is
+    finite and δ/iterations is a normal float64 (so those results stay bit for bit); elsewhere
+    (δ = 1e-300 with count = 10¹⁰, subnormal δ, huge integers) as ln(count·iterations) − ln δ,
+    which cannot overflow: ``math.log`` takes Python integers of any size and subnormal floats."""
+    per_estimate = delta / _float(iterations)
+    if per_estimate >= np.finfo(np.float64).tiny:
+        with np.errstate(over="ignore"):
+            quotient = np.float64(_float(count)) / per_estimate
+        if np.isfinite(quotient):
+            return float(np.log(quotient))
+    return math.log(count * iterations) - math.log(delta)
+
+
 def __getattr__(name: str) -> Any:
     """The sympy symbols and expressions (``N``, …, ``THEOREM_3_6``, …) and :data:`FORMS`, built
     on first access, so that importing this module does not import sympy."""
@@ -363,6 +467,7 @@ def _check_arguments(n_tasks: int, tau_: int, gamma_: float, k_: npt.ArrayLike, 
     for name, value in (("gamma", gamma_), ("gap0", gap0_), ("D0", D0_)):
         if not is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
+        _as_float(name, value)
     if not 0 < gamma_ < 1:
         raise ValueError(f"gamma must lie in the open interval (0, 1), got {gamma_}")
     if not (np.isfinite(gap0_) and gap0_ >= 0):
@@ -387,10 +492,22 @@ def _check_arguments(n_tasks: int, tau_: int, gamma_: float, k_: npt.ArrayLike, 
     return k_array
 
 
+def _as_float(name: str, value: Any) -> float:
+    """A real number as a float64; a Python integer beyond the largest float64 is refused with a
+    ValueError naming ``name`` (numpy's own error names nothing)."""
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{name} is too large for float64, got a {len(str(value))}-digit integer") from None
+
+
 def _reward_range(r_min: float, r_max: float) -> float:
+    """ΔR = r_max − r_min (+inf where the difference of two finite float64 overflows: the
+    bounds are then +inf, see :func:`evaluate_form`)."""
     for name, value in (("r_min", r_min), ("r_max", r_max)):
         if not is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
+        value = _as_float(name, value)
         if not np.isfinite(value):
             raise ValueError(f"{name} must be finite, got {value}")
     if not r_max > r_min:
@@ -402,7 +519,7 @@ def _q_errors(q_error: float | npt.ArrayLike, needed: int) -> float | FloatArray
     """``q_error`` checked: a float ε ≥ 0, or a 1-D array (ε_0, ε_1, …) ≥ 0 of at least ``needed``
     entries (a length-1 array broadcasts)."""
     if is_real(q_error):
-        if not (np.isfinite(q_error) and q_error >= 0):
+        if not (np.isfinite(_as_float("q_error", q_error)) and q_error >= 0):
             raise ValueError(f"q_error must be finite and >= 0, got {q_error}")
         return float(q_error)
     try:
@@ -443,7 +560,17 @@ def evaluate_form(form: str, N: int, tau: int, gamma: float, k: npt.ArrayLike, g
                   q_error: float | npt.ArrayLike = 0.0) -> Bound:
     """A bound form (a key of :data:`FORMS`) at the given arguments; vectorised over ``k`` (a
     float for scalar k, an array otherwise). ``r_min``, ``r_max``, ``order`` and ``q_error`` are
-    used by ``"repaired"`` only (see :func:`repaired`)."""
+    used by ``"repaired"`` only (see :func:`repaired`).
+
+    Evaluated in float64 from the lambdified sympy expression. Where float64 overflows on the
+    way (extreme but accepted arguments: ``q_error=1e200``, ``D0=1e308``, a reward range of
+    1e300), the same expression is evaluated again in high precision with mpmath and rounded:
+    the correct value, or +inf where the bound itself exceeds the largest float64 (a valid, if
+    vacuous, upper bound). Finite float64 results are unchanged, bit for bit. A ``q_error``
+    array whose error sum overflows, or a reward range r_max − r_min that does, gives +inf. The
+    proof's forms are also evaluated in high precision where their Δ = √(k+τ+2) − √(τ+3)
+    cancels in float64 (τ + 3 ≥ 1000(k − 1), so only where τ ≥ 997).
+    """
     if form not in _forms():
         raise ValueError(f"form must be one of {tuple(_forms())}, got {form!r}")
     k_array = _check_arguments(N, tau, gamma, k, gap0, D0, _forms()[form].min_k)
@@ -451,32 +578,56 @@ def evaluate_form(form: str, N: int, tau: int, gamma: float, k: npt.ArrayLike, g
     if form == "repaired":
         check_block_order(N, tau, order)
         eps = _q_errors(q_error, int(k_array.max()))
-        value = np.full(k_array.shape, N * r / (1 - gamma))  # k < τ: no complete block yet
+        with np.errstate(over="ignore"):  # N·ΔR/(1−γ) above the largest float64 is inf: so is the bound
+            value = np.full(k_array.shape, N * r / (1 - gamma))  # k < τ: no complete block yet
         full = k_array >= tau
         if np.any(full):
-            value[full] = _numeric()[form](N, tau, float(gamma), k_array[full], float(gap0), float(D0), r)
-            value[full] = value[full] + _inexact_extra(N, tau, float(gamma), k_array[full], r, eps)
+            value[full] = _form_values(form, N, tau, gamma, k_array[full], gap0, D0, r, r_min, r_max)
+            with np.errstate(over="ignore"):  # two finite terms whose sum is beyond float64: inf
+                value[full] = value[full] + _inexact_extra(N, tau, float(gamma), k_array[full], r, eps, r_min, r_max)
     elif not (is_real(q_error) and q_error == 0):
         raise ValueError(f"q_error is defined for form='repaired' only (the thesis' forms assume exact Q), "
                          f"got q_error={q_error!r:.80} for form={form!r}")
     else:
-        value = _numeric()[form](N, tau, float(gamma), k_array, float(gap0), float(D0), r)
+        value = _form_values(form, N, tau, gamma, k_array, gap0, D0, r, r_min, r_max)
     value = np.broadcast_to(value, k_array.shape).astype(np.float64)
     return float(value) if value.ndim == 0 else value
 
 
-def _inexact_extra(N: int, tau_: int, gamma_: float, k_array: FloatArray, r: float,
-                   eps: float | FloatArray) -> FloatArray:
-    """What inexact Q adds to the closed form at each k ≥ τ (E5–E6): exactly 0.0 when ε = 0."""
+def _form_values(form: str, N: int, tau_: int, gamma_: float, k_array: FloatArray, gap0_: float, D0_: float,
+                 r: float, r_min: float, r_max: float) -> FloatArray:
+    """``form`` at every k of ``k_array``: float64, and mpmath where float64 overflows or, for the
+    proof's forms, where Δ = √(k+τ+2) − √(τ+3) cancels (τ + 3 ≥ 1000(k − 1): float64 would lose
+    more than a few digits of Δ, all of them at τ = 2⁵⁰, k = 2)."""
+    def exact(index: int) -> float:
+        return _high_precision(_numeric_mp()[form], N, tau_, float(gamma_), float(k_array.flat[index]), float(gap0_),
+                               float(D0_), (float(r_max), float(r_min)))
+
+    cancels = (tau_ + 3.0 >= 1000.0 * (k_array - 1)) if form in ("proof_final", "corrected") else None
+    return _where_overflowing(lambda: _numeric()[form](N, tau_, float(gamma_), k_array, float(gap0_), float(D0_), r),
+                              k_array.shape, exact, also=cancels)
+
+
+def _inexact_extra(N: int, tau_: int, gamma_: float, k_array: FloatArray, r: float, eps: float | FloatArray,
+                   r_min: float, r_max: float) -> FloatArray:
+    """What inexact Q adds to the closed form at each k ≥ τ (E5–E6): exactly 0.0 when ε = 0. The
+    closed form (a number ε) is evaluated in high precision where float64 overflows; the exact
+    error sums (an array of ε_t) are +inf where they overflow float64."""
     blocks = np.floor(k_array / tau_)
     if isinstance(eps, float):  # E6: the closed-form sums
-        return np.broadcast_to(_extra_numeric()(N, tau_, gamma_, blocks, r, eps), k_array.shape)
+        def exact(index: int) -> float:
+            return _high_precision(_numeric_mp()["extra"], N, tau_, gamma_, float(blocks.flat[index]),
+                                   (float(r_max), float(r_min)), eps)
+
+        return _where_overflowing(lambda: _extra_numeric()(N, tau_, gamma_, blocks, r, eps), k_array.shape, exact)
     # E5 with the exact error sums of α_t = 2/√(t+τ+1) and the per-iteration ε_t, over R7's S_min bound
     n_blocks = int(blocks.max())
     alpha = 2.0 / np.sqrt(np.arange(n_blocks * tau_, dtype=np.float64) + tau_ + 1.0)
-    errors = np.cumsum(block_error_terms(alpha, tau_, eps, r / (2 * (1 - gamma_))))
-    s_min_lower = 4 / np.sqrt(tau_) * (np.sqrt(blocks + 2) - np.sqrt(2))
-    return errors[blocks.astype(np.int64) - 1] / ((tau_ / N) * (1 - gamma_) * s_min_lower)
+    with np.errstate(over="ignore", invalid="ignore"):  # non-negative terms: overflow is inf (NaN only as inf·0)
+        errors = np.cumsum(block_error_terms(alpha, tau_, eps, r / (2 * (1 - gamma_))))
+        s_min_lower = 4 / np.sqrt(tau_) * (np.sqrt(blocks + 2) - np.sqrt(2))
+        extra = errors[blocks.astype(np.int64) - 1] / ((tau_ / N) * (1 - gamma_) * s_min_lower)
+    return np.where(np.isnan(extra), np.inf, extra)
 
 
 def check_block_order(n_tasks: int, tau_: int, order: object) -> None:
@@ -545,6 +696,11 @@ def repaired(N: int, tau: int, gamma: float, k: npt.ArrayLike, gap0: float, D0: 
     c = ΔR/(2(1−γ)), which tends to 2Nε/(1−γ) as k → ∞; a 1-D array (ε_0, ε_1, …), one per
     iteration (at least max k entries), adds the E5 error sum Σ_b X_b computed exactly over the
     same denominator. ``q_error=0`` gives the exact-Q bound bit for bit.
+
+    Overflow: where float64 overflows on the way (``q_error=1e200`` squares to 1e400), the closed
+    form is evaluated again in high precision (mpmath) and rounded, so the result is the bound's
+    correct value, or +inf where that exceeds the largest float64 (a valid, if vacuous, bound).
+    An array ``q_error`` whose error sum overflows, or r_max − r_min beyond float64, gives +inf.
     """
     return evaluate_form("repaired", N, tau, gamma, k, gap0, D0, r_min=r_min, r_max=r_max, order=order,
                          q_error=q_error)
@@ -572,7 +728,10 @@ def repaired_from_steps(N: int, tau: int, gamma: float, steps: npt.ArrayLike, D0
 
     ``q_error``: ε_t ≥ 0 with ‖Q̂_t − Q_t‖∞ ≤ ε_t, a number or one per step (at least ⌊K/τ⌋τ
     entries); adds Σ_b X_b (:func:`block_error_terms`, E5 of the document) to the numerator.
-    ``q_error=0`` gives the exact-Q form bit for bit.
+    ``q_error=0`` gives the exact-Q form bit for bit. Where float64 overflows (steps, ε or a
+    reward range near 1e154 and above, whose squares are beyond float64) the bound is +inf: valid,
+    if vacuous, since every term of the numerator is non-negative and the denominator overflows
+    only where the numerator's squares do (NaN = inf/inf is returned as +inf).
     """
     _check_arguments(N, tau, gamma, tau, 0.0, D0, 1)
     if tau % N:
@@ -585,16 +744,21 @@ def repaired_from_steps(N: int, tau: int, gamma: float, steps: npt.ArrayLike, D0
         raise ValueError("steps must be finite and > 0")
     if np.any(np.diff(alpha) > 1e-15 * alpha[:-1]):
         raise ValueError("steps must be non-increasing (the block inequality uses α_b^min = the block's last step)")
-    smallest, variation, squares = block_step_terms(alpha, tau)
+    with np.errstate(over="ignore"):  # squares beyond float64 are inf: the bound is then +inf (docstring)
+        smallest, variation, squares = block_step_terms(alpha, tau)
     eps = _q_errors(q_error, (alpha.size // tau) * tau)
     s_min, s_var, s_sq = np.cumsum(smallest), np.cumsum(variation), np.cumsum(squares)
     c = r / (2 * (1 - gamma))
-    s_eps = np.cumsum(block_error_terms(alpha, tau, eps, c))  # 0.0 for exact Q: the sum below is unchanged
-    return (D0 + r * s_var + c**2 * s_sq + s_eps) / ((tau / N) * (1 - gamma) * s_min)
+    with np.errstate(over="ignore", invalid="ignore"):  # see the docstring: overflow gives +inf
+        s_eps = np.cumsum(block_error_terms(alpha, tau, eps, c))  # 0.0 for exact Q: the sum below is unchanged
+        value = (D0 + r * s_var + _square(c) * s_sq + s_eps) / ((tau / N) * (1 - gamma) * s_min)
+    return np.where(np.isnan(value), np.inf, value)
 
 
 def trivial_bound(N: int, gamma: float, r_max: float = 1.0, r_min: float = 0.0) -> float:
-    """N(r_max − r_min)/(1 − γ): no policy's error f(π*) − f(π) can exceed it."""
+    """N(r_max − r_min)/(1 − γ): no policy's error f(π*) − f(π) can exceed it. Raises a
+    ValueError naming the arguments where it exceeds the largest float64 (a threshold of +inf
+    would make :func:`informative_from` meaningless)."""
     N = integer("N", N, minimum=1, maximum=2**53)
     gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
     r_max, r_min = real("r_max", r_max), real("r_min", r_min)
@@ -625,11 +789,13 @@ class Informative:
         return f"{self.form} is informative from k = {self.k} (bound {self.bound:.6g} < trivial {self.trivial:.6g})"
 
 
-def informative_from(N: int, tau: int, gamma: float, gap0: float, D0: float, r_max: float = 1.0, r_min: float = 0.0,
-                     horizon: int = 10**15, form: str = "theorem_3_6", *, order: str = "cyclic") -> Informative:
+def informative_from(N: int, tau: int, gamma: float, gap0: float, D0: float, *, r_min: float = 0.0,
+                     r_max: float = 1.0, horizon: int = 10**15, form: str = "theorem_3_6",
+                     order: str = "cyclic") -> Informative:
     """The smallest k ≤ ``horizon`` at which ``form`` < the trivial bound N(r_max − r_min)/(1 − γ)
-    (see :func:`first_k_below`)."""
-    trivial = trivial_bound(N, gamma, r_max, r_min)
+    (see :func:`first_k_below`). Everything after ``D0`` is keyword-only, as in :func:`repaired`
+    (before issue 29 ``r_max, r_min`` came positionally, in the reverse order of ``repaired``'s)."""
+    trivial = trivial_bound(N, gamma, r_max=r_max, r_min=r_min)
     k = first_k_below(form, trivial, N, tau, gamma, gap0, D0, r_min=r_min, r_max=r_max, horizon=horizon,
                       order=order, strict=True)
     at = horizon if k is None else k
@@ -650,12 +816,16 @@ def first_k_below(form: str, threshold: float, N: int, tau: int, gamma: float, g
     checked directly and a bisection finds the rest. ``repaired`` is constant on each block
     [Bτ, (B+1)τ) and, as (a + b(1 + ln B))/(√(B+2) − √2) with a, b ≥ 0, decreases in B once
     2(B+2) ≤ B(1 + ln B), i.e. from B = 6; B < 8 is checked directly, the rest by bisection on B.
-    ``horizon`` may exceed 2**63 (Python integers).
+    ``horizon`` may exceed 2**63 (Python integers), up to the largest float64 (about 1.8·10³⁰⁸),
+    since the forms are evaluated at k in float64.
     """
     if form not in _forms():
         raise ValueError(f"form must be one of {tuple(_forms())}, got {form!r}")
     threshold = real("threshold", threshold)
     horizon = integer("horizon", horizon, minimum=1)
+    if not math.isfinite(_float(horizon)):
+        raise ValueError(f"horizon must be at most the largest float64 (about 1.8e308: the forms are evaluated at k "
+                         f"in float64), got a {len(str(horizon))}-digit number")
     unit = tau if form == "repaired" else 1  # repaired changes only at multiples of τ
     start = max(_forms()[form].min_k, unit)
 
@@ -833,18 +1003,27 @@ def monte_carlo_error(budget: int, delta: float, gamma: float, n_states: int, n_
     over ℓ ≥ 1 (a scan). m is the number of rounds ``monte_carlo_q`` uses
     (:func:`ipmd.sampling.monte_carlo_rounds`: the largest m whose total length exceeds the
     budget with probability below 10⁻⁹ by its Chernoff bound), unless ``rounds`` gives another;
-    the bound decreases in m, so any lower bound on it is safe.
+    the bound decreases in m, so any lower bound on it is safe. Where that scan would exceed 10⁶
+    levels (γ within about 10⁻⁵ of 1) it runs over 10⁶ integers spread evenly on the same range.
+
+    Extreme arguments: for truncated rollouts ``budget`` and ``iterations`` may be integers of
+    any size, and δ as small as the smallest subnormal float64: ln(2|𝒮||𝒜|·iterations/δ) is
+    computed as ln(2|𝒮||𝒜|·iterations) − ln δ where the quotient would overflow (δ = 1e-320 gave
+    +inf before issue 29). For geometric lengths ``budget`` is at most 2⁶³ − 1, the most
+    ``monte_carlo_q`` takes. ε is homogeneous of degree 1 in the rewards, so rewards near the
+    largest float64 are scaled by a power of two and ε scaled back: +inf only where ε itself
+    exceeds the largest float64.
     """
     budget = integer("budget", budget, minimum=1)
     delta = real("delta", delta, 0.0, 1.0, open_minimum=True, open_maximum=True)
     gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
     n_states = integer("n_states", n_states, minimum=1)
     n_actions = integer("n_actions", n_actions, minimum=1)
-    delta_r = _reward_range(r_min, r_max)
+    _reward_range(r_min, r_max)
+    low, high = float(r_min), float(r_max)
     iterations = integer("iterations", iterations, minimum=1)
     pairs = n_states * n_actions
-    scale = delta_r / 2 if modulo_constants else max(abs(float(r_min)), abs(float(r_max)))
-    per_estimate = delta / iterations
+    per_estimate = delta / _float(iterations)
     if horizon is not None:
         horizon = integer("horizon", horizon, minimum=1)
         m = budget // (pairs * horizon)
@@ -853,30 +1032,68 @@ def monte_carlo_error(budget: int, delta: float, gamma: float, n_states: int, n_
                              f"({pairs * horizon} transitions)")
         if rounds is not None:
             raise ValueError("rounds is fixed by the budget for truncated rollouts: pass it for horizon=None only")
-        width: float | np.ndarray = delta_r * (1 - gamma**horizon) / (1 - gamma)
-        bias: float | np.ndarray = gamma**horizon * scale / (1 - gamma)
-        return float(bias + width * np.sqrt(np.log(2 * pairs / per_estimate) / (2 * m)))
-    if rounds is None:
-        from ..sampling.estimators import monte_carlo_rounds
+        from ..sampling.estimators import truncation_bias_bound
 
+        log_term = _log_union(2 * pairs, delta, iterations)  # ln(2|𝒮||𝒜|·iterations/δ)
+
+        def truncated(r_low: float, r_high: float) -> float:
+            delta_r = r_high - r_low
+            scale = delta_r / 2 if modulo_constants else max(abs(r_low), abs(r_high))
+            width = delta_r * _one_minus_power(gamma, horizon) / (1 - gamma)
+            bias = truncation_bias_bound(gamma, horizon, scale) if math.isfinite(scale) else math.inf  # γᴴ·scale/(1−γ)
+            return float(bias + width * np.sqrt(log_term / (2 * _float(m))))
+
+        return _scaled_where_overflowing(truncated, low, high)
+    from ..sampling.estimators import check_budget, monte_carlo_rounds
+
+    budget = check_budget(budget)  # monte_carlo_q's own limit, 2**63 - 1
+    if rounds is None:
         rounds = monte_carlo_rounds(budget, gamma, pairs)
     m = integer("rounds", rounds, minimum=1)
-    if m * pairs / (1 - gamma) > budget:
+    if _float(m * pairs) / (1 - gamma) > budget:
         raise ValueError(f"rounds = {m} cannot be monte_carlo_q's for budget {budget}: its expected length "
-                         f"{m * pairs / (1 - gamma):.4g} exceeds the budget")
+                         f"{_float(m * pairs) / (1 - gamma):.4g} exceeds the budget")
     room = per_estimate - MONTE_CARLO_DROP_PROBABILITY
     if room <= 0:
         raise ValueError(f"delta/iterations = {per_estimate:.3g} must exceed monte_carlo_q's probability "
                          f"{MONTE_CARLO_DROP_PROBABILITY:g} of dropping rounds")
     n = m * pairs
-    # the smallest level with nγ^ℓ < room, then a scan over ℓ up to a few times that
+    # the smallest level with nγ^ℓ < room, then a scan over ℓ up to a few times that (on a grid of
+    # _MAX_LEVELS integers where that is more: a minimum over fewer levels is still a valid ε)
     lowest = max(1, int(np.floor(np.log(n / room) / -np.log(gamma))) + 1)
-    levels = np.arange(lowest, 8 * lowest + 64, dtype=np.float64)
-    left = room - n * gamma**levels
+    if 7 * lowest + 63 <= _MAX_LEVELS:
+        levels = np.arange(lowest, 8 * lowest + 64, dtype=np.float64)
+    else:
+        levels = np.unique(np.round(np.linspace(lowest, 8 * lowest + 63, _MAX_LEVELS)))
+    with np.errstate(under="ignore"):
+        left = room - n * gamma**levels
     levels, left = levels[left > 0], left[left > 0]
-    width = np.maximum(float(r_max), levels * float(r_max)) - np.minimum(float(r_min), levels * float(r_min))
-    bias = gamma**levels * scale / (1 - gamma)
-    return float(np.min(bias + width * np.sqrt(np.log(2 * pairs / left) / (2 * m))))
+
+    def geometric(r_low: float, r_high: float) -> float:
+        scale = (r_high - r_low) / 2 if modulo_constants else max(abs(r_low), abs(r_high))
+        width = np.maximum(r_high, levels * r_high) - np.minimum(r_low, levels * r_low)
+        bias = gamma**levels * scale / (1 - gamma)
+        return float(np.min(bias + width * np.sqrt(np.log(2 * pairs / left) / (2 * m))))
+
+    return _scaled_where_overflowing(geometric, low, high)
+
+
+#: The most truncation levels ℓ :func:`monte_carlo_error` scans for geometric lengths.
+_MAX_LEVELS = 10**6
+
+
+def _scaled_where_overflowing(epsilon: Callable[[float, float], float], r_min: float, r_max: float) -> float:
+    """``epsilon(r_min, r_max)``, an ε of :func:`monte_carlo_error`, which is homogeneous of degree
+    1 in the rewards (ε(λr_min, λr_max) = λ·ε(r_min, r_max) for λ > 0). Where float64 overflows
+    on the way (rewards near 1e308), it is computed for the rewards scaled by a power of two
+    (exact) and scaled back: the correct ε, +inf only where ε itself exceeds the largest float64."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        value = epsilon(r_min, r_max)
+        if math.isfinite(value):
+            return value
+        exponent = math.frexp(max(abs(r_min), abs(r_max)))[1]
+        scaled = epsilon(math.ldexp(r_min, -exponent), math.ldexp(r_max, -exponent))
+        return float(np.ldexp(scaled, exponent))
 
 
 @dataclass(frozen=True)
@@ -916,6 +1133,12 @@ def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: floa
     and :func:`monte_carlo_error`. It is sufficient, not necessary: minimal only among the
     points searched, and only as tight as the bound. Geometric lengths are not offered because
     ``monte_carlo_q``'s rounds are not public (see :func:`monte_carlo_error`).
+
+    ln(2|𝒮||𝒜|k/δ) is computed as a sum of logarithms where the quotient overflows float64, so
+    a δ as small as the smallest subnormal is handled (before issue 29 δ = 1e-300 made every
+    point look unreachable). n_states·n_actions is at most 2⁵³ (exact in float64), and
+    ``horizon=None`` is refused (ValueError naming ``horizon``) where its table of every H would
+    not fit in memory (γ very close to 1): pass a horizon there.
     """
     target = real("target", target, 0.0, open_minimum=True)
     delta = real("delta", delta, 0.0, 1.0, open_minimum=True, open_maximum=True)
@@ -926,34 +1149,49 @@ def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: floa
     n_actions = integer("n_actions", n_actions, minimum=1)
     max_blocks = integer("max_blocks", max_blocks, minimum=1, maximum=2**52)
     pairs = n_states * n_actions
+    if pairs > 2**53:
+        raise ValueError(f"n_states·n_actions must be at most 2**53 (exact in float64), got n_states = "
+                         f"{_float(n_states):.3e} and n_actions = {_float(n_actions):.3e}")
     c = delta_r / (2 * (1 - gamma))
 
     def admissible(blocks: np.ndarray) -> tuple[np.ndarray, Bound]:
         """ε_k for k = Bτ: the largest ε with repaired(k, q_error=ε) ≤ target (NaN if none)."""
         k_ = blocks * tau
         exact = repaired(N, tau, gamma, k_, 0.0, D0, r_min=r_min, r_max=r_max, order=order)
-        denominator = 4 * np.sqrt(tau) * (1 - gamma) * (np.sqrt(blocks + 2) - np.sqrt(2))
-        linear = N * (8 * np.sqrt(tau) * (np.sqrt(blocks + 1) - 1) + c * (2 * tau + 6) * (1 + np.log(blocks)))
-        quadratic = N * 2 * np.log(blocks + 1)
-        room = target - exact
-        eps = 2 * room / (linear / denominator + np.sqrt((linear / denominator) ** 2
-                                                         + 4 * quadratic / denominator * np.maximum(room, 0)))
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge reward range: inf, and no room (NaN) below
+            denominator = 4 * np.sqrt(tau) * (1 - gamma) * (np.sqrt(blocks + 2) - np.sqrt(2))
+            linear = N * (8 * np.sqrt(tau) * (np.sqrt(blocks + 1) - 1) + c * (2 * tau + 6) * (1 + np.log(blocks)))
+            quadratic = N * 2 * np.log(blocks + 1)
+            room = target - exact
+            eps = 2 * room / (linear / denominator + np.sqrt((linear / denominator) ** 2
+                                                             + 4 * quadratic / denominator * np.maximum(room, 0)))
         return np.where(room > 0, eps, np.nan), exact
 
     def rounds_needed(eps: np.ndarray, blocks: np.ndarray, H: int | np.integer[Any]) -> np.ndarray:
         """The fewest m with b_H + W_H √(ln(2|𝒮||𝒜|k/δ)/(2m)) ≤ ε (inf if the bias leaves no room)."""
         bias = gamma**H * delta_r / (2 * (1 - gamma))
-        width = delta_r * (1 - gamma**H) / (1 - gamma)
+        width = delta_r * _one_minus_power(gamma, int(H)) / (1 - gamma)
         room = eps - bias
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m = np.ceil(np.log(2 * pairs * blocks * tau / delta) * width**2 / (2 * room**2) * (1 + 1e-12))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            m = np.ceil(log_union(blocks) * width**2 / (2 * room**2) * (1 + 1e-12))
         return np.where(room > 0, m, np.inf)
+
+    def log_union(blocks: np.ndarray) -> np.ndarray:
+        """ln(2|𝒮||𝒜|k/δ) at k = Bτ: the logarithm of the quotient where that is finite (bit for bit
+        as before issue 29), else the sum ln 2 + ln|𝒮||𝒜| + ln B + ln τ − ln δ, which cannot overflow."""
+        with np.errstate(over="ignore"):
+            quotient = 2 * pairs * blocks * tau / delta
+        return np.where(np.isfinite(quotient), np.log(np.where(np.isfinite(quotient), quotient, 1.0)),
+                        math.log(2 * pairs) + np.log(blocks) + math.log(tau) - math.log(delta))
 
     if horizon is None:
         top = int(np.ceil(np.log(1e-16) / np.log(gamma))) + 1  # beyond this H the bias is below rounding
+        # best_over_horizons holds a (horizons, 4001) table of costs, and numpy a few temporaries of it
+        check_memory(f"sample_complexity with horizon=None (every H up to {top} at gamma = {gamma}; pass a horizon)",
+                     3.0 * 8 * max(top, 2) * 4001)
         horizons = np.arange(1, max(top, 2))
     else:
-        horizons = np.array([integer("horizon", horizon, minimum=1)])
+        horizons = np.array([integer("horizon", horizon, minimum=1, maximum=2**53)])
 
     def best_over_horizons(blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eps, _ = admissible(blocks)
