@@ -1,4 +1,8 @@
+import errno
+import importlib
+import pickle
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pandas as pd
@@ -10,6 +14,7 @@ from hypothesis import strategies as st
 import ipmd
 from ipmd import steps
 from ipmd.orders import realised_tau, task_sequence
+from ipmd.solvers.run import RunFileNotFoundError
 
 APPENDIX_RUN = Path(__file__).parents[1] / "reference" / "appendix_a" / "appendix_run.csv"
 
@@ -231,3 +236,182 @@ def test_shuffled_order_keeps_tau_below_2n(n_tasks, seed, K):
     tasks = task_sequence("shuffled", n_tasks, K, np.random.default_rng(seed))
     if K >= 2 * n_tasks:
         assert realised_tau(tasks, n_tasks) <= 2 * n_tasks - 1
+
+
+# --- issue 29: the actor-critic's default records, Run.load of a missing file, progress bars ---
+
+def _log_records(K):
+    """The default records as actor_critic's docstring states them, by brute force: J =
+    min(200, max(2, ⌈K/5,000⌉)), k_j = the largest integer k with k^(J−1) ≤ K^j (= ⌊K^{j/(J−1)}⌋),
+    found by bisection over the integers; every update when K ≤ J."""
+    J = min(200, max(2, -(-K // 5000)))
+    if K <= J:
+        return list(range(1, K + 1))
+    records = set()
+    for j in range(J):
+        low, high = 1, K  # low^(J−1) ≤ K^j < (high + 1)^(J−1)
+        while low < high:
+            middle = (low + high + 1) // 2
+            if middle ** (J - 1) <= K**j:
+                low = middle
+            else:
+                high = middle - 1
+        records.add(low)
+    return sorted(records)
+
+
+@pytest.mark.parametrize("K, expected", [
+    (1, [1]), (2, [1, 2]), (10, [1, 10]), (5_000, [1, 5_000]), (5_001, [1, 5_001]),
+    (10_201, [1, 101, 10_201]),              # J = 3: √10,201 = 101
+    (15_625, [1, 25, 625, 15_625]),          # J = 4: 15,625^(1/3) = 25, exactly
+    (20_000, [1, 27, 736, 20_000]),          # J = 4: 20,000^(1/3) = 27.14…, 20,000^(2/3) = 736.8…
+    (100_000, [1, 3, 6, 11, 20, 37, 69, 127, 233, 428, 784, 1_438, 2_636, 4_832, 8_858, 16_237, 29_763,
+               54_555, 100_000]),         # J = 20: ⌊10^(5j/19)⌋, j = 0 and 1 both give 1
+])
+def test_the_default_records_are_spaced_evenly_in_log_k(K, expected):
+    run = ipmd.actor_critic(random_mdp(0, n_tasks=2, n_states=3, n_actions=2), K, 0.3, seed=1, epsilon=0.2)
+    assert run.recorded.tolist() == expected == _log_records(K)
+    assert run.samples.tolist() == run.q_evaluations.tolist() == expected
+    assert run.settings["record_every"] is None and run.objective.shape == (len(expected),)
+
+
+def test_the_default_records_of_long_runs_are_at_most_200_and_one_per_5000_transitions():
+    records = importlib.import_module("ipmd.solvers.actor_critic").default_records
+    for K in (10**5, 123_457, 10**6, 3 * 10**6 + 1, 10**8):
+        got = records(K).tolist()
+        assert got == _log_records(K), K
+        assert got[0] == 1 and got[-1] == K and len(got) <= min(200, -(-K // 5000))
+    assert records(10**6)[-2] == int(10 ** (6 * 198 / 199))  # 10^(6·198/199) = 932,930.6…
+
+
+def test_the_recording_does_not_change_the_trajectory_or_the_policies():
+    """The docstring's promise, across the default records, an even grid, one record and the
+    sweeps' grid; K = 140,001 also spans three of the compiled loop's 65,536-transition segments."""
+    mdp = random_mdp(4, n_tasks=3, n_states=4, n_actions=3, gamma=0.8)
+    K = 140_001
+    ac = importlib.import_module("ipmd.solvers.actor_critic")
+    runs = [ipmd.actor_critic(mdp, K, steps.constant(0.02), seed=7, epsilon=0.2, record_every=r)
+            for r in (None, 9_999, K, ac.grid_record_every(K))]
+    # ⌊K/9,999⌋ = 14 and ⌊K/15⌋ = 9,333 grid points, each with K last; ⌈K/10⁴⌉ = 15
+    assert [run.recorded.size for run in runs] == [len(_log_records(K)), 15, 1, 9_334]
+    for run in runs[1:]:
+        for name in ("policy", "log_policy", "tasks", "steps"):
+            np.testing.assert_array_equal(getattr(run, name), getattr(runs[0], name))
+        assert run.objective0 == runs[0].objective0
+        # where two runs both recorded, they recorded the same value
+        shared, mine, theirs = np.intersect1d(run.recorded, runs[0].recorded, return_indices=True)
+        assert K in shared
+        np.testing.assert_array_equal(run.objective[mine], runs[0].objective[theirs])
+    assert runs[0].objective[-1] == pytest.approx(ipmd.objective(mdp, runs[0].policy), abs=1e-12)
+
+
+def test_the_default_records_are_f_of_the_policies_after_those_updates():
+    """Against a run that records every update (record_every=1), and against f of the kept
+    policies, evaluated here."""
+    mdp = random_mdp(5, n_tasks=2, n_states=3, n_actions=2, gamma=0.7)
+    K = 12_000  # J = 3: updates 1, 109, 12,000
+    every = ipmd.actor_critic(mdp, K, 0.3, seed=2, epsilon=0.2, record_every=1)
+    run = ipmd.actor_critic(mdp, K, 0.3, seed=2, epsilon=0.2)
+    assert run.recorded.tolist() == [1, 109, 12_000]
+    np.testing.assert_array_equal(run.objective, every.objective[run.recorded - 1])
+    kept = ipmd.actor_critic(mdp, 300, 0.3, seed=2, epsilon=0.2, keep_policies=True)
+    assert kept.recorded.tolist() == [1, 300]
+    np.testing.assert_allclose(kept.objective, [ipmd.objective(mdp, kept.policies[k]) for k in kept.recorded],
+                               rtol=0, atol=1e-12)
+
+
+def test_a_run_with_the_default_records_saves_and_loads(tmp_path):
+    run = ipmd.actor_critic(random_mdp(1, n_tasks=2, n_states=3, n_actions=2), 30_000, 0.3, seed=0, epsilon=0.2)
+    back = ipmd.Run.load(run.save(tmp_path / "ac"))
+    np.testing.assert_array_equal(back.recorded, run.recorded)
+    assert back.settings["record_every"] is None and back.recorded.tolist() == _log_records(30_000)
+
+
+def test_the_sweeps_grid_is_the_former_default():
+    """⌈K/10⁴⌉, written out."""
+    grid = importlib.import_module("ipmd.solvers.actor_critic").grid_record_every
+    assert [grid(K) for K in (1, 9_999, 10_000, 10_001, 500_000, 10**6 + 1)] == [1, 1, 1, 2, 50, 101]
+
+
+@pytest.mark.parametrize("call, error, message", [
+    (lambda f: f(0), ValueError, "iterations must be >= 1, got 0"),
+    (lambda f: f(2.5), TypeError, "iterations must be an integer, got 2.5"),
+    (lambda f: f(True), TypeError, "iterations must be an integer, got True"),
+])
+@pytest.mark.parametrize("name", ["default_records", "grid_record_every"])
+def test_the_record_helpers_refuse_bad_iterations(name, call, error, message):
+    function = getattr(importlib.import_module("ipmd.solvers.actor_critic"), name)
+    with pytest.raises(error) as raised:
+        call(function)
+    assert message in str(raised.value)
+
+
+def test_loading_a_missing_run_is_both_a_file_not_found_and_a_value_error(tmp_path):
+    path = tmp_path / "missing.npz"
+    with pytest.raises(FileNotFoundError) as as_missing:
+        ipmd.Run.load(path)
+    with pytest.raises(ValueError) as as_invalid:
+        ipmd.Run.load(str(path))
+    for raised in (as_missing, as_invalid):
+        error = raised.value
+        assert str(path) in str(error) and "no such file" in str(error)
+        assert error.errno == errno.ENOENT and error.filename == str(path)
+        assert isinstance(error, RunFileNotFoundError)
+    again = pickle.loads(pickle.dumps(as_missing.value))  # as a worker process sends it back
+    assert type(again) is RunFileNotFoundError and str(again) == str(as_missing.value)
+    # a file that is there but is not a run stays a ValueError only
+    (tmp_path / "text.npz").write_text("not a zip")
+    with pytest.raises(ValueError) as raised:
+        ipmd.Run.load(tmp_path / "text.npz")
+    assert not isinstance(raised.value, FileNotFoundError) and "text.npz" in str(raised.value)
+
+
+def _solvers(progress):
+    """Every solver with a progress bar, small, with ``progress`` given."""
+    mdp = random_mdp(3, n_tasks=2, n_states=3, n_actions=2)
+    baselines = importlib.import_module("ipmd.solvers.baselines")
+    search = importlib.import_module("ipmd.theory.search")
+    return {
+        "IPMD": lambda: ipmd.ipmd(mdp, 5, 0.5, progress=progress),
+        "PMD": lambda: ipmd.pmd(mdp, 5, 0.5, progress=progress),
+        "aggregated IPMD": lambda: ipmd.aggregated_ipmd(mdp, 5, 0.5, progress=progress),
+        "adaptive PMD": lambda: baselines.adaptive_pmd(mdp, 5, progress=progress),
+        "federated NPG": lambda: baselines.federated_npg(mdp, 5, 0.5, progress=progress),
+        "actor-critic": lambda: ipmd.actor_critic(mdp, 50, 0.5, seed=0, progress=progress),
+        "screening": lambda: search.search_violations(states=(2,), actions=(2,), tasks=(1,), orders=("cyclic",),
+                                                      pi0=("uniform",), horizon=20, screen_horizon=10,
+                                                      population=5, generations=0, progress=progress),
+    }
+
+
+@pytest.mark.parametrize("name", list(_solvers(None)))
+def test_progress_true_forces_a_bar_and_none_shows_one_only_on_a_terminal(name, capsys):
+    """pytest's captured stderr is not a terminal: True still draws the bar (tqdm's
+    disable=False), None and False draw nothing (disable=None: only on a terminal)."""
+    _solvers(True)[name]()
+    assert name in capsys.readouterr().err
+    for progress in (None, False):
+        _solvers(progress)[name]()
+        assert capsys.readouterr().err == "", progress
+
+
+def test_progress_none_draws_the_bar_on_a_terminal():
+    """tqdm's disable=None asks the stream: a stream that is a terminal gets the bar."""
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    stream = Terminal()
+    with mock.patch("sys.stderr", stream):
+        ipmd.ipmd(random_mdp(3, n_tasks=2, n_states=3, n_actions=2), 5, 0.5, progress=None)
+    assert "IPMD" in stream.getvalue()
+
+
+@pytest.mark.parametrize("name", list(_solvers(None)))
+@pytest.mark.parametrize("progress", ["yes", 1, 0.0])
+def test_a_progress_that_is_not_a_bool_or_none_is_refused(name, progress):
+    with pytest.raises(TypeError) as raised:
+        _solvers(progress)[name]()
+    assert f"progress must be a bool, got {progress!r}" in str(raised.value)

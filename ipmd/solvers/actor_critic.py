@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -19,24 +20,64 @@ from ..sampling.estimators import StepTable, TransitionModel, check_exploration,
 from ..schedules import steps as _steps
 from ..schedules.orders import OrderLike, realised_tau, task_sequence
 from ..schedules.steps import StepLike
-from .descent import solver_arguments
+from .descent import progress_disable, solver_arguments
 from .run import Run
 
-__all__ = ["actor_critic", "MAX_RECORDS"]
+__all__ = ["actor_critic", "default_records", "grid_record_every", "LOG_RECORDS", "TRANSITIONS_PER_RECORD",
+           "MAX_RECORDS"]
 
-#: By default f is evaluated at most this many times per run: record_every = ⌈K / MAX_RECORDS⌉.
+#: By default f is recorded at most this many times per run, at updates spaced evenly in log k
+#: (:func:`default_records`), as many as the sweeps keep with ``record = "log"``.
+LOG_RECORDS = 200
+#: ... and at most once per this many transitions: an exact evaluation of f costs about 260
+#: transitions on the thesis' mazes (0.15 ms against 0.6 µs), so the default records take about 5%
+#: of a run (benchmarks/bench_actor_critic.py).
+TRANSITIONS_PER_RECORD = 5_000
+#: The grid of :func:`grid_record_every` evaluates f at most this many times per run.
 MAX_RECORDS = 10_000
 
 #: Every this many updates the log-policy is normalised in place (on a schedule of its own, so
 #: that what is recorded never changes the run): its entries stay within q_max·Σα of [LOG_FLOOR, 0].
 _REBASE = 4096
 
+#: The longest run of transitions in one call of the compiled loop: where to stop between two
+#: records changes nothing in the run (tested), and ``critic_step``'s table β(1), β(2), … is
+#: filled, one Python call per count, only up to the largest visit count plus this.
+_SEGMENT = 65_536
 
 
-def _default_record_every(iterations: int) -> int:
-    """⌈K / 10⁴⌉: the default ``record_every`` of :func:`actor_critic`, at most
-    :data:`MAX_RECORDS` evaluations of f per run."""
-    return max(1, -(-int(iterations) // MAX_RECORDS))
+def grid_record_every(iterations: int) -> int:
+    """⌈K / 10⁴⌉ (:data:`MAX_RECORDS` = 10⁴), the ``record_every`` that records f at most 10⁴
+    times on an even grid, and after every update up to K = 10⁴: the default of
+    :func:`actor_critic` before its records were spaced in log k, and what the sweep engine asks
+    for (its tables' ``k`` and ``k_to_*`` lie on this grid)."""
+    iterations = integer("iterations", iterations, minimum=1)
+    return -(-iterations // MAX_RECORDS)
+
+
+def default_records(iterations: int) -> np.ndarray:
+    """The updates after which :func:`actor_critic` records f by default, increasing, (J,) int:
+    k_j = ⌊K^{j/(J−1)}⌋ for j = 0, …, J − 1, points spaced evenly in log k from 1 to K, with
+    J = min(200, max(2, ⌈K/5,000⌉)), without repeats (fewer than J where K is small against
+    J; every update when K ≤ J). The floors are exact (integer arithmetic, the same on every
+    machine). At most :data:`LOG_RECORDS` evaluations of f per run and one per
+    :data:`TRANSITIONS_PER_RECORD` transitions, so that recording costs a small share of the run
+    (about 5% on the thesis' mazes at K = 10⁵ and 10⁶; benchmarks/bench_actor_critic.py)."""
+    iterations = integer("iterations", iterations, minimum=1)
+    points = min(LOG_RECORDS, max(2, -(-iterations // TRANSITIONS_PER_RECORD)))
+    if iterations <= points:
+        return np.arange(1, iterations + 1)
+    degree = points - 1
+    spaced = []
+    for j in range(points):
+        power = iterations**j  # k_j is the largest k with k^(J−1) ≤ K^j
+        k = max(1, math.floor(iterations ** (j / degree)))  # within one or two of it, in floating point
+        while (k + 1) ** degree <= power:
+            k += 1
+        while k**degree > power:
+            k -= 1
+        spaced.append(k)
+    return np.unique(np.array(spaced, dtype=np.int64))
 
 
 def _recorded_updates(iterations: int, record_every: int) -> np.ndarray:
@@ -56,7 +97,7 @@ def actor_critic(
     seed: Seed = None,
     pi0: npt.ArrayLike | None = None,
     critic_step: float | Callable[[int], float] | None = None,
-    progress: bool = False,
+    progress: bool | None = False,
     *,
     epsilon: float = 0.0,
     tau: int | None = None,
@@ -91,16 +132,22 @@ def actor_critic(
     compiled with numba (:func:`ipmd._core.compiled.actor_critic_steps`; ``IPMD_NO_NUMBA=1`` runs the
     same code in the interpreter, with the same numbers): a transition costs O(|𝒮|·|𝒜|).
 
-    f(π) is evaluated exactly, for the record only, after every ``record_every``-th transition
-    and after the last: ``Run.objective[j]`` = f(π_{k_j}) with k_j = ``Run.recorded[j]`` =
-    (j + 1)·``record_every`` (and K last, if ``record_every`` does not divide K); ``Run.samples``
-    and ``Run.q_evaluations`` are k_j too (one transition and one critic update per iteration),
-    while ``Run.tasks`` and ``Run.steps`` hold all K iterations. The default ``record_every`` is
-    ⌈K/10⁴⌉ (:data:`MAX_RECORDS` = 10⁴): at most 10⁴ evaluations of f per run, and every
-    iteration recorded up to K = 10⁴. What is recorded does not change the run: the same seed
-    gives the same trajectory and policies for every ``record_every``. ``keep_policies=True``
-    keeps all π₀, …, π_K (each normalised over every state: slow). ``solver`` is the linear
-    solver of those exact evaluations (:mod:`ipmd.linsolve`), ``Run.settings["solver"]``.
+    f(π) is evaluated exactly, for the record only, after the updates k_j = ``Run.recorded[j]``:
+    ``Run.objective[j]`` = f(π_{k_j}); ``Run.samples`` and ``Run.q_evaluations`` are k_j too
+    (one transition and one critic update per iteration), while ``Run.tasks`` and ``Run.steps``
+    hold all K iterations. By default (``record_every=None``) the k_j are spaced evenly in log k
+    from 1 to K (:func:`default_records`), at most min(200, max(2, ⌈K/5,000⌉)) of them, so that
+    the exact evaluations cost about 5% of a run on the thesis' mazes (the former default, 10⁴
+    evaluations on an even grid, took three quarters of a run of 10⁶ transitions). ``record_every=r`` records after every r-th transition
+    and after the last instead: k_j = (j + 1)·r, and K last if r does not divide K
+    (:func:`grid_record_every` gives r = ⌈K/10⁴⌉, the sweeps' grid). What is recorded does not
+    change the run: the same seed gives the same trajectory and policies for every choice.
+    ``Run.settings["record_every"]`` is r, or None for the default records.
+    ``keep_policies=True`` keeps all π₀, …, π_K (each normalised over every state: slow).
+    ``solver`` is the linear solver of those exact evaluations (:mod:`ipmd.linsolve`),
+    ``Run.settings["solver"]``. ``progress``: a tqdm bar over the transitions on stderr, True
+    always, False (the default) never, None only when stderr is a terminal
+    (:func:`ipmd.solvers.descent.progress_disable`).
 
     Randomness, all from ``seed``: the task order first, then one uniform for s₀ ∼ ρ, then six
     per transition (:func:`ipmd.sampling.td_transition`).
@@ -108,8 +155,12 @@ def actor_critic(
     pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
     check_exploration(epsilon, restart)
     critic_step = visit_schedule("critic_step", critic_step)
-    record_every = _default_record_every(iterations) if record_every is None else \
-        integer("record_every", record_every, minimum=1)
+    if record_every is None:
+        updates = default_records(iterations)
+    else:
+        record_every = integer("record_every", record_every, minimum=1)
+        updates = _recorded_updates(iterations, record_every)
+    disable = progress_disable(progress)
     rng = np.random.default_rng(random_seed("seed", seed))
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
@@ -135,7 +186,6 @@ def actor_critic(
         z -= np.log(np.exp(z).sum(axis=1, keepdims=True))
         return np.maximum(z, LOG_FLOOR, out=z)
 
-    updates = _recorded_updates(iterations, record_every)
     objective = np.empty(updates.size)
     policies = np.empty((iterations + 1, S, A)) if keep_policies else None
     if policies is not None:  # keep_policies
@@ -143,10 +193,12 @@ def actor_critic(
     start = time.perf_counter()
     objective0, _ = evaluator.solve(pi0, 0)
     state = int(np.searchsorted(model.rho_cdf_array, rng.random(), side="right"))
-    # Segments end at every record (at every update with keep_policies).
-    ends = np.arange(1, iterations + 1) if keep_policies else updates
+    # Segments end at every record (at every update with keep_policies), and are at most _SEGMENT
+    # long, so that the table of β(n) never covers more than the largest visit count + _SEGMENT.
+    ends = np.arange(1, iterations + 1) if keep_policies else \
+        np.union1d(updates, np.arange(_SEGMENT, iterations, _SEGMENT))
     j, k, most = 0, 0, 0
-    with tqdm(total=iterations, desc="actor-critic", disable=not progress, leave=False) as bar:
+    with tqdm(total=iterations, desc="actor-critic", disable=disable, leave=False) as bar:
         for end in ends.tolist():
             if most + end - k >= betas.size:  # β(n) for every count the segment can reach
                 most = int(np.max(visits))

@@ -25,7 +25,7 @@ from .._core.validate import check_memory, integer, positive
 from ..evaluation.exact import expected_next, solve_values, solver_name
 from ..evaluation.mirror import LOG_FLOOR
 from ..problems.mdp import MultiTaskMDP
-from .descent import Descent, mirror_descent, solver_arguments
+from .descent import Descent, mirror_descent, progress_disable, solver_arguments
 from .run import Run
 
 __all__ = ["adaptive_pmd", "federated_npg", "GRAPHS", "mixing_matrix"]
@@ -43,7 +43,7 @@ def _greedy_divergence(log_pi: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0: npt.ArrayLike | None = None,
-                 progress: bool = False, *,
+                 progress: bool | None = False, *,
                  keep_policies: bool = False, solver: str = "auto") -> Run:
     """Centralised PMD (Algorithm 2.1 on Σᵢ Qⁱ) with the adaptive step of Johnson et al. (2023).
 
@@ -57,8 +57,11 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0: npt.A
     Departures from the paper: the argmax set takes ties within 10⁻¹² (relative); D_k is floored
     at 10⁻³⁰⁰ so that α_k stays positive once π_k is greedy (any step is then allowed). The steps
     taken are in ``Run.steps``; they grow like γ^{−2k}, so late iterations are greedy steps.
-    ``solver``: the linear solver of the exact evaluations (:mod:`ipmd.linsolve`).
+    ``solver``: the linear solver of the exact evaluations (:mod:`ipmd.linsolve`). ``progress``: a
+    tqdm bar over the iterations on stderr, True always, False (the default) never, None only
+    when stderr is a terminal (:func:`ipmd.solvers.descent.progress_disable`).
     """
+    progress_disable(progress)  # refused before any work
     pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
     c0 = positive("c0", c0)
     alphas = np.empty(iterations)
@@ -99,7 +102,8 @@ def mixing_matrix(n_agents: int, graph: str = "ring") -> np.ndarray:
 
 
 def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = "ring",
-                  pi0: npt.ArrayLike | None = None, progress: bool = False, *, solver: str = "auto") -> Run:
+                  pi0: npt.ArrayLike | None = None, progress: bool | None = False, *,
+                  solver: str = "auto") -> Run:
     """Federated NPG with Q-tracking (vanilla, unregularised FedNPG of Yang et al., 2024).
 
     Agent n knows only task n's reward and keeps its own policy πₙ and a tracked estimate Tₙ of
@@ -118,7 +122,10 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     f(πₙ), ``Run.policy`` agent 0's policy. Departures from the paper: no entropy regularisation
     (τ = 0), exact Q, a fixed step, and the graph's weights as above. ``solver``: the linear
     solver of the exact evaluations (:mod:`ipmd.linsolve`), ``Run.settings["solver"]``.
+    ``progress``: a tqdm bar over the rounds on stderr, True always, False (the default) never,
+    None only when stderr is a terminal (:func:`ipmd.solvers.descent.progress_disable`).
     """
+    disable = progress_disable(progress)
     pi0 = solver_arguments(mdp, iterations, pi0, "exact")
     alpha = positive("step", step)
     N, (S, A) = mdp.n_tasks, pi0.shape
@@ -135,7 +142,7 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     start = time.perf_counter()  # the loop only, as the other solvers
     tracked = q.copy()
     objective = np.empty(iterations)
-    for k in tqdm(range(iterations), desc="federated NPG", disable=not progress, leave=False):
+    for k in tqdm(range(iterations), desc="federated NPG", disable=disable, leave=False):
         z = np.einsum("nm,msa->nsa", W, log_pi + alpha * N * tracked)
         log_pi = np.maximum(z - logsumexp(z, axis=2, keepdims=True), LOG_FLOOR)
         pis = np.exp(log_pi)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import zipfile
@@ -17,7 +18,7 @@ from .._core.io import atomic_path, check_output_file, json_plain
 from .._core.types import PathLike
 from .._core.validate import check_memory, real
 
-__all__ = ["Run"]
+__all__ = ["Run", "RunFileNotFoundError"]
 
 #: The array fields :meth:`Run.save` writes (those that are None are left out).
 _ARRAYS = ("objective", "tasks", "steps", "q_evaluations", "policy", "log_policy", "policies", "samples", "recorded",
@@ -142,7 +143,8 @@ class Run:
         field's dtype, the shapes against K = len(tasks) and J = len(recorded) (K where nothing is
         recorded), and the values the solvers guarantee: finite floats, positive steps, policies
         on the simplex, counts that never decrease. Anything else raises a ``ValueError`` naming
-        the file and the field."""
+        the file and the field; a missing file raises :class:`RunFileNotFoundError`, which is a
+        ``FileNotFoundError`` and a ``ValueError`` both."""
         path = Path(path)
         fields = _read_fields(path)
         meta = _read_meta(path, fields.pop("meta"))
@@ -201,6 +203,22 @@ _ROW_ATOL = 1e-6
 _UNREADABLE = (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError, RuntimeError)
 
 
+class RunFileNotFoundError(FileNotFoundError, ValueError):
+    """:meth:`Run.load` of a path where there is no file: a ``FileNotFoundError`` (``errno``
+    ENOENT, ``filename`` the path) for callers that catch a missing file, and a ``ValueError``
+    like every other refusal of :meth:`Run.load`. The message names the path."""
+
+    def __init__(self, path: PathLike) -> None:
+        super().__init__(f"path {str(path)!r} is not a run written by Run.save: no such file")
+        self.errno, self.filename = errno.ENOENT, str(path)
+
+    def __str__(self) -> str:  # the message alone, not OSError's "[Errno 2] …: 'path'"
+        return str(self.args[0])
+
+    def __reduce__(self) -> tuple[type, tuple[str]]:  # pickles (to a worker and back) as built
+        return type(self), (self.filename,)
+
+
 def _invalid(path: Path, reason: str) -> ValueError:
     return ValueError(f"path {str(path)!r} is not a run written by Run.save: {reason}")
 
@@ -213,7 +231,7 @@ def _read_fields(path: Path) -> dict[str, np.ndarray]:
     try:
         archive = zipfile.ZipFile(path)
     except FileNotFoundError:
-        raise _invalid(path, "no such file") from None
+        raise RunFileNotFoundError(path) from None
     except IsADirectoryError:
         raise _invalid(path, "it is a directory") from None
     except _UNREADABLE as error:

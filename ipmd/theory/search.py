@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from ..evaluation.exact import optimal_objective
 from ..problems.mdp import MultiTaskMDP
 from ..schedules.orders import task_sequence
+from ..solvers.descent import progress_disable
 from . import bounds
 
 __all__ = ["search_violations", "ORDER_KINDS"]
@@ -217,7 +218,7 @@ def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence
                       pi0: Sequence[str] = ("uniform", "biased"), gamma_range: tuple[float, float] = (0.1, 0.99),
                       horizon: int = 10**5,
                       screen_horizon: int = 1_000, population: int = 16, generations: int = 8,
-                      seed: int = 0, progress: bool = False) -> pd.DataFrame:
+                      seed: int = 0, progress: bool | None = False) -> pd.DataFrame:
     """The largest error/bound ratio found for every bound form and iterate (best, worst).
 
     Parameters
@@ -239,6 +240,10 @@ def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence
         differential-evolution generation, and the number of generations.
     seed : int
         Seeds every random choice (screening draws, orders, the optimiser).
+    progress : bool or None
+        tqdm bars over the screening and the refinement on stderr: True always, False (the
+        default) never, None only when stderr is a terminal (tqdm's ``disable=None``;
+        :func:`ipmd.solvers.descent.progress_disable`).
 
     Returns
     -------
@@ -259,13 +264,14 @@ def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence
         raise ValueError(f"gamma_range must lie in (0, 1), got {gamma_range!r}")
     if population < 5 or generations < 0:
         raise ValueError(f"need population >= 5 and generations >= 0, got {population}, {generations}")
+    disable = progress_disable(progress)
     rng = np.random.default_rng(seed)
     settings = _settings(states, actions, tasks, orders, pi0,
                          cast(tuple[float, float], tuple(float(g) for g in gamma_range)))  # (low, high)
     evaluations = 0
     # Screening: a random batch per setting; remember the best member per (form, iterate).
     leaders: dict[tuple[str, str], tuple[float, _Setting, np.ndarray]] = {}
-    for setting in tqdm(settings, desc="screening", disable=not progress, leave=False):
+    for setting in tqdm(settings, desc="screening", disable=disable, leave=False):
         box = np.array(setting.box())
         x = box[:, 0] + (box[:, 1] - box[:, 0]) * rng.random((population, setting.size))
         evaluations += population
@@ -275,7 +281,7 @@ def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence
                 leaders[key] = (float(ratio[i]), setting, x)
     # Refinement: differential evolution from the leading setting's batch, for each target.
     rows = []
-    for (form, which), (_, setting, x0) in tqdm(sorted(leaders.items()), desc="refining", disable=not progress,
+    for (form, which), (_, setting, x0) in tqdm(sorted(leaders.items()), desc="refining", disable=disable,
                                                  leave=False):
         sub_seed = int(rng.integers(2**32))
 
