@@ -262,11 +262,18 @@ def as_gymnasium(simulator: Simulator) -> gymnasium.Env[int, int]:
 def _geometric_sum_tail(n: int, p: float, budget: int) -> float:
     """Chernoff bound on P(L₁ + … + L_n > budget) for i.i.d. L ∼ Geometric(p) on {1, 2, …}:
     min over θ of exp(−θ(budget + 1))·E[e^{θL}]ⁿ, E[e^{θL}] = p·e^θ/(1 − (1−p)e^θ). At p = 1
-    (γ below 1.1·10⁻¹⁶, where 1 − γ rounds to 1) every L is 1: the probability is 0 or 1."""
+    (γ below 1.1·10⁻¹⁶, where 1 − γ rounds to 1) every L is 1: the probability is 0 or 1. For
+    p < 0.005 (γ > 0.995) the denominator 1 − (1−p)e^θ, a difference of two numbers near 1, is
+    computed as −expm1(θ + log1p(−p)): directly it lost digits, and at γ = 1 − 10⁻¹² the bound
+    came out 10⁻⁹ where it is 1.08·10⁻⁹ (issue 29). For p ≥ 0.005 the direct form is kept, bit
+    for bit, so the rounds of every γ ≤ 0.995 are as before."""
     if p >= 1.0:
         return 0.0 if n <= budget else 1.0
     theta = np.linspace(0.0, -np.log1p(-p), 402)[1:-1]
-    log_mgf = np.log(p) + theta - np.log1p(-(1 - p) * np.exp(theta))
+    if p < 0.005:  # 1 − (1−p)e^θ cancels: as −expm1(θ + ln(1−p)), which does not (below)
+        log_mgf = np.log(p) + theta - np.log(-np.expm1(theta + np.log1p(-p)))
+    else:
+        log_mgf = np.log(p) + theta - np.log1p(-(1 - p) * np.exp(theta))
     return float(np.exp(min(np.min(-theta * (budget + 1) + n * log_mgf), 700.0)))  # ≥ 1 above e⁷⁰⁰: no overflow
 
 
@@ -274,10 +281,11 @@ def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> flo
     """|E[truncated return] − Q| ≤ γᴴ·r_max/(1 − γ) for rollouts cut after H steps
     (``r_max`` bounds |ℛ|).
 
-    +inf where the bound exceeds the largest float64. Where γᴴ is below the smallest normal
-    float64 (it would lose digits or underflow to 0 while γᴴ·r_max/(1 − γ) need not: r_max = 1e300)
-    it is computed as exp(H ln γ + ln r_max − ln(1 − γ)); otherwise as the product, bit for bit as
-    before issue 29. Any integer H ≥ 0 is taken (10⁴⁰⁰ raised OverflowError before).
+    +inf where the bound exceeds the largest float64. Where γᴴ or r_max is below the smallest
+    normal float64 (the product would lose digits or underflow to 0 while γᴴ·r_max/(1 − γ) need
+    not: r_max = 1e300) it is computed as exp(H ln γ + ln r_max − ln(1 − γ)); otherwise as the
+    product, bit for bit as before issue 29. Any integer H ≥ 0 is taken (10⁴⁰⁰ raised
+    OverflowError before).
     """
     gamma = real("gamma", gamma, 0.0, 1.0, open_minimum=True, open_maximum=True)
     horizon = integer("horizon", horizon, minimum=0)
@@ -286,7 +294,8 @@ def truncation_bias_bound(gamma: float, horizon: int, r_max: float = 1.0) -> flo
         power = gamma**horizon
     except OverflowError:  # an exponent beyond float64
         power = 0.0
-    if power < np.finfo(np.float64).tiny and r_max > 0:
+    tiny = np.finfo(np.float64).tiny
+    if r_max > 0 and (power < tiny or r_max < tiny):
         exponent = -math.inf if horizon > 2**1000 else horizon * math.log(gamma)
         return math.exp(exponent + math.log(r_max) - math.log1p(-gamma))
     return power * r_max / (1 - gamma)
@@ -296,7 +305,8 @@ def monte_carlo_rounds(budget: int, gamma: float, n_pairs: int, horizon: int | N
     """m, the number of rounds (one rollout from every one of the ``n_pairs`` state-action pairs
     each) that :func:`monte_carlo_q` draws for ``budget`` transitions: ⌊budget/(n_pairs·H)⌋ for
     rollouts truncated at H steps; for geometric lengths (``horizon=None``) the largest m whose
-    total length exceeds the budget with probability at most 10⁻⁹ by a Chernoff bound, fixed
+    expected total length m·n_pairs/(1 − γ) is within the budget and whose total length exceeds
+    the budget with probability at most 10⁻⁹ by a Chernoff bound, fixed
     from the budget alone, before any length is drawn (keeping the rounds that happen to fit
     would favour short rollouts and bias Q down). Raises ValueError when not even one round fits,
     and for a budget beyond :data:`MAX_BUDGET`, as :func:`monte_carlo_q` does.

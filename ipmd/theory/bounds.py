@@ -1035,13 +1035,17 @@ def monte_carlo_error(budget: int, delta: float, gamma: float, n_states: int, n_
         from ..sampling.estimators import truncation_bias_bound
 
         log_term = _log_union(2 * pairs, delta, iterations)  # ln(2|𝒮||𝒜|·iterations/δ)
+        if m < 2**1000:
+            spread = np.sqrt(log_term / (2 * _float(m)))
+        else:  # m beyond float64: √(L/(2m)) from logarithms (math.log takes any integer)
+            spread = np.float64(math.exp(0.5 * (math.log(log_term) - math.log(2 * m))))
 
         def truncated(r_low: float, r_high: float) -> float:
             delta_r = r_high - r_low
             scale = delta_r / 2 if modulo_constants else max(abs(r_low), abs(r_high))
             width = delta_r * _one_minus_power(gamma, horizon) / (1 - gamma)
             bias = truncation_bias_bound(gamma, horizon, scale) if math.isfinite(scale) else math.inf  # γᴴ·scale/(1−γ)
-            return float(bias + width * np.sqrt(log_term / (2 * _float(m))))
+            return float(bias + width * spread)
 
         return _scaled_where_overflowing(truncated, low, high)
     from ..sampling.estimators import check_budget, monte_carlo_rounds
