@@ -7,6 +7,7 @@ Expected values come from outside the code under test: seeds from ``SeedSequence
 runs from ``ipmd.ipmd`` called by hand, counts of settings and workers worked out in the tables."""
 
 import errno
+import hashlib
 import json
 import os
 import re
@@ -112,6 +113,15 @@ REFUSED = [
     ({"problem": {"gamma": float("nan")}}, ValueError, "spec problem.gamma must be finite"),
     ({"problem": {"gamma": 10**400}}, ValueError, "spec problem.gamma must be finite"),
     ({"seeds": True}, TypeError, "spec seeds must be int, got True"),
+    # ranges and the zip, by key (issue 29: numpy's "expected non-negative integer" named none)
+    ({"master_seed": -1}, ValueError, "spec master_seed must be an integer >= 0, got -1"),
+    ({"solver": {"order": "bounded", "tau": 0}}, ValueError, "spec solver.tau must be >= 1, got 0"),
+    ({"solver": {"q_estimator": "td", "q_budget": -5}}, ValueError, "spec solver.q_budget must be >= 1, got -5"),
+    ({"solver": {"q_estimator": "monte_carlo", "q_budget": 500, "horizon": [3, 0]}}, ValueError,
+     "spec solver.horizon must be >= 1, got 0"),
+    ({"zip": ["order", "order"]}, ValueError, "spec zip names 'order' twice"),
+    ({"zip": ["order", "iterations", "order"], "solver": {"iterations": [4, 5]}}, ValueError,
+     "spec zip names 'order' twice"),
     ({"seeds": np.float64(2.0)}, TypeError, "spec seeds must be int, got 2.0"),
 ]
 
@@ -504,15 +514,19 @@ def test_a_notebook_sweep_forgets_runs_made_by_other_code_or_kernels(tmp_path, m
     specs.mkdir()
     (specs / "tiny.toml").write_text('name = "tiny"\nseeds = 1\n[problem]\ntasks = "thesis:n=2"\ngamma = 0.9\n'
                                      '[solver]\niterations = 3\n')
-    first, _, _ = sweeps.notebook_sweep("tiny", directory=specs)
+    first, first_runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
     cache = tmp_path / "figures" / ".sweeps" / "tiny"
     record = next((cache / "runs").glob("*.json"))
     kept = json.loads(record.read_text())
-    kept["objective"] = 123.0  # a result the current code would not give
+    # a result the current code would not give, but a valid entry: plausible, with its digest
+    kept.update(objective=kept["objective"] - 0.5, error=kept["optimum"] - (kept["objective"] - 0.5))
+    del kept["sha256"]
+    table = hashlib.sha256(record.with_suffix(".parquet").read_bytes()).hexdigest()
+    kept["sha256"] = hashlib.sha256(json.dumps({"record": kept, "table": table}, sort_keys=True).encode()).hexdigest()
     record.write_text(json.dumps(kept))
     again, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)  # same code: the kept run is resumed
-    assert runs.objective.iloc[0] == 123.0
+    assert runs.objective.iloc[0] == kept["objective"]
     change(monkeypatch)
     fresh, runs, _ = sweeps.notebook_sweep("tiny", directory=specs)
-    assert runs.objective.iloc[0] != 123.0
+    assert runs.objective.iloc[0] == first_runs.objective.iloc[0] != kept["objective"]
     pd.testing.assert_frame_equal(fresh, first)

@@ -224,13 +224,15 @@ def _ipc_config(directory: Path) -> Any:  # a traitlets Config
 
 
 def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeout: int = 3600,
-                     manifest: PathLike | None = None, progress: bool = False,
+                     manifest: PathLike | None = None, progress: bool | None = None,
                      kernel_log: PathLike | None = None) -> Any:  # an nbformat.NotebookNode
     """Execute one notebook; its figures and CSVs land in ``output_dir``. Returns the executed
     notebook (an ``nbformat.NotebookNode``); raises ``nbclient.exceptions.CellExecutionError``
     when a cell (an assertion) fails, and ``KeyboardInterrupt`` after a Ctrl-C, with the kernel
     shut down. ``manifest``: a file to which the notebook's outputs are appended, one name a line.
-    ``progress``: a tqdm bar over the code cells. ``kernel_log``: a file for the kernel process's
+    ``progress``: a tqdm bar over the code cells on stderr, by default (None) only when stderr
+    is a terminal (tqdm's ``disable=None``: a log file gets no updates), always if True, never if
+    False. ``kernel_log``: a file for the kernel process's
     own stdout and stderr (discarded by default)."""
     import jupytext
     from nbclient import NotebookClient
@@ -240,16 +242,13 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
     output_dir.mkdir(parents=True, exist_ok=True)
     nb = jupytext.read(notebook)
     sockets = Path(tempfile.mkdtemp(prefix="ipmd-kernel-"))  # mode 0700
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    from tqdm.auto import tqdm
 
-        bar = tqdm(total=sum(cell.cell_type == "code" for cell in nb.cells), desc=notebook.name, unit="cell",
-                   leave=True)
+    bar = tqdm(total=sum(cell.cell_type == "code" for cell in nb.cells), desc=notebook.name, unit="cell",
+               leave=True, disable=None if progress is None else not progress)
     client = NotebookClient(
         nb, kernel_name="python3", timeout=timeout, resources={"metadata": {"path": str(notebook.parent)}},
-        config=_ipc_config(sockets),
-        on_cell_executed=(lambda **_: bar.update()) if bar is not None else None,
+        config=_ipc_config(sockets), on_cell_executed=lambda **_: bar.update(),
     )
     variables: dict[str, object] = dict(IPMD_FIGURES_DIR=output_dir, IPMD_FAST="1" if fast else "0", MPLBACKEND="Agg",
                      SOURCE_DATE_EPOCH="0", PYDEVD_DISABLE_FILE_VALIDATION="1", **pinned_kernels())
@@ -270,8 +269,7 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
                 raise KeyboardInterrupt(f"interrupted while executing {notebook.name}") from None
             raise
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
             if kernel_log is not None and not isinstance(log, int):  # the file opened above
                 log.close()
             shutil.rmtree(sockets, ignore_errors=True)
@@ -335,7 +333,7 @@ def _write_provenance(output_dir: Path, notebooks: Iterable[PathLike], fast: boo
 
 
 def build(notebooks_dir: PathLike | None = None, output_dir: PathLike | None = None, fast: bool = False,
-          force: bool = False, log: Callable[[str], object] = print, progress: bool = False) -> list[Path]:
+          force: bool = False, log: Callable[[str], object] = print, progress: bool | None = None) -> list[Path]:
     """Execute every notebook whose stamp is out of date; returns the notebooks executed.
 
     ``notebooks_dir`` defaults to ``<root>/notebooks`` and ``output_dir`` to
@@ -343,7 +341,7 @@ def build(notebooks_dir: PathLike | None = None, output_dir: PathLike | None = N
     before anything is created: a missing or empty notebooks directory leaves no output
     directory and no stamps behind. ``provenance.json`` is rewritten (atomically) after the
     build, also after a failed one, from the stamps that are then valid. ``progress``: a tqdm
-    bar over each notebook's cells."""
+    bar over each notebook's cells, as in :func:`execute_notebook` (None: only on a terminal)."""
     if notebooks_dir is None:
         notebooks_dir = require_repository_root("the default notebooks directory") / "notebooks"
     notebooks = notebook_paths(Path(notebooks_dir))

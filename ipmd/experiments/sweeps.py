@@ -54,6 +54,16 @@ The optimum f* = f(π*) of each distinct problem (its ``tasks`` after the ``{see
 and ``gamma``) is computed once per sweep and kept in ``DIR/problems/<key>.json``, shared by every
 seed and solver setting of that problem and by a resumed sweep; a worker keeps its last few built
 problems in memory, and scans the BLAS libraries once (each run then pins them to one thread).
+
+What is kept cannot poison the results (``tests/test_fuzz_sweeps.py``). Each f* entry and each
+finished run's record carries the SHA-256 of its key and value (for a run: its record, which holds
+its setting and seed, and its table's bytes). An entry is used only if that digest matches, its
+numbers are finite, and it is plausible: f* at least every objective recorded with it (of its
+problem's finished runs in ``DIR``, and of the run reading it) less :data:`OPTIMUM_TOLERANCE` ×
+max(1, |f*|); a run's objectives at most its f* by as much, its errors f* minus its objectives.
+Anything else (edited, truncated, NaN, infinite, written by an older ipmd without a digest) is
+recomputed, with one line on stderr naming the file and the reason. The digest guards against
+damage and edits, not against someone who recomputes it.
 """
 
 from __future__ import annotations
@@ -73,6 +83,7 @@ import time
 import tomllib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -115,7 +126,7 @@ METHODS = ("ipmd", "pmd", "actor_critic", "aggregated_ipmd", "adaptive_pmd", "fe
 
 #: The columns of runs.parquet that say how a run went, not what it was: left out of results.parquet.
 _OUTCOMES = ("run", "status", "objective0", "objective", "optimum", "error", "wall_time", "worker", "versions",
-             "blas_threads", "solver_time", "solver_used")
+             "blas_threads", "solver_time", "solver_used", "sha256")  # sha256: the record's digest (_store)
 
 
 def load_spec(spec: PathLike | dict[str, Any]) -> dict[str, Any]:
@@ -154,10 +165,19 @@ def load_spec(spec: PathLike | dict[str, Any]) -> dict[str, Any]:
         (out if section == "" else out[section]).setdefault(key, value)
     if isinstance(out["seeds"], list) or out["seeds"] < 1:
         raise ValueError(f"spec seeds must be one integer >= 1, got {out['seeds']!r}")
+    if out["master_seed"] < 0:  # numpy's SeedSequence would say "expected non-negative integer", naming nothing
+        raise ValueError(f"spec master_seed must be an integer >= 0, got {out['master_seed']!r}")
+    for key in ("iterations", "tau", "q_budget", "horizon"):  # counts: the runs would fail on each, one by one
+        for count in _as_list(out["solver"].get(key, [])):
+            if count < 1:
+                raise ValueError(f"spec solver.{key} must be >= 1, got {count}")
     for target in _as_list(out.get("targets", [])):
         if not 0 < target < 1:
             raise ValueError(f"spec targets must lie in (0, 1) (fractions of the initial error), got {target!r}")
     zipped = _as_list(out.get("zip", []))
+    twice = next((key for i, key in enumerate(zipped) if key in zipped[:i]), None)
+    if twice is not None:
+        raise ValueError(f"spec zip names {twice!r} twice; each key once")
     lengths = set()
     for key in zipped:
         home = next((name for name in ("problem", "solver") if key in out[name]), None)
@@ -173,9 +193,6 @@ def load_spec(spec: PathLike | dict[str, Any]) -> dict[str, Any]:
     for method in _as_list(out["solver"]["method"]):
         if method not in METHODS:
             raise ValueError(f"spec solver.method must be one of {METHODS}, got {method!r}")
-    for iterations in _as_list(out["solver"]["iterations"]):
-        if iterations < 1:
-            raise ValueError(f"spec solver.iterations must be >= 1, got {iterations}")
     from ..evaluation.linsolve import SOLVERS
 
     for linear in _as_list(out["solver"].get("solver", [])):
@@ -425,25 +442,110 @@ def replicate_seed(master_seed: int, replicate: int) -> int:
     return int(sequence.generate_state(1, np.uint64)[0])
 
 
-def _finished(runs: Path, run: str, setting: dict) -> bool:
-    """Whether ``runs`` holds a finished, usable result of ``run``: its record says ok and its
-    table exists, with the ``q_error`` column that sample-based IPMD runs have carried since
-    they record their estimates' errors (a table from an older release lacks it and is re-run)."""
+#: How far below an objective recorded with it a cached f* may lie and still be used: f* must be at
+#: least f(π) − OPTIMUM_TOLERANCE · max(1, |f*|) for every objective f(π) of its problem's runs (f* is
+#: the maximum of f, Eq. (2.5); the exact evaluations agree with it to about 10⁻¹⁵ relative, and to
+#: 10⁻¹¹ with an iterative linear solver at γ = 0.99). A cached f* lower than that is recomputed.
+OPTIMUM_TOLERANCE = 1e-8
+
+#: Why a finished run is not reused when it was written before cache entries carried a digest.
+_NO_DIGEST = "carries no digest (written by an older ipmd)"
+
+
+def _entry_digest(entry: Any) -> str:
+    """The SHA-256 of a cache entry's key and value (JSON with sorted keys): a check against a
+    file edited or damaged after it was written, not against someone who recomputes it."""
+    return hashlib.sha256(json.dumps(entry, sort_keys=True).encode()).hexdigest()
+
+
+def _run_digest(record: dict, table_sha256: str) -> str:
+    """The digest of a finished run: its record (the key, setting and seed, and its outcomes)
+    and the SHA-256 of its table's bytes."""
+    return _entry_digest({"record": record, "table": table_sha256})
+
+
+def _implausible(optimum: float, objective: float) -> bool:
+    """Whether ``objective`` lies above f* = ``optimum`` by more than :data:`OPTIMUM_TOLERANCE`."""
+    return bool(objective > optimum + OPTIMUM_TOLERANCE * max(1.0, abs(optimum)))
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_finite_number(value: Any) -> bool:
+    """Whether ``value`` (read from JSON) is an int or float that is a finite float64."""
+    try:
+        return _is_number(value) and bool(np.isfinite(float(value)))
+    except OverflowError:  # an integer beyond float64
+        return False
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """What ``runs/`` holds of one run: whether it is ``usable`` as finished; if not, the
+    ``reason`` why the record there is not used (None: no record, or a failed run to retry);
+    and the largest objective the run recorded (``best``), a lower bound on its problem's f*."""
+
+    usable: bool
+    reason: str | None = None
+    best: float = -np.inf
+
+
+def _kept_run(runs: Path, run: str, setting: dict) -> _Kept:
+    """Whether ``runs`` holds a finished, usable result of ``run``: its record says ok, its
+    outcomes are finite, its digest (:func:`_run_digest`) matches the record and the table, the
+    table has the columns of this release (sample-based IPMD runs carry ``q_error``) and it is
+    plausible: every objective at most the run's f* (:data:`OPTIMUM_TOLERANCE`), every error f*
+    minus the objective, as :func:`_execute` computes them."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    record, table = runs / f"{run}.json", runs / f"{run}.parquet"
-    try:  # a record or table that cannot be read (truncated, garbage) is a run not finished
-        row = json.loads(record.read_text())
-        names = pq.read_schema(table).names
-    except (OSError, ValueError, UnicodeDecodeError):  # pyarrow's ArrowInvalid is a ValueError
-        return False
-    if not isinstance(row, dict) or row.get("status") != "ok" or row.get("run") != run:
-        return False
-    if not {"run", "k", "objective", "error"} <= set(names):
-        return False
-    if setting.get("q_estimator") and setting.get("method", "ipmd") in ("ipmd", "aggregated_ipmd"):
-        return "q_error" in names
-    return True
+    try:
+        text = (runs / f"{run}.json").read_text()
+    except FileNotFoundError:
+        return _Kept(False)
+    except (OSError, UnicodeDecodeError) as error:
+        return _Kept(False, f"cannot be read ({type(error).__name__})")
+    try:
+        row = json.loads(text)
+    except ValueError:
+        return _Kept(False, "is not JSON (truncated or overwritten)")
+    if not isinstance(row, dict) or row.get("run") != run or not isinstance(row.get("status"), str):
+        return _Kept(False, "is not this run's record")
+    if row["status"] != "ok":
+        return _Kept(False)  # a run that failed: tried again
+    for key in ("objective0", "objective", "optimum", "error"):
+        if not _is_finite_number(row.get(key)):
+            return _Kept(False, f"holds {key} = {row.get(key)!r}, not a finite number")
+    try:
+        data = (runs / f"{run}.parquet").read_bytes()
+        with pq.ParquetFile(pa.BufferReader(data)) as file:  # a quarter of read_table's CPU
+            names = set(file.schema_arrow.names)
+            table = file.read(columns=[name for name in ("objective", "error") if name in names], use_threads=False)
+    except FileNotFoundError:
+        return _Kept(False, f"has no table {run}.parquet")
+    except (OSError, ValueError):  # pyarrow's ArrowInvalid is a ValueError
+        return _Kept(False, f"has a table {run}.parquet that cannot be read")
+    digest = row.pop("sha256", None)
+    if digest is None:
+        return _Kept(False, _NO_DIGEST)
+    if digest != _run_digest(row, hashlib.sha256(data).hexdigest()):
+        return _Kept(False, "does not match its digest (the record or its table changed after they were written)")
+    if not {"run", "k", "objective", "error"} <= names:
+        return _Kept(False, "has a table without the columns k, objective and error")
+    if setting.get("q_estimator") and setting.get("method", "ipmd") in ("ipmd", "aggregated_ipmd") \
+            and "q_error" not in names:
+        return _Kept(False, "has a table without q_error (written by an older ipmd)")
+    optimum = row["optimum"]
+    objective = table.column("objective").to_numpy(zero_copy_only=False)
+    errors = table.column("error").to_numpy(zero_copy_only=False)
+    best = max(float(np.max(objective, initial=-np.inf)), row["objective0"], row["objective"])
+    if not np.isfinite(objective).all() or _implausible(optimum, best) or row["error"] != optimum - row["objective"] \
+            or not np.array_equal(errors, optimum - objective):
+        return _Kept(False, f"is not plausible: an objective lies above its f* = {optimum!r}, or an error is not f* "
+                            f"minus the objective")
+    return _Kept(True, best=best)
 
 
 def _run_id(setting: dict, seed: int) -> str:
@@ -480,29 +582,88 @@ def _compute_optimum(mdp: MultiTaskMDP) -> float:
     return float(optimal_objective(mdp))
 
 
-def _cached_optimum(path: Path, problem: dict) -> float | None:
-    """The f* that ``path`` holds for ``problem``, or None if the file is missing, unreadable,
-    for another problem or inconsistent (its decimal and hexadecimal values disagree)."""
+def _problem_of(setting: dict, seed: int) -> dict:
+    """The problem of a run: its ``tasks`` after the ``{seed}`` substitution, and ``gamma``."""
+    return {"tasks": setting["tasks"].replace("{seed}", str(seed)), "gamma": setting["gamma"]}
+
+
+def _optimum_record(problem: dict, value: float) -> dict:
+    """The f* cache entry of ``problem``: its value in decimal and hexadecimal, and the digest of
+    the problem and the value (:func:`_entry_digest`)."""
+    return {"problem": problem, "optimum": value, "optimum_hex": value.hex(),
+            "sha256": _entry_digest({"problem": problem, "optimum_hex": value.hex()})}
+
+
+def _optimum_entry(path: Path, problem: dict) -> tuple[float | None, str | None]:
+    """The f* that ``path`` holds for ``problem``, or None with the reason it is not used
+    (None, None: no file). Used only if the file is a record of this problem whose decimal and
+    hexadecimal values are the same finite number and whose digest matches; an entry without a
+    digest (written before entries carried one) is not used either."""
     try:
-        record = json.loads(path.read_text())
-        value = float.fromhex(record["optimum_hex"])
-        consistent = float(record["optimum"]).hex() == value.hex()
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
-        return None
-    return value if consistent and record.get("problem") == problem else None
+        text = path.read_text()
+    except FileNotFoundError:
+        return None, None
+    except (OSError, UnicodeDecodeError) as error:
+        return None, f"cannot be read ({type(error).__name__})"
+    try:
+        record = json.loads(text)
+    except ValueError:
+        return None, "is not JSON (truncated or overwritten)"
+    if not isinstance(record, dict):
+        return None, "is not an f* record"
+    if record.get("problem") != problem:
+        return None, "is the f* of another problem"
+    decimal: Any = record.get("optimum")
+    hexadecimal: Any = record.get("optimum_hex")
+    try:
+        if not _is_number(decimal) or not isinstance(hexadecimal, str):
+            raise ValueError
+        value, stated = float.fromhex(hexadecimal), float(decimal)
+    except (ValueError, OverflowError):
+        return None, f"holds f* = {decimal!r} ({hexadecimal!r}), not a number"
+    if not (np.isfinite(value) and np.isfinite(stated)):
+        return None, f"holds f* = {decimal!r} ({hexadecimal!r}), not finite"
+    if stated.hex() != value.hex():
+        return None, f"holds two values of f*, {decimal!r} and {hexadecimal!r}"
+    digest = record.get("sha256")
+    if digest is None:
+        return None, _NO_DIGEST
+    if digest != _entry_digest({"problem": problem, "optimum_hex": hexadecimal}):
+        return None, "does not match its digest (changed after it was written)"
+    return value, None
 
 
-def _optimum(mdp: MultiTaskMDP, problem: dict, out: Path) -> tuple[float, dict | None]:
+def _cached_optimum(path: Path, problem: dict) -> float | None:
+    """The f* that ``path`` holds for ``problem``, or None (:func:`_optimum_entry`)."""
+    return _optimum_entry(path, problem)[0]
+
+
+def _below_objective(optimum: float, best: float, by: str) -> str:
+    return (f"holds f* = {optimum!r}, below the objective {best!r} of {by} by more than OPTIMUM_TOLERANCE = "
+            f"{OPTIMUM_TOLERANCE:g} × max(1, |f*|)")
+
+
+def _optimum(mdp: MultiTaskMDP, problem: dict, out: Path,
+             best: float) -> tuple[float, dict | None, tuple[str, str] | None]:
     """f* of the sweep's ``problem`` (``{"tasks": …, "gamma": …}``, built as ``mdp``), read from
     ``out/problems/<key>.json`` or computed; with the record for the caller to write there (None
-    if it was read). A file that cannot be read back to the same problem and a consistent value
-    is recomputed and replaced. Two workers that compute the same f* at once return the same
+    if it was read) and a note, (file, reason), that says why a file there was not used (None if
+    it was, or there was none). The file is used if :func:`_cached_optimum` reads it and its f*
+    is at least ``best``, the largest objective of this run, less the tolerance
+    (:func:`_implausible`); the sweep's process has checked it against its finished runs
+    (:func:`_unusable_optima`). Two workers that compute the same f* at once return the same
     record, written twice with the same bytes."""
-    value = _cached_optimum(out / "problems" / f"{_problem_key(problem)}.json", problem)
-    if value is not None:
-        return value, None
+    path = out / "problems" / f"{_problem_key(problem)}.json"
+    cached = _cached_optimum(path, problem)
+    if cached is not None and not _implausible(cached, best):
+        return cached, None, None
+    if cached is not None:
+        note: tuple[str, str] | None = (str(path), _below_objective(cached, best, "this run"))
+    else:
+        reason = _optimum_entry(path, problem)[1]  # read again only when the file is not used
+        note = None if reason is None else (str(path), reason)
     value = _compute_optimum(mdp)
-    return value, {"problem": problem, "optimum": value, "optimum_hex": value.hex()}
+    return value, _optimum_record(problem, value), note
 
 
 class _OneBlasThread:
@@ -543,20 +704,21 @@ _BLAS = _OneBlasThread()
 def _execute(job: dict, out: str) -> dict:
     """Run one (setting, seed) in this process with BLAS on one thread; return what
     :func:`_store` writes (the run's record ``row``, its table's ``columns`` and the f* record
-    ``optimum`` to cache, if computed). Workers write nothing: only the sweep's process does."""
+    ``optimum`` to cache, if computed) and a ``note`` saying why a cached f* was not used, for
+    the sweep's process to print. Workers write and print nothing: only the sweep's process does."""
     from ..problems.specs import parse_step
     from ..solvers import baselines
-    from ..solvers.actor_critic import actor_critic
+    from ..solvers.actor_critic import actor_critic, grid_record_every
     from ..solvers.methods import aggregated_ipmd, ipmd, pmd
 
     setting, seed, run, record = job["setting"], job["seed"], job["run"], job["record"]
     started = time.perf_counter()
-    cache = None
+    cache = note = None
     row = {"run": run, **setting, "seed": seed, "worker": job.get("worker") or f"{socket.gethostname()}:{os.getpid()}"}
     with _BLAS.limit() as blas_threads:
         row["blas_threads"] = blas_threads
         try:
-            problem = {"tasks": setting["tasks"].replace("{seed}", str(seed)), "gamma": setting["gamma"]}
+            problem = _problem_of(setting, seed)
             mdp = _built_problem(problem["tasks"], problem["gamma"])
             step = None if setting["method"] in ("adaptive_pmd", "federated_npg") else \
                 parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
@@ -591,11 +753,14 @@ def _execute(job: dict, out: str) -> dict:
                         result = aggregated_ipmd(mdp, setting["iterations"], step, order=setting["order"],
                                                       seed=seed, **options)
                 else:
+                    # on the grid of ⌈K/10⁴⌉ updates, as before the solver's default records were log-spaced:
+                    # record = "all" keeps every one, "log" thins them (log_spaced), as for the other methods
                     result = actor_critic(mdp, setting["iterations"], step, order=setting["order"], seed=seed,
-                                               critic_step=setting.get("critic_step"),
-                                               epsilon=setting.get("epsilon", 0.0), **options)
+                                          critic_step=setting.get("critic_step"), epsilon=setting.get("epsilon", 0.0),
+                                          record_every=grid_record_every(setting["iterations"]), **options)
             row["solver_used"] = result.settings["solver"]
-            optimum, cache = _optimum(mdp, problem, Path(out))
+            highest = max(float(np.max(result.objective, initial=-np.inf)), float(result.objective0))
+            optimum, cache, note = _optimum(mdp, problem, Path(out), highest)
             from .analysis import iterations_to_error, log_spaced
 
             updates = result.updates  # the k of each recorded f: every k, or the actor-critic's record_every grid
@@ -628,19 +793,25 @@ def _execute(job: dict, out: str) -> dict:
             row.update(status=f"{type(error).__name__}: {' '.join(str(error).split())}", objective0=np.nan,
                        objective=np.nan, optimum=np.nan, error=np.nan, wall_time=time.perf_counter() - started)
     row["versions"] = _versions_text()
-    return {"row": row, "columns": columns, "optimum": cache if row["status"] == "ok" else None}
+    return {"row": row, "columns": columns, "optimum": cache if row["status"] == "ok" else None,
+            "note": note if row["status"] == "ok" else None}
 
 
 def _store(out: Path, result: dict) -> dict:
     """Write one run's files atomically, in the sweep's process: the f* cache, the run's table,
-    then its record (last: the run is finished). Returns the record."""
+    then its record with the digest of both (last: the run is finished). Returns the record."""
+    from .._core.io import sha256
+
     row = result["row"]
     if result["optimum"] is not None:
         problem = result["optimum"]["problem"]
         atomic_write_text(out / "problems" / f"{_problem_key(problem)}.json", json.dumps(result["optimum"], indent=1))
     runs = out / "runs"
-    _write_run_table(runs / f"{row['run']}.parquet", row["run"], result["columns"])
-    atomic_write_text(runs / f"{row['run']}.json", json.dumps(row, default=float))
+    table = runs / f"{row['run']}.parquet"
+    _write_run_table(table, row["run"], result["columns"])
+    record = json.loads(json.dumps(row, default=float))  # as it reads back: the digest is of that
+    record["sha256"] = _run_digest(record, sha256(table))
+    atomic_write_text(runs / f"{row['run']}.json", json.dumps(record))
     return row
 
 
@@ -714,7 +885,7 @@ def _compatible(old: dict, new: dict, path: str = "") -> None:
 
 
 def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, scheduler: str | None = None,
-          progress: bool = True) -> pd.DataFrame:
+          progress: bool | None = None) -> pd.DataFrame:
     """Run every (setting, seed) of ``spec`` not yet finished in ``out``; returns the tidy
     results (``results.parquet``).
 
@@ -732,6 +903,13 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
     scheduler : str, optional
         ``"tcp://host:8786"``: an existing Dask cluster; ``"local"``: a ``LocalCluster`` of
         processes started for this sweep. Needs ``pip install ipmd[dask]``.
+    progress : bool, optional
+        A tqdm bar over the runs on stderr: None (the default) only when stderr is a terminal
+        (tqdm's ``disable=None``, so a log file gets no updates), True always, False never.
+
+    Finished runs and f* are kept in ``out`` and reused only if their digests match and their
+    values are finite and plausible (see the module docstring); an entry that is not is
+    recomputed, with one line on stderr that names its file and says why.
 
     A run that raises is recorded with its error in ``runs.parquet`` (``status``) and the sweep
     goes on; :func:`sweep` then raises ``RuntimeError`` with a one-line summary after writing
@@ -743,6 +921,8 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
         raise ValueError(f"jobs must be a positive integer or -1, got {jobs!r}")
     if scheduler is not None and not isinstance(scheduler, str):
         raise TypeError(f"scheduler must be 'local' or an address tcp://host:port, got {type(scheduler).__name__}")
+    if progress is not None and not isinstance(progress, (bool, np.bool_)):
+        raise TypeError(f"progress must be True, False or None (a bar only on a terminal), got {progress!r}")
     out = Path(out)
     from .._core.io import check_output_dir
 
@@ -752,14 +932,28 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
         _compatible(previous, spec)
     seeds = [replicate_seed(spec["master_seed"], replicate) for replicate in range(spec["seeds"])]
     jobs_to_run, all_runs = [], []
+    best: dict[str, tuple[float, str]] = {}  # problem key → the largest objective of its finished runs, and the run
+    notes, no_digest = [], 0  # why kept runs are recomputed
     for setting in expand(spec):
         for seed in seeds:
             run = _run_id(setting, seed)
             all_runs.append(run)
-            if previous is not None and _finished(out / "runs", run, setting):
-                continue
+            if previous is not None:
+                kept = _kept_run(out / "runs", run, setting)
+                if kept.usable:
+                    key = _problem_key(_problem_of(setting, seed))
+                    if key not in best or kept.best > best[key][0]:
+                        best[key] = (kept.best, run)
+                    continue
+                if kept.reason == _NO_DIGEST:
+                    no_digest += 1
+                elif kept.reason is not None:
+                    notes.append(f"{out / 'runs' / run}.json {kept.reason}; the run is recomputed")
             jobs_to_run.append({"setting": setting, "seed": seed, "run": run, "record": spec["record"],
                                 "targets": _as_list(spec.get("targets", []))})
+    if no_digest:
+        notes.append(f"{no_digest} finished run{'s' if no_digest > 1 else ''} in {out / 'runs'} "
+                     f"{_NO_DIGEST.replace('carries', 'carry' if no_digest > 1 else 'carries')}; recomputed")
     if previous is not None:
         _check_run_files(out, set(all_runs))
     workers = _workers(int(jobs), len(jobs_to_run))
@@ -773,6 +967,8 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
     (out / "runs").mkdir(exist_ok=True)
     (out / "problems").mkdir(exist_ok=True)
     _remove_temporaries(out)
+    for note in notes + _unusable_optima(out, jobs_to_run, best):
+        print(f"sweep {spec['name']}: {note}", file=sys.stderr)
     if not jobs_to_run:
         print(f"sweep {spec['name']}: all {len(all_runs)} runs already finished in {out}", file=sys.stderr)
         return _assemble(out, all_runs, spec["name"])
@@ -789,12 +985,39 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
     return _assemble(out, all_runs, spec["name"])
 
 
+def _unusable_optima(out: Path, jobs_to_run: list[dict], best: dict[str, tuple[float, str]]) -> list[str]:
+    """Remove from ``out/problems`` each f* entry that the runs to do would read but may not use
+    (:func:`_optimum_entry`, or below the largest objective ``best`` of its problem's finished
+    runs: :func:`_implausible`), so that their workers recompute it; returns a line for each."""
+    notes, seen = [], set()
+    for job in jobs_to_run:
+        problem = _problem_of(job["setting"], job["seed"])
+        key = _problem_key(problem)
+        if key in seen:
+            continue
+        seen.add(key)
+        path = out / "problems" / f"{key}.json"
+        value, reason = _optimum_entry(path, problem)
+        if value is not None and key in best and _implausible(value, best[key][0]):
+            reason = _below_objective(value, best[key][0], f"its finished run {best[key][1]}")
+        if reason is not None:
+            notes.append(f"{path} {reason}; f* is recomputed")
+            path.unlink(missing_ok=True)
+    return notes
+
+
 def _run_all(jobs_to_run: list[dict], out: Path, workers: int, scheduler: str | None, desc: str,
-             progress: bool) -> None:
-    """Dispatch the jobs and store each result as it arrives, with a progress bar."""
-    bar = tqdm(total=len(jobs_to_run), desc=desc, disable=not progress, unit="run")
+             progress: bool | None) -> None:
+    """Dispatch the jobs and store each result as it arrives, with a progress bar (None: only on
+    a terminal); print the first note about each f* entry a worker did not use."""
+    bar = tqdm(total=len(jobs_to_run), desc=desc, disable=None if progress is None else not progress, unit="run")
+    noted: set[str] = set()
 
     def store(result: dict) -> None:
+        note = result.get("note")
+        if note is not None and note[0] not in noted:  # (file, reason): the first of each file's
+            noted.add(note[0])
+            bar.write(f"{desc}: {note[0]} {note[1]}; f* is recomputed", file=sys.stderr)
         _store(out, result)
         bar.update()
 
@@ -1077,6 +1300,7 @@ def _read_record(path: Path) -> dict | None:
     if not isinstance(row, dict) or not isinstance(row.get("status"), str) or "run" not in row:
         raise ValueError(f"{path} is corrupt (not a run's record); delete it and run the sweep again to recompute "
                          f"the run")
+    row.pop("sha256", None)  # the record's digest (_store) is not part of the tables
     return row
 
 
@@ -1210,7 +1434,11 @@ def notebook_sweep(name: str, fast: bool = False, fast_seeds: int = 2, fast_prob
     ``notebooks/sweeps``) on every core, keeping finished runs in ``<figures>/.sweeps/<name>``; in
     the fast setting in this process (no pool to start) with at most ``fast_seeds`` seeds, the
     ``fast_problem`` and ``fast_solver`` overrides, in ``.sweeps/<name>-fast``. Returns (results,
-    runs, spec)."""
+    runs, spec).
+
+    The cache is emptied when the code that computes the runs changed
+    (:func:`_forget_if_the_code_changed`); within it, a kept run or f* is reused only if its
+    digest matches and its values are finite and plausible, as in any sweep (:func:`sweep`)."""
     from .outputs import figures_dir, record_sweep
 
     spec = load_spec(_specs_dir(directory) / f"{name}.toml")
@@ -1251,10 +1479,15 @@ def _forget_if_the_code_changed(out: Path) -> None:
     libraries or other CPU kernels (:func:`_computation_digest`): a run id names a setting and a
     seed, not the code, so runs kept from older code would be resumed as finished and their
     numbers would outlive the change (they did: the aggregated tables kept SuperLU's pivoting for
-    a release after the solvers changed)."""
+    a release after the solvers changed). The temporary files a process killed while writing the
+    stamp left beside it are removed."""
     import shutil
 
     stamp, digest = out.with_name(out.name + ".sources.sha256"), _computation_digest()  # beside it: out is the sweep's
+    if stamp.parent.is_dir():  # what a process killed while writing the stamp left (atomic_path's temporaries)
+        for path in stamp.parent.iterdir():
+            if _TEMPORARY.fullmatch(path.name) and path.name.startswith(f".{stamp.name}.") and path.is_file():
+                path.unlink(missing_ok=True)
     try:
         kept = stamp.read_text().strip()
     except (OSError, UnicodeDecodeError):
