@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 import ipmd
+from ipmd._core.io import sha256
 from ipmd.experiments import sweeps as experiments
 
 TWO_PROBLEMS = {
@@ -195,14 +196,22 @@ def test_the_tables_are_those_of_the_run_by_run_assembly(tmp_path, spec):
         assert "best_k_to_0.5" in results and "transitions_to_0.5" in results
 
 
-def test_tables_written_by_pandas_assemble_to_the_same_results(tmp_path):
+def test_tables_written_by_pandas_assemble_to_the_same_results(tmp_path, capsys):
     """Run tables that an older release wrote with pandas (large strings, pandas metadata) mix
     with those written with pyarrow into the same results."""
     out = tmp_path / "out"
     results = experiments.sweep(MIXED, out, progress=False)
     for table in sorted((out / "runs").glob("*.parquet"))[::2]:
         pd.read_parquet(table).to_parquet(table, index=False)  # every run is finished: the sweep only assembles
+        # Sealed again, as the release that wrote it would have: the digest covers the table's bytes.
+        record = table.with_suffix(".json")
+        row = json.loads(record.read_text())
+        row.pop("sha256")
+        row["sha256"] = experiments._run_digest(row, sha256(table))
+        record.write_text(json.dumps(row))
+    capsys.readouterr()
     again = experiments.sweep(MIXED, out, progress=False)
+    assert "recomputed" not in capsys.readouterr().err  # assembled, not run again
     pd.testing.assert_frame_equal(again, results, check_exact=True)
     pd.testing.assert_frame_equal(again, run_by_run_results(out), check_exact=True)
 
