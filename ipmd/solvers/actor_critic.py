@@ -138,8 +138,9 @@ def actor_critic(
     hold all K iterations. By default (``record_every=None``) the k_j are spaced evenly in log k
     from 1 to K (:func:`default_records`), at most min(200, max(2, ⌈K/5,000⌉)) of them, so that
     the exact evaluations cost about 5% of a run on the thesis' mazes (the former default, 10⁴
-    evaluations on an even grid, took three quarters of a run of 10⁶ transitions). ``record_every=r`` records after every r-th transition
-    and after the last instead: k_j = (j + 1)·r, and K last if r does not divide K
+    evaluations on an even grid, took about four fifths of a run of 10⁶ transitions).
+    ``record_every=r`` records after every r-th transition and after the last instead:
+    k_j = (j + 1)·r, and K last if r does not divide K
     (:func:`grid_record_every` gives r = ⌈K/10⁴⌉, the sweeps' grid). What is recorded does not
     change the run: the same seed gives the same trajectory and policies for every choice.
     ``Run.settings["record_every"]`` is r, or None for the default records.
