@@ -358,12 +358,16 @@ def test_recorded_objectives_are_f_of_the_recorded_policies(small):
     assert run.objective_with_start.shape == (1 + len(run.recorded),)
 
 
-def test_by_default_at_most_ten_thousand_evaluations(small):
-    short = ipmd.actor_critic(small, 10_000, 0.2, seed=0, epsilon=0.2)
+def test_the_sweeps_grid_records_at_most_ten_thousand_evaluations(small):
+    from ipmd.solvers.actor_critic import grid_record_every
+
+    short = ipmd.actor_critic(small, 10_000, 0.2, seed=0, epsilon=0.2, record_every=grid_record_every(10_000))
     np.testing.assert_array_equal(short.recorded, np.arange(1, 10_001))  # every iteration up to K = 10⁴
-    run = ipmd.actor_critic(small, 25_001, 0.2, seed=0, epsilon=0.2)
+    run = ipmd.actor_critic(small, 25_001, 0.2, seed=0, epsilon=0.2, record_every=grid_record_every(25_001))
     assert run.recorded.size <= 10_000 and run.recorded[-1] == 25_001
     assert set(np.diff(run.recorded[:-1])) == {3}  # ⌈25,001 / 10⁴⌉
+    default = ipmd.actor_critic(small, 25_001, 0.2, seed=0, epsilon=0.2)  # J = 6 records, spaced in log k
+    assert default.recorded.tolist() == [1, 7, 57, 435, 3_298, 25_001]  # ⌊25,001^(j/5)⌋, j = 0…5, by hand
 
 
 def test_a_sweep_records_the_actor_critic_grid(tmp_path):
