@@ -109,7 +109,8 @@ def sampling_benchmarks(repeat: int = 5) -> None:
     2.2, compiled) at the same budget, 4 × 10⁶ transitions, under the uniform policy and under a
     random (Dirichlet) one (target: TD at least as fast as Monte Carlo); ``td_q`` on 1,000 chains
     sharing one table; and ``actor_critic`` (Algorithm 2.3, compiled; 10⁶ transitions recording f
-    every 10⁵, and 10⁶ with the default record_every, ⌈K/10⁴⌉ = 100; target ≥ 10⁶/s). Whole
+    every 10⁵, and 10⁶ with the default records, log-spaced, 174 of them since issue 29; target
+    ≥ 10⁶/s). Whole
     calls are timed, set-up included; the kernels are compiled (or loaded from numba's cache)
     before the clock starts."""
     from ipmd import sampling
@@ -127,7 +128,7 @@ def sampling_benchmarks(repeat: int = 5) -> None:
     runs["actor_critic, K = 10⁶, f every 10⁵"] = lambda: ipmd.actor_critic(
         mdp, 1_000_000, steps.constant(0.01), seed=0, epsilon=0.3, record_every=100_000).iterations
     critic = {
-        "actor_critic, K = 10⁶, default record_every": lambda: ipmd.actor_critic(
+        "actor_critic, K = 10⁶, default records (log-spaced)": lambda: ipmd.actor_critic(
             mdp, 1_000_000, steps.constant(0.01), seed=0, epsilon=0.3).iterations,
     }
     best = {name: (0.0, 0.0) for name in (*runs, *critic)}

@@ -29,7 +29,7 @@ def ipmd(
     seed: Seed = None,
     pi0: npt.ArrayLike | None = None,
     mirror: str = "exact",
-    progress: bool = False,
+    progress: bool | None = False,
     *,
     tau: int | None = None,
     keep_policies: bool = False,
@@ -66,8 +66,9 @@ def ipmd(
     mirror : {"exact", "slsqp"}
         The closed-form step in log space, or Appendix A's per-state SLSQP solve (slow; for
         reproducing the thesis' numbers).
-    progress : bool
-        Show a tqdm progress bar.
+    progress : bool or None
+        A tqdm bar on stderr: True always, False (the default) never, None only when stderr is a
+        terminal (tqdm's ``disable=None``).
     tau : int, optional
         The window of Assumption 1 for ``order="bounded"``; the block length for ``order="block"``.
     keep_policies : bool
@@ -139,7 +140,7 @@ def aggregated_ipmd(
     q_budget: int | None = None,
     estimator_options: dict[str, Any] | None = None,
     initial_pass: bool = False,
-    progress: bool = False,
+    progress: bool | None = False,
     solver: str = "auto",
 ) -> Run:
     """Incremental *aggregated* policy mirror descent: Algorithm 3.1 with a memory of every task's Q.
@@ -264,7 +265,7 @@ def pmd(
     step: StepLike,
     pi0: npt.ArrayLike | None = None,
     mirror: str = "exact",
-    progress: bool = False,
+    progress: bool | None = False,
     *,
     keep_policies: bool = False,
     solver: str = "auto",
