@@ -278,6 +278,15 @@ def test_the_thesis_forms_with_extreme_terms_are_their_high_precision_values(G, 
         assert value == want or value == pytest.approx(want, rel=1e-12)
 
 
+@pytest.mark.parametrize("tau", [997, 10**6, 2**50, 2**53])
+def test_the_proofs_forms_where_their_denominator_cancels(tau):
+    """Δ = √(k+τ+2) − √(τ+3) at k = 2 is about 1/(2√τ): float64 lost every digit of it at
+    τ = 2⁵⁰ (the proof's forms came out 0.5 to 2 times their value, or inf)."""
+    expected = independent_forms_mp(2, tau, 0.5, 2, 1.0, 1.0)
+    assert bounds.proof_final(2, tau, 0.5, 2, 1.0, 1.0) == pytest.approx(expected[1], rel=1e-12)
+    assert bounds.corrected(2, tau, 0.5, [2, 3], 1.0, 1.0)[0] == pytest.approx(expected[2], rel=1e-12)
+
+
 def test_the_extreme_cases_above_reach_beyond_float64_and_stay_below_it():
     assert math.inf in independent_forms_mp(2, 2, 0.5, 2, 1e308, 1e308)
     assert all(map(math.isfinite, independent_forms_mp(2, 2, 0.5, 1e300, 1e308, 1e308)))
@@ -356,6 +365,9 @@ def test_monte_carlo_error_at_a_subnormal_delta(delta):
     dict(horizon=10**5, budget=10**12),
     dict(r_min=-1e308, r_max=1e308),  # ΔR beyond float64, ε is not
     dict(r_min=1e307, r_max=1.5e308, modulo_constants=True),
+    dict(budget=10**700, r_min=-1e300, r_max=1e300),  # m beyond float64, and W·√(L/2m) = 10²⁰⁰·… is not 0
+    dict(gamma=1 - 1e-12, budget=10**12),  # 1 − γ³ = 3·10⁻¹² lost 5 digits to cancellation
+    dict(r_min=-3e-320, r_max=1e-310),  # subnormal rewards: scaled, so that ε keeps its digits
 ])
 def test_monte_carlo_error_with_extreme_arguments_is_its_high_precision_value(kwargs):
     arguments = dict(budget=10**6, delta=0.05, gamma=0.9, r_min=0.0, r_max=1.0, horizon=3, iterations=1,
@@ -375,6 +387,8 @@ def test_monte_carlo_error_for_geometric_lengths_with_extreme_arguments():
     ordinary = bounds.monte_carlo_error(10**6, 0.05, 0.9, 2, 3, -1.0, 1.0)
     huge = bounds.monte_carlo_error(10**6, 0.05, 0.9, 2, 3, -2.0**1020, 2.0**1020)
     assert huge == 2.0**1020 * ordinary  # a power of two: exact
+    tiny = bounds.monte_carlo_error(10**6, 0.05, 0.9, 2, 3, -1e-310, 1e-310)  # subnormal: 2⁻¹⁰⁴⁰ or so
+    assert tiny == pytest.approx(1e-310 * ordinary, rel=1e-12)
     near_one = bounds.monte_carlo_error(10**18, 0.1, 1 - 1e-12, 1, 1, 0.0, 1.0)
     rounds = ipmd.sampling.monte_carlo_rounds(10**18, 1 - 1e-12, 1)
     # at most the ε of the grid's first level ℓ₀ = the smallest with nγ^ℓ < δ − 10⁻⁹ (E7, by hand)
@@ -421,3 +435,26 @@ def test_sample_complexity_refuses_what_float64_or_memory_cannot_hold(call, mess
     tried to allocate 274 GiB."""
     with pytest.raises(ValueError, match=message):
         call()
+
+
+def test_monte_carlo_error_accepts_the_rounds_of_monte_carlo_rounds_at_a_subnormal_gamma():
+    """γ = 5e-324: every rollout is one transition and monte_carlo_rounds gives ⌊budget/|𝒮||𝒜|⌋
+    rounds, which monte_carlo_error refused ("expected length exceeds the budget") by a rounding
+    of m·|𝒮||𝒜|/(1 − γ) to float64 (2⁵⁴ − 1 rounds up)."""
+    budget = 2**54 - 1
+    assert ipmd.sampling.monte_carlo_rounds(budget, 5e-324, 1) == budget
+    value = bounds.monte_carlo_error(budget, 0.5, 5e-324, 1, 1, 0.0, 1.0)
+    # E7 at the level ℓ = 1 (returns in [0, 1], bias γ/(1 − γ) = 5e-324, δ' = δ − 10⁻⁹ − nγ)
+    assert value == pytest.approx(math.sqrt(math.log(2 / (0.5 - 1e-9)) / (2 * budget)), rel=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+def test_sample_complexity_with_a_huge_reward_range():
+    """ΔR = 1e300: (ΔR(1 − γᴴ)/(1 − γ))² overflowed as a Python float (OverflowError). The target
+    1.0 is out of reach of the bound (its ΔR² term is about 10⁶⁰⁰/√B, and even the exact-Q bound
+    at the largest k searched is far above it, by R7 transcribed independently): said so."""
+    from test_repaired import by_hand_mp
+
+    assert by_hand_mp(1, 1, 0.5, 10**6, 0.0, r_max=1e300) > 10**500
+    with pytest.raises(ValueError, match="target 1.0 is not reached by the bound"):
+        bounds.sample_complexity(1.0, 5e-324, 1, 1, 0.5, 0.0, 2, 2, r_min=0.0, r_max=1e300, max_blocks=10**6)

@@ -1,8 +1,9 @@
 """Property tests over the accepted ranges of the bounds and the estimators' integer arguments
 (issue 29): extreme floats (subnormal δ, rewards and terms near the largest float64, γ within
 2⁻⁵³ of 1) and integers beyond int64 and float64. Every value is held to an independent
-transcription in mpmath at 60 digits (``by_hand_mp`` of test_repaired.py, ``independent_forms_mp``
-and ``hoeffding_mp`` of test_bounds.py), or an argument is refused with an error naming it.
+transcription in mpmath at 60 digits (``by_hand_mp`` and ``summed_form_mp`` of test_repaired.py,
+``independent_forms_mp`` and ``hoeffding_mp`` of test_bounds.py, ``chernoff_mp`` of
+test_sampling.py), or an argument is refused with an error naming it.
 
 Derandomized (conftest's profile) and kept small: a few seconds in all.
 """
@@ -16,7 +17,8 @@ import pytest
 from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 from test_bounds import hoeffding_mp, independent_forms_mp
-from test_repaired import by_hand_mp
+from test_repaired import by_hand_mp, summed_form_mp
+from test_sampling import chernoff_mp
 
 import ipmd
 from ipmd import bounds, sampling
@@ -103,24 +105,6 @@ def test_monte_carlo_error_for_truncated_rollouts_is_its_value_in_high_precision
     expected = float(hoeffding_mp(budget, delta, gamma, pairs, r_min, r_max, horizon, iterations, modulo))
     event("inf" if math.isinf(expected) else "finite")
     assert close(value, expected), (value, expected)
-
-
-def chernoff_mp(n, p, budget):
-    """min over θ ∈ (0, −ln(1−p)) of exp(−θ(budget+1))·(p e^θ/(1 − (1−p)e^θ))ⁿ, the Chernoff bound
-    on P(L₁ + … + L_n > budget) for L ∼ Geometric(p), by golden-section search on its logarithm
-    (convex in θ), in mpmath at 40 digits."""
-    with mpmath.workdps(40):
-        p = mpmath.mpf(p)
-        if p == 1:
-            return mpmath.mpf(0 if n <= budget else 1)
-        def log_bound(theta):
-            return -theta * (budget + 1) + n * (mpmath.log(p) + theta - mpmath.log(1 - (1 - p) * mpmath.exp(theta)))
-        low, high = mpmath.mpf(0), -mpmath.log(1 - p)
-        ratio = (mpmath.sqrt(5) - 1) / 2
-        for _ in range(200):
-            a, b = high - ratio * (high - low), low + ratio * (high - low)
-            low, high = (low, b) if log_bound(a) < log_bound(b) else (a, high)
-        return mpmath.exp(min(log_bound((low + high) / 2), mpmath.mpf(0)))
 
 
 @settings(max_examples=40)
@@ -220,3 +204,51 @@ def test_sample_complexity_points_are_valid_at_any_delta(target, delta, tasks, g
     eps = hoeffding_mp(result.budget, delta, gamma, S * A, 0.0, 1.0, horizon, result.iterations, True)
     assert result.q_error == pytest.approx(float(eps), rel=1e-9)
     assert by_hand_mp(tasks, tasks, gamma, result.iterations, D0, eps=eps) <= target * (1 + 1e-12)
+
+
+@settings(max_examples=40)
+@given(tasks=st.sampled_from([1, 2, 3]), per_task=st.integers(1, 3), gamma=gammas,
+       scale=st.one_of(st.sampled_from([1.0, 1e-150, 1e150, 1e300]), st.floats(1e-150, 1e300)),
+       blocks=st.integers(1, 5), D0=terms, rewards=reward_ranges(), eps=epsilons)
+def test_repaired_from_steps_is_its_value_in_high_precision_or_inf(tasks, per_task, gamma, scale, blocks, D0, rewards,
+                                                                   eps):
+    """R6 from the steps α_t = scale·2/√(t+τ+1): its value in mpmath, or +inf where float64
+    overflows on the way (documented: valid, if vacuous), never less, never NaN."""
+    tau = tasks * per_task
+    steps = scale * 2 / np.sqrt(np.arange(tau * blocks) + tau + 1)
+    assume(np.all(np.isfinite(steps)) and steps.min() >= 1e-150 and np.all(np.diff(steps) <= 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        values = bounds.repaired_from_steps(tasks, tau, gamma, steps, D0, r_min=rewards[0], r_max=rewards[1],
+                                            q_error=eps)
+    for value, expected in zip(values, summed_form_mp(tasks, tau, gamma, steps, D0, *rewards, eps=eps)):
+        assert value == math.inf or close(value, expected), (value, expected)
+
+
+@settings(max_examples=40)
+@given(budget=st.one_of(st.integers(1, 10**7), st.integers(1, 2**63 - 1)), delta=st.floats(2e-9, 1.0, exclude_max=True),
+       gamma=gammas, n_states=st.integers(1, 20), rewards=reward_ranges(), iterations=st.integers(1, 100),
+       modulo=st.booleans())
+def test_monte_carlo_error_for_geometric_lengths_over_the_accepted_range(budget, delta, gamma, n_states, rewards,
+                                                                        iterations, modulo):
+    """monte_carlo_rounds' rounds are always accepted as monte_carlo_q's (γ = 5e-324 refused them
+    by a rounding of m·|𝒮||𝒜|/(1 − γ)), ε is not NaN, and it is homogeneous in the rewards (ε of
+    rewards scaled by 2⁻⁶⁰⁰ is ε scaled by 2⁻⁶⁰⁰, as float64 rounds it: subnormal rewards kept
+    their digits); or a clear refusal."""
+    call = lambda low, high: bounds.monte_carlo_error(budget, delta, gamma, n_states, 1, low, high,  # noqa: E731
+                                                      iterations=iterations, modulo_constants=modulo)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            value = call(*rewards)
+        except ValueError as error:
+            assert "too small for one rollout" in str(error) or "must exceed monte_carlo_q's" in str(error), error
+            return
+        assert value >= 0 and not math.isnan(value)
+        low, high = (math.ldexp(r, -600) for r in rewards)
+        assume(low < high)
+        scaled = call(low, high)
+        if math.isinf(value):  # ε beyond float64: so is 2⁶⁰⁰ times the ε of the scaled rewards
+            assert scaled * 2.0**300 * 2.0**300 == math.inf
+        else:
+            assert scaled == pytest.approx(math.ldexp(value, -600), rel=1e-12, abs=5e-324)

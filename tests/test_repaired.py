@@ -370,3 +370,46 @@ def test_an_overflowing_q_error_array_gives_inf():
     assert np.all(value == math.inf)
     steps = bounds.repaired_from_steps(2, 2, 0.5, [1e300] * 4, 1.0, q_error=1e200)
     assert np.all(steps == math.inf)
+
+
+def summed_form_mp(N, tau, g, steps, D0, r_min=0.0, r_max=1.0, eps=0.0):
+    """R6 with E5's error sum for a constant ε (docs/theorem_3_6.md), block by block from the
+    steps, in mpmath at 60 digits: for B = 1, …, ⌊K/τ⌋,
+    [D0 + ΔR·S_var + c²·S_sq + Σ_b X_b] / ((τ/N)(1−γ)·S_min), c = ΔR/(2(1−γ))."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        alpha = [mpmath.mpf(float(a)) for a in steps]
+        g, D0, eps = mpmath.mpf(g), mpmath.mpf(D0), mpmath.mpf(eps)
+        dR = mpmath.mpf(r_max) - mpmath.mpf(r_min)
+        c = dR / (2 * (1 - g))
+        values, s_min, s_var, s_sq, s_eps = [], 0, 0, 0, 0
+        for b in range(len(alpha) // tau):
+            block = alpha[b * tau:(b + 1) * tau]
+            s_min += block[-1]
+            s_var += sum(a - block[-1] for a in block)
+            s_sq += sum(block) ** 2 / 2 + sum(a * a for a in block)
+            before = 0
+            for a in block:
+                before += a
+                s_eps += 2 * a * eps + c * a * eps * before + a * a * (c * eps + eps**2 / 2)
+            values.append((D0 + dR * s_var + c**2 * s_sq + s_eps) / (mpmath.mpf(tau) / N * (1 - g) * s_min))
+        return [float(v) for v in values]
+
+
+def test_summed_form_mp_is_repaired_from_steps_at_ordinary_arguments():
+    steps = 2 / np.sqrt(np.arange(60) + 3 + 1)
+    for eps in (0.0, 0.05):
+        np.testing.assert_allclose(bounds.repaired_from_steps(3, 3, 0.9, steps, 0.8, r_min=-1.0, q_error=eps),
+                                   summed_form_mp(3, 3, 0.9, steps, 0.8, r_min=-1.0, eps=eps), rtol=1e-12)
+
+
+def test_repaired_from_steps_refuses_steps_whose_squares_underflow():
+    """Steps of 1e-300: their squares underflowed to 0 and the bound came out 0 where it is
+    5.3·10⁻³⁰¹ (found by tests/test_fuzz_numerics.py's search)."""
+    assert summed_form_mp(1, 1, 0.5, [1e-300 * 2 / math.sqrt(2)], 0.0)[0] > 0
+    with pytest.raises(ValueError, match=r"steps must be at least 1e-150 .*got 1.41e-300"):
+        bounds.repaired_from_steps(1, 1, 0.5, [1e-300 * 2 / math.sqrt(2)], 0.0)
+    smallest = 1e-150 * 2 / np.sqrt(np.arange(8) + 3)
+    assert bounds.repaired_from_steps(1, 1, 0.5, smallest / smallest[-1] * 1e-150, 0.0) == pytest.approx(
+        summed_form_mp(1, 1, 0.5, smallest / smallest[-1] * 1e-150, 0.0), rel=1e-12)

@@ -271,6 +271,41 @@ def test_a_discount_below_rounding_gives_rollouts_of_one_step():
     assert used == 600
 
 
+def chernoff_mp(n, p, budget):
+    """min over θ ∈ (0, −ln(1−p)) of exp(−θ(budget+1))·(p e^θ/(1 − (1−p)e^θ))ⁿ, the Chernoff bound
+    on P(L₁ + … + L_n > budget) for L ∼ Geometric(p), by golden-section search on its logarithm
+    (convex in θ), in mpmath at 40 digits."""
+    import mpmath
+
+    with mpmath.workdps(40):
+        p = mpmath.mpf(p)
+        if p == 1:
+            return mpmath.mpf(0 if n <= budget else 1)
+
+        def log_bound(theta):
+            return -theta * (budget + 1) + n * (mpmath.log(p) + theta - mpmath.log(1 - (1 - p) * mpmath.exp(theta)))
+
+        low, high = mpmath.mpf(0), -mpmath.log(1 - p)
+        ratio = (mpmath.sqrt(5) - 1) / 2
+        for _ in range(200):
+            a, b = high - ratio * (high - low), low + ratio * (high - low)
+            low, high = (low, b) if log_bound(a) < log_bound(b) else (a, high)
+        return mpmath.exp(min(log_bound((low + high) / 2), mpmath.mpf(0)))
+
+
+@pytest.mark.parametrize("budget, gamma, n_pairs", [(1_125_635_829_858_195, 1 - 1e-12, 1), (10**9, 0.9999, 7),
+                                                    (5000, 0.9, 12)])
+def test_monte_carlo_rounds_keep_the_budget_with_the_stated_probability(budget, gamma, n_pairs):
+    """At γ = 1 − 10⁻¹² the Chernoff bound lost digits to cancellation: 917 rounds were taken for
+    safe where their bound is 1.08·10⁻⁹ (issue 29). The rounds chosen meet both conditions of
+    the docstring, by an independent Chernoff bound, and one more round misses one of them."""
+    rounds = sampling.monte_carlo_rounds(budget, gamma, n_pairs)
+    assert rounds * n_pairs <= budget * (1 - gamma)
+    assert chernoff_mp(rounds * n_pairs, 1 - gamma, budget) <= 1e-9
+    more = (rounds + 1) * n_pairs
+    assert more > budget * (1 - gamma) or chernoff_mp(more, 1 - gamma, budget) > 1e-9 * (1 - 1e-3)
+
+
 @pytest.mark.filterwarnings("error")
 def test_truncation_bias_bound_at_extreme_arguments():
     """γᴴ with H = 10⁴⁰⁰ raised OverflowError; it underflows to 0. A bound beyond float64 is +inf."""
@@ -278,3 +313,13 @@ def test_truncation_bias_bound_at_extreme_arguments():
     assert sampling.truncation_bias_bound(1 - 2**-53, 10**400, 1e300) == 0.0
     assert sampling.truncation_bias_bound(0.5, 0, 1e308) == math.inf  # 2·10³⁰⁸ > the largest float64
     assert sampling.truncation_bias_bound(0.5, 1, 1e308) == 1e308  # exactly: 0.5·1e308/0.5
+    # γᴴ below the smallest normal float64 (0.5¹¹⁰⁰ underflows to 0) with a large r_max, and a
+    # subnormal r_max: the value in mpmath, not 0 or a value that lost its digits
+    import mpmath
+
+    with mpmath.workdps(60):
+        for gamma, horizon, r_max in [(0.5, 1100, 1e300), (0.999999999999, 2025, 5e-324)]:
+            g = mpmath.mpf(gamma)
+            expected = float(g**horizon * mpmath.mpf(r_max) / (1 - g))
+            assert expected > 0
+            assert sampling.truncation_bias_bound(gamma, horizon, r_max) == pytest.approx(expected, rel=1e-12)

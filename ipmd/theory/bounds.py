@@ -731,7 +731,9 @@ def repaired_from_steps(N: int, tau: int, gamma: float, steps: npt.ArrayLike, D0
     ``q_error=0`` gives the exact-Q form bit for bit. Where float64 overflows (steps, ε or a
     reward range near 1e154 and above, whose squares are beyond float64) the bound is +inf: valid,
     if vacuous, since every term of the numerator is non-negative and the denominator overflows
-    only where the numerator's squares do (NaN = inf/inf is returned as +inf).
+    only where the numerator's squares do (NaN = inf/inf is returned as +inf). Steps below 1e-150
+    are refused (ValueError naming ``steps``): their squares underflow, and the bound came out 0
+    where it is 5·10⁻³⁰¹ (issue 29).
     """
     _check_arguments(N, tau, gamma, tau, 0.0, D0, 1)
     if tau % N:
@@ -742,6 +744,9 @@ def repaired_from_steps(N: int, tau: int, gamma: float, steps: npt.ArrayLike, D0
         raise ValueError(f"steps must be a 1-D array of at least tau = {tau} step sizes, got shape {alpha.shape}")
     if not (np.all(np.isfinite(alpha)) and np.all(alpha > 0)):
         raise ValueError("steps must be finite and > 0")
+    if alpha.min() < 1e-150:
+        raise ValueError(f"steps must be at least 1e-150 (their squares are summed in float64, and smaller ones "
+                         f"underflow: the bound would come out too small), got {alpha.min():.3g}")
     if np.any(np.diff(alpha) > 1e-15 * alpha[:-1]):
         raise ValueError("steps must be non-increasing (the block inequality uses α_b^min = the block's last step)")
     with np.errstate(over="ignore"):  # squares beyond float64 are inf: the bound is then +inf (docstring)
@@ -1054,7 +1059,8 @@ def monte_carlo_error(budget: int, delta: float, gamma: float, n_states: int, n_
     if rounds is None:
         rounds = monte_carlo_rounds(budget, gamma, pairs)
     m = integer("rounds", rounds, minimum=1)
-    if _float(m * pairs) / (1 - gamma) > budget:
+    # monte_carlo_rounds' own bracket, ⌊budget(1 − γ)/|𝒮||𝒜|⌋ in float64: its rounds always pass
+    if m > (0 if pairs > budget else int(budget * (1 - gamma) // pairs)):
         raise ValueError(f"rounds = {m} cannot be monte_carlo_q's for budget {budget}: its expected length "
                          f"{_float(m * pairs) / (1 - gamma):.4g} exceeds the budget")
     room = per_estimate - MONTE_CARLO_DROP_PROBABILITY
@@ -1089,13 +1095,15 @@ _MAX_LEVELS = 10**6
 def _scaled_where_overflowing(epsilon: Callable[[float, float], float], r_min: float, r_max: float) -> float:
     """``epsilon(r_min, r_max)``, an ε of :func:`monte_carlo_error`, which is homogeneous of degree
     1 in the rewards (ε(λr_min, λr_max) = λ·ε(r_min, r_max) for λ > 0). Where float64 overflows
-    on the way (rewards near 1e308), it is computed for the rewards scaled by a power of two
-    (exact) and scaled back: the correct ε, +inf only where ε itself exceeds the largest float64."""
+    on the way (rewards near 1e308), or the rewards are below 2⁻⁵⁰⁰ (subnormal ones lose their
+    digits), it is computed for the rewards scaled by a power of two (exact) and scaled back:
+    the correct ε, +inf only where ε itself exceeds the largest float64."""
     with np.errstate(over="ignore", invalid="ignore"):
-        value = epsilon(r_min, r_max)
-        if math.isfinite(value):
-            return value
         exponent = math.frexp(max(abs(r_min), abs(r_max)))[1]
+        if exponent >= -500:  # rewards of ordinary size: directly, bit for bit as before issue 29
+            value = epsilon(r_min, r_max)
+            if math.isfinite(value):
+                return value
         scaled = epsilon(math.ldexp(r_min, -exponent), math.ldexp(r_max, -exponent))
         return float(np.ldexp(scaled, exponent))
 
@@ -1173,10 +1181,10 @@ def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: floa
 
     def rounds_needed(eps: np.ndarray, blocks: np.ndarray, H: int | np.integer[Any]) -> np.ndarray:
         """The fewest m with b_H + W_H √(ln(2|𝒮||𝒜|k/δ)/(2m)) ≤ ε (inf if the bias leaves no room)."""
-        bias = gamma**H * delta_r / (2 * (1 - gamma))
-        width = delta_r * _one_minus_power(gamma, int(H)) / (1 - gamma)
-        room = eps - bias
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a reward range near float64's top
+            bias = gamma**H * delta_r / (2 * (1 - gamma))
+            width = np.float64(delta_r * _one_minus_power(gamma, int(H)) / (1 - gamma))  # numpy: inf, no OverflowError
+            room = eps - bias
             m = np.ceil(log_union(blocks) * width**2 / (2 * room**2) * (1 + 1e-12))
         return np.where(room > 0, m, np.inf)
 
@@ -1201,7 +1209,8 @@ def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: floa
         eps, _ = admissible(blocks)
         costs = np.full((horizons.size, blocks.size), np.inf)
         for j, H in enumerate(horizons):
-            costs[j] = blocks * tau * rounds_needed(eps, blocks, H) * pairs * H
+            with np.errstate(over="ignore"):  # a cost beyond float64 is inf: never the best
+                costs[j] = blocks * tau * rounds_needed(eps, blocks, H) * pairs * H
         costs[~np.isfinite(costs)] = np.inf
         which = np.argmin(costs, axis=0)
         return costs[which, np.arange(blocks.size)], horizons[which]
