@@ -164,6 +164,10 @@ def test_interval_of_constant_values_is_the_value():
     ({"values": [1.0, 2.0], "confidence": 95}, ValueError, "confidence"),
     ({"values": [1.0, 2.0], "reps": 10}, ValueError, "reps"),
     ({"values": [1.0, 2.0], "reps": 1e4}, ValueError, "reps"),
+    ({"values": [1.0, 2.0], "reps": 2**70}, ValueError,
+     r"^reps × the quantities estimated \(1180591620717411303424 × 1\)"),
+    ({"values": np.zeros((2, 1000)), "reps": 100_001}, ValueError,
+     r"^reps × the quantities estimated \(100001 × 1000\) must be at most 100,000,000"),
     ({"values": [1.0, 2.0], "statistic": "mode"}, ValueError, "statistic"),
     ({"values": [1.0, 2.0], "seed": None}, TypeError, "seed"),
     ({"values": [1.0, 2.0], "seed": 1.5}, TypeError, "seed"),
@@ -363,3 +367,21 @@ def test_interval_bands_takes_an_object_column_of_numbers_and_huge_errors():
     # median of four: the mean of the middle two, LARGEST and LARGEST
     assert bands["median"].tolist() == [LARGEST] and bands["ci_high"].tolist() == [LARGEST]
     assert LARGEST / 2 <= bands["ci_low"].iloc[0] < LARGEST  # a resample's median: LARGEST/2 at the least
+
+
+def test_interval_ends_on_equal_resampled_statistics_are_never_inverted():
+    """Found by tests/test_fuzz_analysis.py: ten seeds at v and one at 0, where both ends fall between
+    resampled IQMs equal to v. scipy's quantile, (1 − g)·a + g·b with a = b = v, rounds the two ends
+    an ulp apart on either side of v, the low one above: the ends are put in order."""
+    v = 37.18667689313785
+    interval = analysis.interval_estimate([0.0] + [v] * 10, seed=0, reps=100, confidence=0.7972515301259182)
+    assert interval.low <= interval.high
+    ulp = np.spacing(v)
+    assert abs(interval.low - v) <= ulp and abs(interval.high - v) <= ulp
+
+
+def test_interval_bands_names_a_group_of_one_seed():
+    frame = tidy_runs()
+    one = frame[(frame.group == "b") | (frame.seed == 0)]
+    with pytest.raises(ValueError, match=r"^group 'a': needs at least 2 seeds to resample, got 1$"):
+        analysis.interval_bands(one, seed=0)

@@ -26,11 +26,15 @@ from ..solvers.run import Run
 
 __all__ = ["iterations_to_error", "spread", "run_errors", "log_spaced", "thin", "linear_rate",
            "REQUIRED_SPREAD_COLUMNS", "iqm", "IntervalEstimate", "interval_estimate", "interval_bands",
-           "STATISTICS", "BOOTSTRAP_REPS"]
+           "STATISTICS", "BOOTSTRAP_REPS", "MAX_RESAMPLED"]
 
 BOOTSTRAP_REPS = 2_000
 """Bootstrap resamples per interval unless told otherwise (``rliable`` uses 50,000; at 2,000 the
 Monte Carlo error of a 95% percentile end is about a tenth of the interval's width or less)."""
+
+MAX_RESAMPLED = 100_000_000
+"""At most this many resampled statistics (``reps`` × the quantities estimated at once) per
+:func:`interval_estimate`: they are held in memory together (800 MB at this bound)."""
 
 
 def log_spaced(n: int, points: int = 200) -> np.ndarray:
@@ -236,7 +240,8 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
     strata : array_like, shape (n_seeds,), optional
         A label per row; rows with one label form a stratum. None: one stratum.
     reps : int
-        Bootstrap resamples B, at least 100.
+        Bootstrap resamples B, at least 100, and at most ``MAX_RESAMPLED`` divided by the number of
+        quantities (the trailing size of ``values``).
     confidence : float
         The interval's coverage c, in (0, 1).
 
@@ -267,6 +272,10 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
         raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     if array.shape[0] == 0 or 0 in array.shape:
         raise ValueError(f"values must not be empty, got shape {array.shape}")
+    quantities = array.size // array.shape[0]
+    if reps * quantities > MAX_RESAMPLED:  # the B resampled statistics of every quantity are held at once
+        raise ValueError(f"reps × the quantities estimated ({reps} × {quantities}) must be at most {MAX_RESAMPLED:,} "
+                         f"(the resampled statistics are held in memory, 8 bytes each), got reps={reps}")
     labels = np.zeros(array.shape[0], dtype=int) if strata is None else _labels(strata)
     if labels.shape != (array.shape[0],):
         raise ValueError(f"strata must give one label per row of values ({array.shape[0]}), got shape {labels.shape}")
@@ -297,6 +306,9 @@ def interval_estimate(values: npt.ArrayLike, *, seed: int, statistic: str = "iqm
                                        paired=False, axis=0, confidence_level=float(confidence),
                                        method="percentile", rng=np.random.default_rng(seed))
     low, high = result.confidence_interval
+    # scipy's quantile interpolates as (1 − g)·a + g·b, which for a = b can round an ulp away from a:
+    # two ends on equal resampled statistics can come out inverted by an ulp. Then they are swapped.
+    low, high = np.minimum(low, high), np.maximum(low, high)
     # Where every seed gives the same value the interval is that value exactly (the resampled
     # statistic can differ from the point estimate in its last bit: other summation orders).
     constant = np.all(array == array[:1], axis=0)
@@ -370,6 +382,8 @@ def interval_bands(frame: pd.DataFrame, *, seed: int, statistic: str = "iqm", re
         table = rows.pivot(index="seed", columns="x", values="error")
         if table.isna().any().any():
             raise ValueError(f"group {group!r}: every x must hold every seed (some (seed, x) rows are missing)")
+        if len(table) < 2:
+            raise ValueError(f"group {group!r}: needs at least 2 seeds to resample, got {len(table)}")
         values = table.to_numpy(dtype=np.float64)
         interval = interval_estimate(values, seed=seed, statistic=statistic, reps=reps, confidence=confidence)
         scale = _power_of_two_scale(values, 2)  # the median of two values near the largest float overflows
