@@ -407,7 +407,7 @@ def _error_column(frame: pd.DataFrame) -> np.ndarray:
     numeric = (pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_complex_dtype(column)
                and not isinstance(column.dtype, pd.CategoricalDtype))
     if not numeric:
-        reals = column.dtype == object and all(isinstance(v, Real) and not isinstance(v, str) for v in column)
+        reals = column.dtype == object and all(isinstance(v, Real) for v in column)
         if not reals:
             first = next((i for i, v in enumerate(column) if not isinstance(v, Real)), 0)
             raise TypeError(f"frame column 'error' must hold real numbers, got dtype {column.dtype} "
