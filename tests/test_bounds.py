@@ -248,7 +248,7 @@ def test_k_must_be_numeric(k):
 
 def independent_forms_mp(N, t, g, k, G, D):
     """``independent_forms`` in mpmath at 60 digits (unbounded exponents): the printed form, the
-    proof's last display and the corrected chain, for k ≥ 2."""
+    proof's last display and the corrected chain (inf at k = 1, where the proof's are undefined)."""
     import mpmath
 
     with mpmath.workdps(60):
@@ -257,6 +257,8 @@ def independent_forms_mp(N, t, g, k, G, D):
             4 * mpmath.sqrt(2) * N + N * t * (8 * (t + 1) + mpmath.log(k))) / (2 * (1 - g) ** 3 * mpmath.sqrt(k))
         a0 = 2 / mpmath.sqrt(t + 1)
         d = 4 * (1 - g) * t * (mpmath.sqrt(k + t + 2) - mpmath.sqrt(t + 3))
+        if d == 0:
+            return float(printed), math.inf, math.inf
         last = (g * t * a0 * G + N * t * D + 4 * N * g * mpmath.sqrt(t) / (1 - g)
                 + 4 * N * (1 + g) * t**2 * (1 + mpmath.log(k + t)) / (1 - g) ** 2) / d
         fixed = (g * t * a0 * G + N * t * D + t * 4 * N * g * mpmath.sqrt(t) / (1 - g)

@@ -179,9 +179,9 @@ def test_first_k_below_over_any_horizon(horizon, threshold):
     k = call()
     event("none" if k is None else "found")
     if k is None:
-        assert independent_forms_mp(1, 1, 0.5, max(horizon, 2), 1.0, 0.5)[0] > threshold
+        assert independent_forms_mp(1, 1, 0.5, horizon, 1.0, 0.5)[0] > threshold
         return
-    assert k <= horizon and independent_forms_mp(1, 1, 0.5, max(k, 2), 1.0, 0.5)[0] <= threshold * (1 + 1e-12)
+    assert k <= horizon and independent_forms_mp(1, 1, 0.5, k, 1.0, 0.5)[0] <= threshold * (1 + 1e-12)
     if k > 8:  # the form decreases from k = 8 on
         assert independent_forms_mp(1, 1, 0.5, k - 1, 1.0, 0.5)[0] > threshold * (1 - 1e-12)
 
