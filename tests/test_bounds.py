@@ -460,3 +460,35 @@ def test_sample_complexity_with_a_huge_reward_range():
     assert by_hand_mp(1, 1, 0.5, 10**6, 0.0, r_max=1e300) > 10**500
     with pytest.raises(ValueError, match="target 1.0 is not reached by the bound"):
         bounds.sample_complexity(1.0, 5e-324, 1, 1, 0.5, 0.0, 2, 2, r_min=0.0, r_max=1e300, max_blocks=10**6)
+
+
+def geometric_mp(delta, gamma, pairs, rounds, r_min, r_max, iterations=1, modulo_constants=False, levels=range(1, 400)):
+    """E7 for geometric lengths, from the docstring of ``bounds.monte_carlo_error``, in mpmath at
+    60 digits: min over the levels ℓ with δ' = δ/iterations − 10⁻⁹ − nγ^ℓ > 0 of
+    b_ℓ + W_ℓ·√(ln(2|𝒮||𝒜|/δ')/(2m)), n = m|𝒮||𝒜|."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        g, lo, hi, m = mpmath.mpf(gamma), mpmath.mpf(r_min), mpmath.mpf(r_max), rounds
+        scale = (hi - lo) / 2 if modulo_constants else max(abs(lo), abs(hi))
+        best = mpmath.inf
+        for level in levels:
+            left = mpmath.mpf(delta) / iterations - mpmath.mpf(1e-9) - m * pairs * g**level
+            if left <= 0:
+                continue
+            width = max(hi, level * hi) - min(lo, level * lo)
+            value = g**level * scale / (1 - g) + width * mpmath.sqrt(mpmath.log(2 * pairs / left) / (2 * m))
+            best = min(best, value)
+        return best
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("r_min, r_max", [(0.0, 1.0), (-1.0, 1.0), (1.0, 1e307), (-1e300, 1e300), (0.0, 1e-310)])
+def test_monte_carlo_error_for_geometric_lengths_is_its_high_precision_value(r_min, r_max):
+    """At r_max = 1e307, ℓ·r_max overflowed for the larger levels of the scan, which dropped out
+    of the minimum: ε came out 5·10⁻⁴ too large (found by the randomized search). Rewards
+    beyond 2⁵⁰⁰ are now scaled by a power of two first, like those below 2⁻⁵⁰⁰."""
+    budget, delta, gamma, iterations = 347, 0.5, 0.59375, 29
+    rounds = ipmd.sampling.monte_carlo_rounds(budget, gamma, 1)
+    value = bounds.monte_carlo_error(budget, delta, gamma, 1, 1, r_min, r_max, iterations=iterations)
+    assert value == pytest.approx(float(geometric_mp(delta, gamma, 1, rounds, r_min, r_max, iterations)), rel=1e-12)

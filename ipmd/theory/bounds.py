@@ -1094,13 +1094,14 @@ _MAX_LEVELS = 10**6
 
 def _scaled_where_overflowing(epsilon: Callable[[float, float], float], r_min: float, r_max: float) -> float:
     """``epsilon(r_min, r_max)``, an ε of :func:`monte_carlo_error`, which is homogeneous of degree
-    1 in the rewards (ε(λr_min, λr_max) = λ·ε(r_min, r_max) for λ > 0). Where float64 overflows
-    on the way (rewards near 1e308), or the rewards are below 2⁻⁵⁰⁰ (subnormal ones lose their
-    digits), it is computed for the rewards scaled by a power of two (exact) and scaled back:
-    the correct ε, +inf only where ε itself exceeds the largest float64."""
+    1 in the rewards (ε(λr_min, λr_max) = λ·ε(r_min, r_max) for λ > 0). Where the rewards are
+    beyond 2⁵⁰⁰ (ℓ·r_max of the geometric scan can overflow and drop the best level ℓ) or below
+    2⁻⁵⁰⁰ (subnormal ones lose their digits), or float64 overflows on the way, it is computed
+    for the rewards scaled by a power of two (exact) and scaled back: the correct ε, +inf only
+    where ε itself exceeds the largest float64. Rewards in between are taken as they are."""
     with np.errstate(over="ignore", invalid="ignore"):
         exponent = math.frexp(max(abs(r_min), abs(r_max)))[1]
-        if exponent >= -500:  # rewards of ordinary size: directly, bit for bit as before issue 29
+        if -500 <= exponent <= 500:  # rewards of ordinary size: directly, bit for bit as before issue 29
             value = epsilon(r_min, r_max)
             if math.isfinite(value):
                 return value
