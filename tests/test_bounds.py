@@ -492,3 +492,14 @@ def test_monte_carlo_error_for_geometric_lengths_is_its_high_precision_value(r_m
     rounds = ipmd.sampling.monte_carlo_rounds(budget, gamma, 1)
     value = bounds.monte_carlo_error(budget, delta, gamma, 1, 1, r_min, r_max, iterations=iterations)
     assert value == pytest.approx(float(geometric_mp(delta, gamma, 1, rounds, r_min, r_max, iterations)), rel=1e-12)
+
+
+def test_sample_complexity_with_a_tiny_reward_range_takes_one_round_at_least():
+    """ΔR = 1e-300: the width² of E7 underflowed, the search took m = 0 rounds and the re-check
+    refused with "budget must be >= 1". Every estimate takes one round at least, and the point
+    returned reaches the target by R7 + E6 transcribed independently."""
+    from test_repaired import by_hand_mp
+
+    result = bounds.sample_complexity(1.0, 5e-324, 1, 1, 0.5, 0.0, 2, 2, r_min=0.0, r_max=1e-300)
+    assert result.rounds >= 1 and result.budget == result.rounds * 4 * result.horizon
+    assert by_hand_mp(1, 1, 0.5, result.iterations, 0.0, r_max=1e-300, eps=result.q_error) <= 1.0

@@ -1187,7 +1187,8 @@ def sample_complexity(target: float, delta: float, N: int, tau: int, gamma: floa
             width = np.float64(delta_r * _one_minus_power(gamma, int(H)) / (1 - gamma))  # numpy: inf, no OverflowError
             room = eps - bias
             m = np.ceil(log_union(blocks) * width**2 / (2 * room**2) * (1 + 1e-12))
-        return np.where(room > 0, m, np.inf)
+        # at least one round: 0 only where width² underflows (a reward range of 1e-300)
+        return np.where(room > 0, np.maximum(m, 1.0), np.inf)
 
     def log_union(blocks: np.ndarray) -> np.ndarray:
         """ln(2|𝒮||𝒜|k/δ) at k = Bτ: the logarithm of the quotient where that is finite (bit for bit
