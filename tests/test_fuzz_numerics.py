@@ -134,7 +134,7 @@ def test_monte_carlo_rounds_over_the_accepted_range(budget, gamma, n_pairs, hori
         except ValueError as error:
             event("geometric: refused")
             assert "is too small for one rollout per (s, a)" in str(error)
-            too_long = n_pairs > budget * (1 - gamma) * (1 + 1e-12)  # one round's expected length
+            too_long = n_pairs > budget * (1 - gamma) * (1 - 1e-12)  # one round's expected length (to rounding)
             assert too_long or chernoff_mp(n_pairs, 1 - gamma, budget) > 1e-9 * (1 - 1e-6)  # or its tail
             return
     event("geometric: rounds")
