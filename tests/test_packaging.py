@@ -287,8 +287,8 @@ def core_venv(built, tmp_path_factory) -> Path:
     done = subprocess.run([*install, "--offline"], capture_output=True, text=True, timeout=300)
     if done.returncode != 0:  # uv's cache lacks a wheel of the lock: fetch it
         done = subprocess.run(install, capture_output=True, text=True, timeout=300)
-        if done.returncode != 0:
-            pytest.skip(f"the core dependencies could not be installed: {done.stderr.strip()[-300:]}")
+        # A failure, not a skip: the wheel-alone check must not pass without running (issue 29).
+        assert done.returncode == 0, f"the core dependencies could not be installed: {done.stderr.strip()[-300:]}"
     return venv / "bin"
 
 
@@ -340,3 +340,10 @@ def test_the_wheel_alone_cites_and_refuses_what_needs_an_extra_before_writing(co
     assert done.returncode == 0, done.stderr
     header, *rows = (tmp_path / "run.csv").read_text().splitlines()
     assert header.startswith("method,k,task,") and [row.split(",")[1] for row in rows] == ["0", "1"]
+    # the bound and a one-run sweep, as the README says a wheel with the core dependencies runs them
+    done = _in(core_venv, tmp_path, "bound", "--N", "6", "--tau", "6", "--gamma", "0.99", "--k", "600")
+    assert done.returncode == 0 and "Theorem 3.6" in done.stdout, done.stderr
+    done = _in(core_venv, tmp_path, "sweep", str(spec), "--out", "swept", "--jobs", "1", "--quiet")
+    assert done.returncode == 0, done.stderr
+    written = {path.name for path in (tmp_path / "swept").iterdir()}
+    assert {"results.parquet", "runs.parquet", "manifest.json"} <= written
