@@ -196,3 +196,16 @@ def test_the_readme_maze_example_shows_a_maze_whose_optimum_is_not_zero(capsys):
         if done:
             break
     assert abs(float(mdp.rho @ V) - printed) < 1e-5  # the command prints six decimals
+
+
+def test_every_random_problem_a_page_runs_names_its_seed():
+    """A page's ``maze:``/``garnet:`` spec without ``seed=`` draws another problem at each run (issue
+    29): its printed numbers, and the solver the automatic rule picks, would vary. The fixture that
+    refuses ``seed=None`` in the tests cannot see inside these subprocesses, so the specs are read."""
+    unseeded = []
+    for command in COMMANDS:
+        for word in command.words:
+            for spec in re.findall(r"\b(?:maze|garnet):[^\s'\"]*", word):
+                if "seed=" not in spec and "…" not in spec:
+                    unseeded.append(f"{_where(command)}: {spec}")
+    assert not unseeded, unseeded

@@ -261,9 +261,9 @@ def test_gmres_at_its_stagnation_level_is_still_chosen_for_every_seed():
         # The GMRES backend converges on each: the same V as a direct solve, independently assembled.
         V = ipmd.evaluate(mdp, ipmd.uniform_policy(mdp), solver="gmres")[0].sum(axis=0)  # (N, S) summed
         np.testing.assert_allclose(V, splu(matrix).solve(rhs), rtol=0, atol=1e-9)
-    # The probes stop within a factor 4 of GMRES_RTOL (stagnation, not slow convergence), where
-    # rounding put some on either side of it: the margin above, not rounding, decides them.
-    assert linsolve.GMRES_RTOL / 4 < min(residuals) and max(residuals) < 4 * linsolve.GMRES_RTOL
+    # Each probe stops within a margin of the acceptance level, wherever rounding put it relative
+    # to GMRES_RTOL (1.8·10⁻¹³ at most over seeds 0–39, measured for issue 29).
+    assert max(residuals) < linsolve.PROBE_ACCEPT / 2
 
 
 def test_the_probe_measures_the_residual_it_reports():

@@ -204,8 +204,8 @@ def _choose(matrix: Sparse, rhs: np.ndarray) -> tuple[str, str]:
         return "superlu", f"below {GMRES_FROM:,} non-zeros"
     residual = probe_residual(matrix, rhs)
     if residual <= PROBE_ACCEPT:
-        return "gmres", (f"GMRES converged within {PROBE_ITERATIONS} iterations on the uniform policy "
-                         f"(relative residual {residual:.2g} ≤ {PROBE_ACCEPT:.0e})")
+        return "gmres", (f"GMRES reached a relative residual of {residual:.2g} ≤ {PROBE_ACCEPT:.0e} within "
+                         f"{PROBE_ITERATIONS} iterations on the uniform policy")
     slow = f"GMRES did not converge within {PROBE_ITERATIONS} iterations (relative residual {residual:.2g})"
     if matrix.nnz >= DIRECT_FROM:
         for name in ("pardiso", "umfpack"):
