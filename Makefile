@@ -88,10 +88,12 @@ lab: $(STAMP)
 	    --ServerApp.default_url=/lab/tree/notebooks $(LAB_ARGS)
 
 # Every performance target, as ratios against a baseline run in the same process; and how long
-# each command the pages show takes (benchmarks/bench_commands.py writes build/bench/commands.csv).
+# each command the pages show takes (benchmarks/bench_commands.py writes build/bench/commands.csv),
+# and what the actor-critic's records cost (build/bench/actor_critic.csv).
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_actor_critic.py
 	$(PY) benchmarks/bench_commands.py
 
 # The documentation site into build/docs/, offline and strict: every warning an error (-W, all of

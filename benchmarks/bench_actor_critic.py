@@ -21,7 +21,9 @@ thread) and the share of the run that is not the transitions, three ways:
 - ``in f``: the time inside the exact evaluations of f (timed around ``Evaluator.solve``) over
   the call's time.
 
-The target: the default's records at most 10% of its run time.
+The target: the default's records at most 10% of its run time. The rows are written to
+``build/bench/actor_critic.csv`` (atomically), with the target's verdict on the default's rows
+(``in_f`` ≤ 10%); ``make bench`` runs it.
 """
 
 from __future__ import annotations
@@ -33,10 +35,18 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: the runs are
 import argparse  # noqa: E402
 import importlib  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pandas as pd  # noqa: E402
 
 import ipmd  # noqa: E402
 from ipmd import gridworld, steps  # noqa: E402
+from ipmd._core.io import atomic_write_text  # noqa: E402
 from ipmd.evaluation.exact import Evaluator  # noqa: E402
+
+OUT = Path(__file__).resolve().parents[1] / "build" / "bench" / "actor_critic.csv"
+#: The default records' share of a run (time in the evaluations of f) that issue 29 allows.
+TARGET = 0.10
 
 # The module, not the function of the same name that ipmd.solvers re-exports over it.
 module = importlib.import_module("ipmd.solvers.actor_critic")
@@ -90,6 +100,7 @@ def main() -> None:
     print(f"actor-critic on the thesis' mazes (γ = 0.99, ε = 0.3), CPU time, fastest of {args.repeat} in turns")
     print(f"{'K':>10} {'records':<14} {'J':>6} {'M transitions/s':>16} {'vs once':>8} {'outside loop':>13} "
           f"{'in f':>6}")
+    rows: list[dict] = []
     for iterations in args.iterations:
         variants = {"default": None, "grid ⌈K/10⁴⌉": module.grid_record_every(iterations), "once": iterations}
         best: dict[str, tuple[float, float, float, int]] = {}
@@ -102,6 +113,16 @@ def main() -> None:
         for name, (seconds, in_loop, in_f, records) in best.items():
             print(f"{iterations:>10,} {name:<14} {records:>6,} {iterations / seconds / 1e6:>16.2f} "
                   f"{1 - baseline / seconds:>8.1%} {1 - in_loop / seconds:>13.1%} {in_f / seconds:>6.1%}")
+            rows.append({"iterations": iterations, "records": name, "J": records,
+                         "mega_transitions_per_s": round(iterations / seconds / 1e6, 3),
+                         "vs_once": round(1 - baseline / seconds, 4), "outside_loop": round(1 - in_loop / seconds, 4),
+                         "in_f": round(in_f / seconds, 4),
+                         "target": ("met" if in_f / seconds <= TARGET else "missed") if name == "default" else ""})
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(OUT, pd.DataFrame(rows).to_csv(index=False))
+    missed = [row for row in rows if row["target"] == "missed"]
+    print(f"wrote {OUT}: the default records' share of a run ≤ {TARGET:.0%}: "
+          + ("met" if not missed else f"MISSED at K = {', '.join(str(row['iterations']) for row in missed)}"))
 
 
 if __name__ == "__main__":

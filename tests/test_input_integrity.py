@@ -344,11 +344,15 @@ def write_with_save_table(path: Path) -> list[Path]:
 
     from ipmd.experiments import outputs
 
+    before = os.environ.get("IPMD_FIGURES_DIR")  # restored after, whatever it was (issue 29: no test leaks state)
     os.environ["IPMD_FIGURES_DIR"] = str(path.parent)
     try:
         outputs.save_table(pd.DataFrame({"k": [0, 1]}), path.stem)
     finally:
-        del os.environ["IPMD_FIGURES_DIR"]
+        if before is None:
+            del os.environ["IPMD_FIGURES_DIR"]
+        else:
+            os.environ["IPMD_FIGURES_DIR"] = before
     return [path.with_suffix(".csv"), path.with_name(f"{path.stem}.settings.json")]
 
 
