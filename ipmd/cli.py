@@ -51,8 +51,47 @@ class Terminated(KeyboardInterrupt):
     cleans up after an interrupt (a sweep stopping its workers) does so on either signal."""
 
 
-def _raise_terminated(signum: int, frame: FrameType | None) -> NoReturn:
-    raise Terminated()
+#: Seconds after a signal's interrupt was raised in the main thread before it is raised again,
+#: while the main thread is not handling an exception and main() has not returned: C code that
+#: calls back into Python (a compiled module's initialisation) may clear the exception and carry
+#: on, and the command would then run to its end (issue 29: SIGTERM 0.28 s into
+#: ``ipmd run --iterations 100000000`` at a load of 5, and the run went on past 60 s). An
+#: interrupt being handled (a sweep stopping its workers) is never interrupted again.
+REDELIVER_AFTER = 5.0
+
+
+class _Signals:
+    """The handlers of SIGTERM and SIGINT while main() runs: each raises its interrupt
+    (:class:`Terminated`, KeyboardInterrupt) in the main thread, and a watchdog thread raises it
+    again every :data:`REDELIVER_AFTER` seconds if it was swallowed."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.received: int | None = None
+        self.done = threading.Event()
+        self.watchdog: threading.Thread | None = None
+
+    def handler(self, signum: int, frame: FrameType | None) -> NoReturn:
+        import signal
+        import threading
+
+        self.received = signum
+        if self.watchdog is None:
+            self.watchdog = threading.Thread(target=self._watch, name="ipmd-signal-watchdog", daemon=True)
+            self.watchdog.start()
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    def _watch(self) -> None:
+        import os
+        import threading
+
+        main = threading.main_thread().ident
+        while not self.done.wait(REDELIVER_AFTER):
+            handled = sys._current_exceptions().get(main) if main is not None else None
+            value = handled[1] if isinstance(handled, tuple) else handled  # a tuple before Python 3.12
+            if value is None and self.received is not None:  # not handling it, nor anything: swallowed
+                os.kill(os.getpid(), self.received)
 
 
 def _parser_class() -> type[argparse.ArgumentParser]:
@@ -451,7 +490,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     import threading
 
     main_thread = threading.current_thread() is threading.main_thread()  # where signal handlers can be set
-    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    signals = _Signals()
+    previous = {}
+    if main_thread:
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, signals.handler)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT is ignored
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, signals.handler)
     try:
         parser = _parser()
         args = parser.parse_args(argv)
@@ -486,8 +530,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("ipmd: interrupted", file=sys.stderr)
         return 130
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
+        signals.done.set()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _interrupt_behind(error: BaseException) -> KeyboardInterrupt | None:

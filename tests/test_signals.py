@@ -94,3 +94,35 @@ def test_sigterm_inside_main_is_reported_as_terminated(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_bound", bound)
     assert cli.main(["bound", "--N", "2", "--tau", "2", "--gamma", "0.9", "--k", "5"]) == 143
     assert capsys.readouterr().err.strip() == "ipmd: terminated"
+
+
+SWALLOWS = """
+import os, signal, sys, time
+import ipmd.cli as cli
+
+def swallowing(args):
+    try:
+        os.kill(os.getpid(), signal.{name})
+        time.sleep(30)  # the handler raises here
+    except KeyboardInterrupt:
+        pass  # as C code that calls back into Python and clears the error does
+    print("swallowed", file=sys.stderr, flush=True)
+    time.sleep(60)  # and the command goes on
+    return 0
+
+cli._bound = swallowing
+sys.exit(cli.main(["bound", "--N", "1", "--tau", "1", "--gamma", "0.5", "--k", "1"]))
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_swallowed_interrupt_is_raised_again(tmp_path, signum):
+    """Issue 29: SIGTERM 0.28 s into a run, at a load of 5, was caught and its exception cleared
+    (by a compiled module's initialisation, which called back into Python): the run went on. The
+    watchdog raises the interrupt again while the main thread is not handling one."""
+    process = subprocess.Popen([sys.executable, "-c", SWALLOWS.format(name=signum.name)], cwd=tmp_path,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=as_a_terminal_job)
+    _, err = process.communicate(timeout=50)  # before the command's 60 s sleep ends (REDELIVER_AFTER = 5 s)
+    status, line = STATUS[signum]
+    assert (process.returncode, err.strip().splitlines()) == (status, ["swallowed", line]), err
