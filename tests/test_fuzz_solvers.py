@@ -83,9 +83,9 @@ def test_a_progress_of_another_type_names_it(progress):
                  lambda: ipmd.actor_critic(mdp, 3, 0.5, progress=progress)):
         with pytest.raises(TypeError) as raised:
             call()
-        assert "progress must be a bool, got" in str(raised.value)
-    descent = importlib.import_module("ipmd.solvers.descent")
-    assert [descent.progress_disable(p) for p in (True, False, None, np.bool_(True))] == [False, True, None, False]
+        assert "progress must be a bool or None (None: a bar only on a terminal), got" in str(raised.value)
+    from ipmd._core import validate
+    assert [validate.progress_disable(p) for p in (True, False, None, np.bool_(True))] == [False, True, None, False]
 
 
 @pytest.mark.parametrize("name", ["missing.npz", "missing", "no/such/folder/run.npz", "ü nicode.npz"])

@@ -452,7 +452,7 @@ def test_a_sweep_shows_its_bar_only_on_a_terminal_by_default(tmp_path, monkeypat
 
 @pytest.mark.parametrize("progress", ["yes", 1, 0.0])
 def test_progress_is_true_false_or_none(tmp_path, progress):
-    with pytest.raises(TypeError, match=re.escape(f"progress must be True, False or None (a bar only on a "
+    with pytest.raises(TypeError, match=re.escape(f"progress must be a bool or None (None: a bar only on a "
                                                   f"terminal), got {progress!r}")):
         sweeps.sweep(BASE, tmp_path / "out", progress=progress)
     assert not (tmp_path / "out").exists()

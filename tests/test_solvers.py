@@ -414,4 +414,4 @@ def test_progress_none_draws_the_bar_on_a_terminal():
 def test_a_progress_that_is_not_a_bool_or_none_is_refused(name, progress):
     with pytest.raises(TypeError) as raised:
         _solvers(progress)[name]()
-    assert f"progress must be a bool, got {progress!r}" in str(raised.value)
+    assert f"progress must be a bool or None (None: a bar only on a terminal), got {progress!r}" in str(raised.value)

@@ -2,6 +2,7 @@
 BLAS scanned once per worker, the problem built once per worker, and tables assembled at once
 that equal the run-by-run assembly they replace. No timings here: benchmarks/bench_sweep.py."""
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -207,7 +208,9 @@ def test_tables_written_by_pandas_assemble_to_the_same_results(tmp_path, capsys)
         record = table.with_suffix(".json")
         row = json.loads(record.read_text())
         row.pop("sha256")
-        row["sha256"] = experiments._run_digest(row, sha256(table))
+        # A run's digest (docs/sweeps.md: its record and its table), computed here: SHA-256 of the sorted JSON.
+        sealed = json.dumps({"record": row, "table": sha256(table)}, sort_keys=True).encode()
+        row["sha256"] = hashlib.sha256(sealed).hexdigest()
         record.write_text(json.dumps(row))
     capsys.readouterr()
     again = experiments.sweep(MIXED, out, progress=False)

@@ -73,6 +73,18 @@ def boolean(name: str, value: object) -> bool:
     return bool(value)
 
 
+def progress_disable(progress: object) -> bool | None:
+    """tqdm's ``disable`` for a ``progress`` argument: True shows a bar always (even when stderr
+    is not a terminal), False never, None only when stderr is a terminal (tqdm's
+    ``disable=None``: a log file gets no updates). Anything else is a TypeError naming
+    ``progress``. One rule for the solvers, the sweeps and the notebook runner (issue 29)."""
+    if progress is None:
+        return None
+    if not isinstance(progress, (bool, np.bool_)):
+        raise TypeError(f"progress must be a bool or None (None: a bar only on a terminal), got {progress!r}")
+    return not progress
+
+
 def random_seed(name: str, value: Any) -> Seed:
     """``value`` as a source of randomness for ``numpy.random.default_rng``: None (fresh entropy),
     a non-negative integer (returned as an int), or a ``numpy.random.Generator``,

@@ -34,6 +34,7 @@ from typing import Any
 from .._core.io import atomic_write_text, check_output_dir, sha256
 from .._core.paths import paper_figures, repository_root, require_repository_root, scratch, source_digest
 from .._core.types import PathLike
+from .._core.validate import progress_disable
 
 __all__ = ["notebook_paths", "default_output", "execute_notebook", "build", "environment", "provenance",
            "pinned_kernels", "PINNED_KERNELS", "PROVENANCE"]
@@ -245,7 +246,7 @@ def execute_notebook(notebook: Path, output_dir: Path, fast: bool = False, timeo
     from tqdm.auto import tqdm
 
     bar = tqdm(total=sum(cell.cell_type == "code" for cell in nb.cells), desc=notebook.name, unit="cell",
-               leave=True, disable=None if progress is None else not progress)
+               leave=True, disable=progress_disable(progress))
     client = NotebookClient(
         nb, kernel_name="python3", timeout=timeout, resources={"metadata": {"path": str(notebook.parent)}},
         config=_ipc_config(sockets), on_cell_executed=lambda **_: bar.update(),

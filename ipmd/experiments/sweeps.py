@@ -93,6 +93,7 @@ from tqdm.auto import tqdm
 
 from .._core.io import atomic_path, atomic_write_text
 from .._core.types import PathLike
+from .._core.validate import progress_disable
 from ..problems.mdp import MultiTaskMDP
 
 __all__ = ["sweep", "load_spec", "expand", "notebook_sweep", "committed_sweep", "replicate_seed", "SPEC_KEYS",
@@ -921,8 +922,7 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
         raise ValueError(f"jobs must be a positive integer or -1, got {jobs!r}")
     if scheduler is not None and not isinstance(scheduler, str):
         raise TypeError(f"scheduler must be 'local' or an address tcp://host:port, got {type(scheduler).__name__}")
-    if progress is not None and not isinstance(progress, (bool, np.bool_)):
-        raise TypeError(f"progress must be True, False or None (a bar only on a terminal), got {progress!r}")
+    disable = progress_disable(progress)
     out = Path(out)
     from .._core.io import check_output_dir
 
@@ -974,7 +974,7 @@ def sweep(spec: PathLike | dict[str, Any], out: PathLike, jobs: int = 1, schedul
         return _assemble(out, all_runs, spec["name"])
     try:
         with _quiet_trackers():  # the resource trackers start with tqdm's lock and the pool, keeping this environment
-            _run_all(jobs_to_run, out, workers, scheduler, f"sweep {spec['name']}", progress)
+            _run_all(jobs_to_run, out, workers, scheduler, f"sweep {spec['name']}", disable)
     except _WorkerDied as error:
         try:
             _assemble(out, all_runs, spec["name"])
@@ -1007,10 +1007,10 @@ def _unusable_optima(out: Path, jobs_to_run: list[dict], best: dict[str, tuple[f
 
 
 def _run_all(jobs_to_run: list[dict], out: Path, workers: int, scheduler: str | None, desc: str,
-             progress: bool | None) -> None:
-    """Dispatch the jobs and store each result as it arrives, with a progress bar (None: only on
-    a terminal); print the first note about each f* entry a worker did not use."""
-    bar = tqdm(total=len(jobs_to_run), desc=desc, disable=None if progress is None else not progress, unit="run")
+             disable: bool | None) -> None:
+    """Dispatch the jobs and store each result as it arrives, with a progress bar (tqdm's
+    ``disable``: None, only on a terminal); print the first note about each f* entry a worker did not use."""
+    bar = tqdm(total=len(jobs_to_run), desc=desc, disable=disable, unit="run")
     noted: set[str] = set()
 
     def store(result: dict) -> None:

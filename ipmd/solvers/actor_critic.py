@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 
 from .._core.compiled import COMPILED, actor_critic_steps, sequence, uniforms
 from .._core.types import Seed
-from .._core.validate import integer, random_seed
+from .._core.validate import integer, progress_disable, random_seed
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import LOG_FLOOR
 from ..problems.mdp import MultiTaskMDP
@@ -20,7 +20,7 @@ from ..sampling.estimators import StepTable, TransitionModel, check_exploration,
 from ..schedules import steps as _steps
 from ..schedules.orders import OrderLike, realised_tau, task_sequence
 from ..schedules.steps import StepLike
-from .descent import progress_disable, solver_arguments
+from .descent import solver_arguments
 from .run import Run
 
 __all__ = ["actor_critic", "default_records", "grid_record_every", "LOG_RECORDS", "TRANSITIONS_PER_RECORD",
@@ -148,7 +148,7 @@ def actor_critic(
     ``solver`` is the linear solver of those exact evaluations (:mod:`ipmd.linsolve`),
     ``Run.settings["solver"]``. ``progress``: a tqdm bar over the transitions on stderr, True
     always, False (the default) never, None only when stderr is a terminal
-    (:func:`ipmd.solvers.descent.progress_disable`).
+    (``ipmd._core.validate.progress_disable``).
 
     Randomness, all from ``seed``: the task order first, then one uniform for s₀ ∼ ρ, then six
     per transition (:func:`ipmd.sampling.td_transition`).

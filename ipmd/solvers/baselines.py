@@ -21,11 +21,11 @@ from scipy.special import logsumexp
 from tqdm.auto import tqdm
 
 from .._core.types import FloatArray
-from .._core.validate import check_memory, integer, positive
+from .._core.validate import check_memory, integer, positive, progress_disable
 from ..evaluation.exact import expected_next, solve_values, solver_name
 from ..evaluation.mirror import LOG_FLOOR
 from ..problems.mdp import MultiTaskMDP
-from .descent import Descent, mirror_descent, progress_disable, solver_arguments
+from .descent import Descent, mirror_descent, solver_arguments
 from .run import Run
 
 __all__ = ["adaptive_pmd", "federated_npg", "GRAPHS", "mixing_matrix"]
@@ -59,7 +59,7 @@ def adaptive_pmd(mdp: MultiTaskMDP, iterations: int, c0: float = 1.0, pi0: npt.A
     taken are in ``Run.steps``; they grow like γ^{−2k}, so late iterations are greedy steps.
     ``solver``: the linear solver of the exact evaluations (:mod:`ipmd.linsolve`). ``progress``: a
     tqdm bar over the iterations on stderr, True always, False (the default) never, None only
-    when stderr is a terminal (:func:`ipmd.solvers.descent.progress_disable`).
+    when stderr is a terminal (``ipmd._core.validate.progress_disable``).
     """
     progress_disable(progress)  # refused before any work
     pi0 = solver_arguments(mdp, iterations, pi0, "exact", keep_policies)
@@ -123,7 +123,7 @@ def federated_npg(mdp: MultiTaskMDP, iterations: int, step: float, graph: str = 
     (τ = 0), exact Q, a fixed step, and the graph's weights as above. ``solver``: the linear
     solver of the exact evaluations (:mod:`ipmd.linsolve`), ``Run.settings["solver"]``.
     ``progress``: a tqdm bar over the rounds on stderr, True always, False (the default) never,
-    None only when stderr is a terminal (:func:`ipmd.solvers.descent.progress_disable`).
+    None only when stderr is a terminal (``ipmd._core.validate.progress_disable``).
     """
     disable = progress_disable(progress)
     pi0 = solver_arguments(mdp, iterations, pi0, "exact")

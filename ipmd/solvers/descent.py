@@ -20,7 +20,7 @@ import numpy.typing as npt
 from tqdm.auto import tqdm
 
 from .._core.types import FloatArray
-from .._core.validate import boolean, check_memory, integer
+from .._core.validate import check_memory, integer, progress_disable
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import unchecked_log_step
 from ..evaluation.policy import check_policy, uniform_policy
@@ -28,7 +28,7 @@ from ..problems.appendix_a import appendix_q, slsqp_mirror_step
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
 from .run import Run
 
-__all__ = ["MIRRORS", "Descent", "Trajectory", "mirror_descent", "progress_disable", "solver_arguments"]
+__all__ = ["MIRRORS", "Descent", "Trajectory", "mirror_descent", "solver_arguments"]
 
 #: The mirror steps: the closed form in log space, or Appendix A's per-state SLSQP solve.
 MIRRORS = ("exact", "slsqp")
@@ -147,22 +147,12 @@ class Trajectory:
                    q_errors=self.q_errors, **fields)
 
 
-def progress_disable(progress: bool | None) -> bool | None:
-    """tqdm's ``disable`` for a solver's ``progress`` argument: True shows a bar always (even
-    when stderr is not a terminal), False never, None only when stderr is a terminal (tqdm's
-    ``disable=None``: a log file gets no updates), as :func:`ipmd.experiments.sweep` does.
-    Anything else is a TypeError naming ``progress``."""
-    if progress is None:
-        return None
-    return not boolean("progress", progress)
-
-
 def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None = False,
                    keep_policies: bool = False, desc: str = "") -> Trajectory:
     """Run steps [2] and [3] of Algorithm 3.1 for every update of ``descent``.
 
     ``progress``: a tqdm bar over the updates, labelled ``desc``, on stderr: True always, False
-    (the default) never, None only when stderr is a terminal (:func:`progress_disable`).
+    (the default) never, None only when stderr is a terminal (``ipmd._core.validate.progress_disable``).
 
     Invariant at the top of iteration k: ``pi`` = π_k and ``v`` = V_{π_k} for the reward of
     update k, both from the factorization of I − γP_{π_k} that also gave f(π_k) (one

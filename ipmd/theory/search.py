@@ -25,10 +25,10 @@ import pandas as pd
 from scipy.optimize import differential_evolution
 from tqdm.auto import tqdm
 
+from .._core.validate import progress_disable
 from ..evaluation.exact import optimal_objective
 from ..problems.mdp import MultiTaskMDP
 from ..schedules.orders import task_sequence
-from ..solvers.descent import progress_disable
 from . import bounds
 
 __all__ = ["search_violations", "ORDER_KINDS"]
@@ -243,7 +243,7 @@ def search_violations(*, states: Sequence[int] = (2, 3, 4, 5), actions: Sequence
     progress : bool or None
         tqdm bars over the screening and the refinement on stderr: True always, False (the
         default) never, None only when stderr is a terminal (tqdm's ``disable=None``;
-        :func:`ipmd.solvers.descent.progress_disable`).
+        ``ipmd._core.validate.progress_disable``).
 
     Returns
     -------
