@@ -19,7 +19,7 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
-from ipmd.outputs import fast, record_settings, save_figure, save_table, series_styles
+from ipmd.outputs import check_certificates, fast, record_settings, save_figure, save_table, series_styles
 from ipmd.problems.specs import parse_task_spec
 
 mdp = gw.thesis_tasks(0.99)
@@ -38,13 +38,14 @@ settings = (  # plain data: (label, solver, step)
     ("PMD, α_k = 1/√(k+1)", "pmd", steps.thesis_code(1)),
     ("PMD, α_k = 1/γᵏ (Xiao 2022)", "pmd", steps.geometric(1.0, 1 / 0.99)),
 )
-rows = []
+rows, certified = [], []  # certified: 0 ≤ error ≤ C(π_k) at every iterate of every run (check_certificates)
 for label, solver, schedule in settings:
     if solver == "ipmd":
-        run = ipmd.ipmd(mdp, EVALUATIONS, schedule)
+        run = ipmd.ipmd(mdp, EVALUATIONS, schedule, certify=True)
     else:
-        run = ipmd.pmd(mdp, EVALUATIONS // N, schedule)
+        run = ipmd.pmd(mdp, EVALUATIONS // N, schedule, certify=True)
     rows.append(pd.DataFrame({"method": label, "q_evaluations": run.q_evaluations, "error": f_star - run.objective}))
+    certified.append(check_certificates(label, f_star - run.objective, run.certificate, optimum=f_star))
 cost = pd.concat(rows, ignore_index=True)
 final = cost.groupby("method", sort=False).last()
 print(final.to_string())

@@ -19,7 +19,7 @@ import ipmd
 from ipmd import bounds, steps
 from ipmd import gridworld as gw
 from ipmd.appendix_a import THESIS_COLORS
-from ipmd.outputs import fast, record_settings, save_figure, save_table
+from ipmd.outputs import check_certificates, fast, record_settings, save_figure, save_table
 
 ITERATIONS = 60 if fast() else 600
 SLSQP_ITERATIONS = 12 if fast() else 600
@@ -31,14 +31,29 @@ record_settings(tasks="thesis", gamma=0.99, iterations=ITERATIONS, slsqp_iterati
 
 # %%
 runs = {
-    "exact step, Appendix A's α_k": ipmd.ipmd(mdp, ITERATIONS, steps.thesis_code(N)),
-    "exact step, Theorem 3.6's α_k": ipmd.ipmd(mdp, ITERATIONS, steps.theorem(TAU)),
-    "SLSQP step (Appendix A), Appendix A's α_k": ipmd.ipmd(mdp, SLSQP_ITERATIONS, steps.thesis_code(N), mirror="slsqp"),
+    "exact step, Appendix A's α_k": ipmd.ipmd(mdp, ITERATIONS, steps.thesis_code(N), certify=True),
+    "exact step, Theorem 3.6's α_k": ipmd.ipmd(mdp, ITERATIONS, steps.theorem(TAU), certify=True),
+    "SLSQP step (Appendix A), Appendix A's α_k": ipmd.ipmd(mdp, SLSQP_ITERATIONS, steps.thesis_code(N), mirror="slsqp",
+                                                           certify=True),
 }
 appendix = pd.read_csv(Path("..") / "reference" / "appendix_a" / "appendix_run.csv")
 for name, run in runs.items():
     print(f"{name:45s} f(π_{run.iterations}) = {run.objective[-1]:.6f}, error {f_star - run.objective[-1]:.4f}")
 print(f"{'Appendix A code':45s} f(π_600) = {appendix.objective.iloc[-1]:.6f}; f(π*) = {f_star:.6f}")
+
+# %% [markdown]
+# ## What each run can prove about itself
+#
+# Every run also records the reach certificate C(π_k) ≥ f(π*) − f(π_k) (`certify=True`;
+# docs/theory.md, C1–C8), which needs no f*: asserted at every iterate, 0 ≤ error ≤ C(π_k), and
+# certificate/error reported.
+
+# %%
+certified = pd.DataFrame([check_certificates(name, f_star - run.objective, run.certificate, optimum=f_star)
+                          for name, run in runs.items()])
+print(certified[["run", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "figure_4_2_certificates")
 
 # %% [markdown]
 # ## Against Theorem 3.6

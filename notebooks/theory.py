@@ -18,9 +18,10 @@ import pandas as pd
 
 import ipmd
 from ipmd import bounds, steps, theory
-from ipmd.outputs import PALETTE, fast, record_settings, save_figure, save_table
+from ipmd.outputs import PALETTE, check_certificates, fast, record_settings, save_figure, save_table
 
 claims = []  # (claim, value, what it is): written to theory_claims.csv at the end
+certified = []  # each certified run: 0 ≤ error ≤ C(π_k) at every iterate (check_certificates)
 
 
 def claim(name, value, note):
@@ -47,9 +48,11 @@ example = example.with_rho(star.distribution)  # f under ρ*, as in Theorem 3.6
 gap0, D0 = bounds.problem_terms(example, pi0)
 N = TAU = 2
 K = 2_000 if fast() else 20_000
-run = ipmd.ipmd(example, K, steps.theorem(TAU), pi0=pi0)
+run = ipmd.ipmd(example, K, steps.theorem(TAU), pi0=pi0, certify=True)
 record_settings(example_run={"iterations": K, "gamma": 0.5, **run.settings})
 errors = theory.iterate_errors(run, ipmd.optimal_objective(example))
+certified.append(check_certificates("two-state example (§1)", ipmd.optimal_objective(example) - run.objective,
+                                    run.certificate, optimum=ipmd.optimal_objective(example)))
 k_grid = np.unique(np.geomspace(2, 10**6, 400).astype(int))
 curves = pd.DataFrame({"k": k_grid} | {form: bounds.evaluate_form(form, N, TAU, 0.5, k_grid, gap0, D0)
                                        for form in ("theorem_3_6", "proof_final", "corrected")})
@@ -142,7 +145,9 @@ K_RATE = 2_000 if fast() else 20_000
 record_settings(rate_runs={"tasks": "thesis", "gamma": 0.99, "iterations": K_RATE})
 rates = []
 for name, schedule in (("Theorem 3.6 step", steps.theorem(6)), ("Appendix A step", steps.thesis_code(6))):
-    run = ipmd.ipmd(thesis, K_RATE, schedule)
+    run = ipmd.ipmd(thesis, K_RATE, schedule, certify=True)
+    certified.append(check_certificates(f"thesis mazes, {name} (§2)", f_star - run.objective, run.certificate,
+                                        optimum=f_star))
     k = np.arange(1, K_RATE + 1)
     window = k >= K_RATE // 10
     slope = theory.fitted_rate(k[window], (f_star - run.objective)[window])
@@ -161,18 +166,21 @@ save_table(rates, "theory_rates")
 # the repaired chain along runs in block orders, and its three step-size sums (B ≤ 10⁶).
 
 # %%
-thesis_run = ipmd.ipmd(thesis, 120 if fast() else 600, steps.theorem(6), keep_policies=True)
+thesis_run = ipmd.ipmd(thesis, 120 if fast() else 600, steps.theorem(6), keep_policies=True, certify=True)
 rng_mdp_seed = 3
 P = np.random.default_rng(rng_mdp_seed).random((6, 3, 6)) ** 3
 P /= P.sum(axis=2, keepdims=True)
 R = np.random.default_rng(rng_mdp_seed + 1).random((3, 6, 3))
 random_mdp = ipmd.MultiTaskMDP(P, R, 0.5, np.full(6, 1 / 6))
 random_run = ipmd.ipmd(random_mdp, 500 if fast() else 2000, steps.theorem(5), order="bounded", tau=5,
-                       seed=1, keep_policies=True)
+                       seed=1, keep_policies=True, certify=True)
 record_settings(check_runs={name: {"iterations": r.iterations, **r.settings}
                             for name, r in (("thesis tasks", thesis_run), ("random MDP", random_run))})
 tables = []
 for name, mdp_, run_, tau_ in (("thesis tasks", thesis, thesis_run, 6), ("random MDP", random_mdp, random_run, 5)):
+    optimum_ = ipmd.optimal_objective(mdp_)
+    certified.append(check_certificates(f"{name}, lemma checks (§3)", optimum_ - run_.objective, run_.certificate,
+                                        optimum=optimum_))
     frame = theory.lemma_checks(mdp_, run_, tau_)
     frame.insert(0, "problem", name)
     tables.append(frame)
@@ -188,7 +196,10 @@ for name, mdp_, rho_, order in (("random MDP, cyclic (repaired chain)", random_m
                                 ("random MDP, shuffled (repaired chain)", random_mdp, random_rho, "shuffled"),
                                 ("continuing mazes, cyclic (repaired chain)", continuing, continuing_rho, "cyclic")):
     run_ = ipmd.ipmd(mdp_, 300 if fast() else 1200, steps.theorem(mdp_.n_tasks), order=order, seed=2,
-                     keep_policies=True)
+                     keep_policies=True, certify=True)
+    optimum_ = ipmd.optimal_objective(mdp_)
+    certified.append(check_certificates(f"{name} (§3)", optimum_ - run_.objective, run_.certificate,
+                                        optimum=optimum_))
     frame = theory.repaired_checks(mdp_, run_, rho_)
     frame.insert(0, "problem", name)
     tables.append(frame)
@@ -228,7 +239,9 @@ claim("thesis_rho_star_informative", bounds.rho_star(thesis).informative, "1 if 
 # largest negative E_ρ*[Vⁱ_* − Vⁱ_k] along a run with the theorem's step:
 
 # %%
-gap_run = ipmd.ipmd(continuing, 300 if fast() else 1000, steps.theorem(6), keep_policies=True)
+gap_run = ipmd.ipmd(continuing, 300 if fast() else 1000, steps.theorem(6), keep_policies=True, certify=True)
+certified.append(check_certificates("continuing mazes (§5)", ipmd.optimal_objective(continuing) - gap_run.objective,
+                                    gap_run.certificate, optimum=ipmd.optimal_objective(continuing)))
 gap_check = theory.per_task_gaps(theory.trajectory(continuing, gap_run), continuing_rho)
 where = dict(part.split("=") for part in gap_check.where.split(", "))
 assert not gap_check.passed
@@ -247,9 +260,12 @@ claim("continuing_rho_star_states", int(np.count_nonzero(continuing_rho)),
 # %%
 skewed = ipmd.MultiTaskMDP(np.ones((1, 2, 1)), np.array([[[0.4, 0.0]], [[0.0, 0.6]]]), 0.5, [1.0])
 K_SKEW = 10_000 if fast() else 100_000
-skew_run = ipmd.ipmd(skewed, K_SKEW, steps.theorem(3), order=np.resize([0, 0, 1], K_SKEW))
+skew_run = ipmd.ipmd(skewed, K_SKEW, steps.theorem(3), order=np.resize([0, 0, 1], K_SKEW), certify=True)
 assert skew_run.tau == 3
 skew_error = ipmd.optimal_objective(skewed) - skew_run.objective
+# one state: the certificate is the error itself (docs/theory.md), so the ratio is 1 up to rounding
+certified.append(check_certificates("skewed order, one state (§5)", skew_error, skew_run.certificate,
+                                    optimum=ipmd.optimal_objective(skewed)))
 plateau = skew_error.min()
 skew_gap0 = ipmd.optimal_objective(skewed) - skew_run.objective0
 skew_D0 = float(np.log(2))  # KL(π* ‖ uniform) on the one state
@@ -298,6 +314,10 @@ record_settings(claim_runs={"thesis_iterations": K_THESIS,
                             "gap_run": {"iterations": gap_run.iterations, **gap_run.settings},
                             "skew_run": {"iterations": skew_run.iterations, **skew_run.settings}})
 save_table(pd.DataFrame(claims), "theory_claims")
+certified = pd.DataFrame(certified)
+print(certified[["run", "iterates", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "theory_certificates")
 
 # %% [markdown]
 # ## 6. A search for violations

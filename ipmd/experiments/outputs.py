@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from matplotlib.patches import Patch
 
 __all__ = ["figures_dir", "fast", "save_figure", "save_table", "record_settings", "record_sweep", "check_figure",
-           "series_styles", "PALETTE", "LINESTYLES"]
+           "check_certificates", "check_sweep_certificates", "series_styles", "PALETTE", "LINESTYLES"]
 
 
 def figures_dir() -> Path:
@@ -123,6 +123,103 @@ def save_table(frame: pd.DataFrame, name: str) -> Path:
     atomic_write_text(sidecar, json.dumps(record, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
     _record(sidecar)
     return path
+
+
+# --- certificates along runs -------------------------------------------------------------------
+
+#: How far, relative to max(1, |f*|), an error may lie below 0 or above its certificate before
+#: :func:`check_certificates` fails: the exact evaluations agree with each other to about 10⁻¹⁵
+#: relative (10⁻¹¹ with an iterative linear solver at γ = 0.99), so 10⁻⁹ is rounding, not slack.
+CERTIFICATE_SLACK = 1e-9
+
+
+def check_certificates(label: str, error: Any, certificate: Any, *, optimum: Any) -> dict[str, Any]:
+    """Check 0 ≤ error ≤ certificate at every recorded iterate, and summarise certificate/error.
+
+    The reach certificate C(π) ≥ f(π*) − f(π) is proven (``docs/theory.md``, C1–C8): a run that
+    records it (``certify=True``, or a sweep with ``certify = true``) can be checked against the
+    true error at every iterate, and a failure is a failed proof or a bug, never chance.
+
+    Parameters
+    ----------
+    label : str
+        What the iterates are (a run, a sweep), for the message and the summary.
+    error, certificate : array_like, (n,)
+        f(π*) − f(π_k) and C(π_k) at the same n ≥ 1 recorded iterates (of one run or of many).
+    optimum : float or array_like, (n,)
+        f(π*) of each iterate's problem: the rounding allowance is ``CERTIFICATE_SLACK`` ·
+        max(1, |f*|).
+
+    Returns
+    -------
+    dict
+        One row for a table: ``run``, ``iterates``, the largest error and the smallest
+        certificate, and the smallest, median and largest certificate/error
+        over the iterates whose error exceeds the allowance (NaN if there are none: then the
+        ratio says nothing), with their number ``ratios over``.
+
+    Raises
+    ------
+    ValueError
+        If the arrays are empty, of different lengths or not finite.
+    AssertionError
+        If an error is below 0 or above its certificate by more than the allowance: the message
+        names ``label`` and the first such iterate.
+    """
+    error = np.asarray(error, dtype=np.float64).ravel()
+    certificate = np.asarray(certificate, dtype=np.float64).ravel()
+    if error.size == 0 or certificate.shape != error.shape:
+        raise ValueError(f"check_certificates: error and certificate must be {max(error.size, 1)} values each "
+                         f"for {label!r}, got {error.size} and {certificate.size}")
+    scale = np.maximum(1.0, np.abs(np.broadcast_to(np.asarray(optimum, dtype=np.float64), error.shape)))
+    if not (np.isfinite(error).all() and np.isfinite(certificate).all() and np.isfinite(scale).all()):
+        raise ValueError(f"check_certificates: error, certificate and optimum of {label!r} must be finite")
+    allowance = CERTIFICATE_SLACK * scale
+    for failed, what in ((error < -allowance, "an error below 0 (an iterate beats π*)"),
+                         (error > certificate + allowance, "an error above its certificate")):
+        if failed.any():
+            first = int(np.argmax(failed))
+            raise AssertionError(f"{label}: {what} at recorded iterate {first}: error {error[first]!r}, "
+                                 f"certificate {certificate[first]!r}")
+    informative = error > allowance
+    ratio = certificate[informative] / error[informative]
+    summary = (float(ratio.min()), float(np.median(ratio)), float(ratio.max())) if ratio.size else (np.nan,) * 3
+    return {"run": label, "iterates": int(error.size), "largest error": float(error.max()),
+            "smallest certificate": float(certificate.min()), "ratios over": int(ratio.size),
+            "smallest certificate / error": summary[0], "median certificate / error": summary[1],
+            "largest certificate / error": summary[2]}
+
+
+def check_sweep_certificates(label: str, results: pd.DataFrame, runs: pd.DataFrame) -> dict[str, Any]:
+    """:func:`check_certificates` over every recorded iterate of a sweep run with ``certify = true``.
+
+    Parameters
+    ----------
+    label : str
+        The sweep, for the message and the summary.
+    results, runs : pandas.DataFrame
+        The sweep's tables (:func:`ipmd.experiments.sweep`, ``notebook_sweep``): ``results`` with
+        the columns ``run``, ``error`` and ``certificate``, ``runs`` with ``run`` and ``optimum``.
+
+    Returns
+    -------
+    dict
+        The row of :func:`check_certificates`, with the number of ``runs``.
+
+    Raises
+    ------
+    ValueError
+        If ``results`` has no ``certificate`` column (the sweep did not certify) or names a run
+        that ``runs`` does not hold.
+    """
+    if "certificate" not in results.columns:
+        raise ValueError(f"check_sweep_certificates: the results of {label!r} have no certificate column; "
+                         f"run the sweep with certify = true in its [solver] section")
+    optimum = results["run"].map(runs.set_index("run")["optimum"])
+    if optimum.isna().any():
+        raise ValueError(f"check_sweep_certificates: results of {label!r} name runs that runs does not hold")
+    row = check_certificates(label, results["error"], results["certificate"], optimum=optimum)
+    return {"run": row.pop("run"), "runs": int(results["run"].nunique()), **row}
 
 
 # --- figures that stand alone -------------------------------------------------------------------
