@@ -31,9 +31,10 @@ import pandas as pd
 
 import ipmd
 from ipmd import analysis, experiments, theory
-from ipmd.outputs import PALETTE, fast, record_settings, save_figure, save_table
+from ipmd.outputs import PALETTE, check_certificates, fast, record_settings, save_figure, save_table
 from ipmd.problems.specs import parse_task_spec
 
+certified = []  # the runs that record C(π_k), checked (check_certificates); tabled at the end
 LABELS = {
     ("ipmd", "theorem"): "IPMD, α = 2/√(k+τ+1) (Theorem 3.6)",
     ("ipmd", "thesis"): "IPMD, α = 1/√(⌊k/N⌋+1) (Appendix A)",
@@ -222,8 +223,10 @@ pmd_rows = []
 for (N, gamma), _ in rates.groupby(["n_tasks", "gamma"]):
     mdp = ipmd.gridworld.multitask(10, ipmd.gridworld.HELL_COORD[:N], gamma=gamma)
     f_star = ipmd.optimal_objective(mdp)
-    run = ipmd.pmd(mdp, 1500 // N if not fast() else 400 // N, 1.0)
+    run = ipmd.pmd(mdp, 1500 // N if not fast() else 400 // N, 1.0, certify=True)
     record_settings(**{f"pmd_N{N}_gamma{gamma}": {"iterations": run.iterations, **run.settings}})
+    certified.append(check_certificates(f"PMD, α = 1, N = {N}, γ = {gamma:g}", f_star - run.objective, run.certificate,
+                                        optimum=f_star))
     errors = (f_star - run.objective_with_start) / (f_star - run.objective0)
     pmd_rows.append({"n_tasks": N, "gamma": gamma, "pmd_rate_per_evaluation":
                      analysis.linear_rate(N * np.arange(errors.size), errors, LOW, HIGH)})
@@ -351,3 +354,15 @@ ax.set(xlabel="transitions sampled", ylabel="absolute error f(π*) − f(π_k) (
 ax.legend(fontsize=5.5)
 fig.tight_layout()
 save_figure(fig, "aggregated")
+
+# %% [markdown]
+# ## What the runs prove about themselves
+#
+# Every run here that records the reach certificate C(π_k) ≥ f(π*) − f(π_k) (docs/theory.md,
+# C1–C8): 0 ≤ error ≤ C(π_k) asserted at every recorded iterate, and certificate/error.
+
+# %%
+certified = pd.DataFrame(certified)
+print(certified[["run", "iterates", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "aggregated_certificates")

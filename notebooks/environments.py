@@ -26,7 +26,7 @@ import ipmd
 from ipmd import steps, theory
 from ipmd.bounds import problem_terms, repaired_from_steps
 from ipmd.evaluation.exact import Evaluator
-from ipmd.outputs import fast, record_settings, save_figure, save_table, series_styles
+from ipmd.outputs import check_certificates, fast, record_settings, save_figure, save_table, series_styles
 from ipmd.problems import gymnasium as gym_problems
 
 K = 120 if fast() else 3000  # task Q-evaluations of every exact run
@@ -87,12 +87,13 @@ def methods(N: int, gamma: float, budget: int) -> list[tuple[str, str, object, i
 
 
 def run_method(mdp, solver: str, step, iterations: int, keep: bool = False):
+    """The run, with its reach certificates C(π_k) where the method records them (all but adaptive PMD)."""
     if solver == "ipmd":
-        return ipmd.ipmd(mdp, iterations, step, keep_policies=keep)
+        return ipmd.ipmd(mdp, iterations, step, keep_policies=keep, certify=True)
     if solver == "aggregated_ipmd":
-        return ipmd.aggregated_ipmd(mdp, iterations, step)
+        return ipmd.aggregated_ipmd(mdp, iterations, step, certify=True)
     if solver == "pmd":
-        return ipmd.pmd(mdp, iterations, step)
+        return ipmd.pmd(mdp, iterations, step, certify=True)
     return ipmd.baselines.adaptive_pmd(mdp, iterations)
 
 
@@ -104,7 +105,7 @@ def first_below(relative: np.ndarray, evaluations: np.ndarray, target: float) ->
     return float(evaluations[above[-1] + 1]) if above[-1] + 1 < relative.size else np.nan
 
 
-curves, summary, checks = [], [], []
+curves, summary, checks, certified = [], [], [], []
 for name, (mdp, budget) in PROBLEMS.items():
     f_star = ipmd.optimal_objective(mdp)
     r_min, r_max = theory.reward_interval(mdp)
@@ -116,6 +117,8 @@ for name, (mdp, budget) in PROBLEMS.items():
         error = f_star - run.objective
         initial = f_star - run.objective0
         assert np.all(error >= -1e-9 * max(1.0, abs(f_star))), (name, label)  # nothing beats π*
+        if run.certificate is not None:  # and 0 ≤ error ≤ C(π_k) at every iterate (docs/theory.md, C1–C8)
+            certified.append({"problem": name, **check_certificates(label, error, run.certificate, optimum=f_star)})
         relative = np.maximum(error, 0.0) / initial
         row = {"problem": name, "method": label, "initial error": initial, "final error": error[-1],
                "final relative error": relative[-1]}
@@ -144,6 +147,10 @@ checks = pd.DataFrame(checks)
 print(summary.drop(columns=["initial error"]).to_string(index=False))
 print(checks.groupby("check").passed.agg(["sum", "size"]).to_string())
 assert checks.passed.all()
+certified = pd.DataFrame(certified)
+print(certified[["problem", "run", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "environments_certificates")
 
 # %% [markdown]
 # ## 2. The stall

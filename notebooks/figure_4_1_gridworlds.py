@@ -15,8 +15,9 @@ from matplotlib.patches import Patch, Rectangle
 
 import ipmd
 from ipmd import gridworld as gw
+from ipmd import theory
 from ipmd.appendix_a import THESIS_COLORS
-from ipmd.outputs import record_settings, save_figure, save_table
+from ipmd.outputs import check_certificates, record_settings, save_figure, save_table
 
 GAMMA = 0.99
 EXAMPLE_TASKS = (0, 1, 2)  # "the first three figures in Figure 4.1 present some examples"
@@ -51,6 +52,19 @@ assert not any(common & set(task) for task in gw.HELL_COORD)
 f_star = ipmd.optimal_objective(mdp)
 assert np.isclose(f_star, mdp.n_tasks * GAMMA ** (len(paths["union"]) - 2))
 print(f"common path: {len(paths['union']) - 1} moves, f* = {f_star:.6f} = 6·γ^{len(paths['union']) - 2}")
+
+# %% [markdown]
+# The reach certificate (`theory.certificate`, docs/theory.md C1–C8) proves without f* that the
+# policy drawn is optimal: C(π*) = 0 up to rounding, and for the uniform π₀ of the thesis' runs
+# it bounds the error from above.
+
+# %%
+pi_star, pi0 = ipmd.optimal_policy(mdp), ipmd.uniform_policy(mdp)
+certified = pd.DataFrame([check_certificates(name, [f_star - ipmd.objective(mdp, pi)], [theory.certificate(mdp, pi)],
+                                             optimum=f_star) for name, pi in (("π*", pi_star), ("uniform π₀", pi0))])
+print(certified[["run", "largest error", "smallest certificate", "median certificate / error"]].to_string(index=False))
+assert certified["smallest certificate"][0] <= 1e-9 * abs(f_star)  # C(π*) = 0: π* is optimal from every state
+save_table(certified, "figure_4_1_certificates")
 
 # %%
 START_COLOR = "#5B9BD5"  # the start square (maze_env.py draws the agent there)

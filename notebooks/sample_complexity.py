@@ -18,7 +18,7 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, bounds, experiments, steps, theory
 from ipmd import gridworld as gw
-from ipmd.outputs import fast, save_figure, save_table, series_styles
+from ipmd.outputs import check_certificates, fast, save_figure, save_table, series_styles
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
 # ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.
@@ -38,6 +38,7 @@ def label(row) -> str:
 
 # %%
 parts, optima, iterations_of = [], {}, {}
+certified = []  # the runs that record C(π_k), checked (check_certificates); tabled at the end
 for name in SPECS:
     results, runs_of, spec = experiments.notebook_sweep(name, fast(), iterations=15)
     labels = runs_of.set_index("run").apply(label, axis=1)
@@ -98,7 +99,10 @@ assert bound_checks.held.all()
 
 # %%
 LONGEST = max(iterations_of.values())
-exact = {g: ipmd.ipmd(gw.thesis_tasks(g), LONGEST, steps.thesis_code(6)) for g in (0.9, 0.99)}
+exact = {g: ipmd.ipmd(gw.thesis_tasks(g), LONGEST, steps.thesis_code(6), certify=True) for g in (0.9, 0.99)}
+for g, run in exact.items():  # 0 ≤ error ≤ C(π_k) at every iterate (docs/theory.md, C1–C8)
+    certified.append(check_certificates(f"exact Q, γ = {g:g}", optima[g] - run.objective, run.certificate,
+                                        optimum=optima[g]))
 def errors_by_seed(group: pd.DataFrame) -> pd.DataFrame:
     """The errors of one (γ, method) as a (seed, k) table: every seed records every k."""
     table = group.pivot(index="seed", columns="k", values="error")
@@ -163,3 +167,16 @@ for ax, gamma in zip(axes, (0.9, 0.99)):
     ax.legend(fontsize=7)
 fig.tight_layout()
 save_figure(fig, "sample_complexity")
+
+# %% [markdown]
+# ## What the runs prove about themselves
+#
+# The runs that record the reach certificate C(π_k) ≥ f(π*) − f(π_k) (docs/theory.md, C1–C8,
+# computed from the exact Q of each iterate, also where the run learned from samples): 0 ≤ error
+# ≤ C(π_k) asserted at every recorded iterate, and certificate/error.
+
+# %%
+certified = pd.DataFrame(certified)
+print(certified[["run", "iterates", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "sample_complexity_certificates")
