@@ -73,9 +73,10 @@ __all__ = [
 #: module ``ipmd.<home>``, the same object.
 MODULES = {
     "mdp": "problems.mdp", "gridworld": "problems.gridworld", "generators": "problems.generators",
-    "appendix_a": "problems.appendix_a", "specs": "problems.specs",
+    "specs": "problems.specs",
     "steps": "schedules.steps", "orders": "schedules.orders",
     "policy": "evaluation.policy", "linsolve": "evaluation.linsolve", "mirror": "evaluation.mirror",
+    "appendix_a": "evaluation.appendix_a",
     "descent": "solvers.descent", "baselines": "solvers.baselines", "run": "solvers.run",
     "bounds": "theory.bounds", "certificates": "theory.certificates", "gym": "sampling.gym",
     "analysis": "experiments.analysis", "notebooks": "experiments.notebooks", "outputs": "experiments.outputs",
@@ -86,9 +87,9 @@ _ATTRIBUTES = {
     "MultiTaskMDP": "problems.mdp", "PROBABILITY_ATOL": "problems.mdp",
     "evaluate": "evaluation.exact", "objective": "evaluation.exact", "optimal_policy": "evaluation.exact",
     "optimal_objective": "evaluation.exact",
-    "bregman_kl": "evaluation.policy", "check_policy": "evaluation.policy", "uniform_policy": "evaluation.policy",
+    "bregman_kl": "evaluation.policy", "check_policy": "problems.mdp", "uniform_policy": "evaluation.policy",
     "log_mirror_step": "evaluation.mirror", "mirror_step": "evaluation.mirror",
-    "slsqp_mirror_step": "problems.appendix_a",
+    "slsqp_mirror_step": "evaluation.appendix_a",
     "ipmd": "solvers.methods", "pmd": "solvers.methods", "aggregated_ipmd": "solvers.methods",
     "actor_critic": "solvers.actor_critic", "Run": "solvers.run",
     "env_ipmd": "solvers.environment",

@@ -1,8 +1,9 @@
-"""Problems: the multi-task MDP (thesis §2.3), the thesis' GridWorlds and random mazes
-(:mod:`ipmd.gridworld`, Chapter 4), GARNETs (:mod:`ipmd.generators`), Appendix A's own step and
-Q-functions (:mod:`ipmd.appendix_a`), Gymnasium environments' P tables and their multi-task
-families (:mod:`ipmd.problems.gymnasium`, :func:`from_gymnasium`), and the one parser of problem
-and step strings (:mod:`ipmd.problems.specs`)."""
+"""Problems: the multi-task MDP (thesis §2.3) and the check of a policy against it
+(:mod:`ipmd.problems.mdp`), the thesis' GridWorlds and random mazes (:mod:`ipmd.gridworld`,
+Chapter 4), GARNETs (:mod:`ipmd.generators`), the colours of Appendix A's figures
+(:mod:`ipmd.problems.appendix_a`; its mirror step and Q are evaluation, :mod:`ipmd.appendix_a`),
+Gymnasium environments' P tables and their multi-task families (:mod:`ipmd.problems.gymnasium`,
+:func:`from_gymnasium`), and the one parser of problem and step strings (:mod:`ipmd.problems.specs`)."""
 
 from . import appendix_a, generators, gridworld, gymnasium, mdp, specs
 from .gymnasium import cliffwalking_penalties, from_gymnasium, frozenlake_goals, taxi_destinations

@@ -9,6 +9,9 @@ differ only in their reward ℛⁱ. Axis order throughout the package:
     R   : (n_tasks, n_states, n_actions)      R[i, s, a]  = ℛⁱ(s, a)
     rho : (n_states,)                          initial-state distribution ρ
     pi  : (n_states, n_actions)                pi[s, a]    = π(a | s)
+
+A policy is checked against its problem here too (:func:`check_policy`), beside the problem's own
+checks: its shape is the MDP's and its rows are held to the same :data:`PROBABILITY_ATOL`.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import scipy.sparse as sps
 from .._core.types import BoolArray, FloatArray
 from .._core.validate import is_real
 
-__all__ = ["MultiTaskMDP", "PROBABILITY_ATOL", "multitask_mdp"]
+__all__ = ["MultiTaskMDP", "PROBABILITY_ATOL", "multitask_mdp", "check_policy"]
 
 #: Absolute tolerance on ``|Σ_s' P[s, a, s'] − 1|`` and ``|Σ_s ρ(s) − 1|`` (and on policy rows).
 PROBABILITY_ATOL = 1e-9
@@ -292,3 +295,40 @@ def multitask_mdp(value: object, name: str = "mdp") -> MultiTaskMDP:
     if not isinstance(value, MultiTaskMDP):
         raise TypeError(f"{name} must be a MultiTaskMDP, got {type(value).__name__}")
     return value
+
+
+def check_policy(pi: npt.ArrayLike, mdp: MultiTaskMDP, name: str = "pi", strictly_positive: bool = False) -> np.ndarray:
+    """Validate a policy for ``mdp`` and return it as a float64 array (n_states, n_actions).
+
+    Every row must lie on the simplex: entries non-negative and summing to 1 within
+    :data:`PROBABILITY_ATOL`. With ``strictly_positive`` every entry must be > 0, as
+    the KL mirror step requires of its starting point (it can never move mass onto an action
+    whose probability is exactly zero). Also :func:`ipmd.evaluation.policy.check_policy` (and
+    ``ipmd.check_policy``), the same function.
+    """
+    multitask_mdp(mdp)
+    try:
+        pi = np.asarray(pi, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name} must be an array of probabilities ({error})") from None
+    expected = (mdp.n_states, mdp.n_actions)
+    if pi.shape != expected:
+        raise ValueError(f"{name} must have shape (n_states, n_actions) = {expected}, got {pi.shape}")
+    if not np.all(np.isfinite(pi)):
+        raise ValueError(f"{name} must contain only finite values (found NaN or inf)")
+    if np.any(pi < 0):
+        s, a = np.argwhere(pi < 0)[0]
+        raise ValueError(f"{name} must be non-negative, got {name}[{s}, {a}] = {pi[s, a]}")
+    row_error = np.abs(pi.sum(axis=1) - 1.0)
+    if np.any(row_error > PROBABILITY_ATOL):
+        s = int(np.argmax(row_error))
+        raise ValueError(
+            f"every row of {name} must sum to 1 (tolerance {PROBABILITY_ATOL:g}); "
+            f"{name}[{s}] sums to {pi[s].sum():.12g}"
+        )
+    if strictly_positive and np.any(pi <= 0):
+        s, a = np.argwhere(pi <= 0)[0]
+        raise ValueError(
+            f"{name} must be strictly positive for the KL mirror step, got {name}[{s}, {a}] = 0"
+        )
+    return pi

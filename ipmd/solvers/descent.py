@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 
 from .._core.types import FloatArray
 from .._core.validate import boolean, check_memory, integer, positive, progress_disable
+from ..evaluation.appendix_a import appendix_q, slsqp_mirror_step
 from ..evaluation.certificate import certificate_from_values
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import (
@@ -30,9 +31,8 @@ from ..evaluation.mirror import (
     unchecked_log_step,
     unchecked_tsallis_step,
 )
-from ..evaluation.policy import check_policy, uniform_policy
-from ..problems.appendix_a import appendix_q, slsqp_mirror_step
-from ..problems.mdp import MultiTaskMDP, multitask_mdp
+from ..evaluation.policy import uniform_policy
+from ..problems.mdp import MultiTaskMDP, check_policy, multitask_mdp
 from .run import Run
 
 __all__ = ["MIRRORS", "Descent", "Trajectory", "mirror_descent", "solver_arguments", "mirror_index",
