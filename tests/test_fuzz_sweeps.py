@@ -22,7 +22,7 @@ import pandas as pd
 import pytest
 
 import ipmd
-from ipmd.experiments import sweeps
+from ipmd.experiments import jobs, sweeps
 
 ROOT = Path(__file__).parents[1]
 BASE = {"name": "fuzz", "seeds": 2, "master_seed": 3,
@@ -74,8 +74,8 @@ def clean(tmp_path_factory):
 def computed(monkeypatch):
     """The problems whose f* a sweep computed instead of reading it."""
     calls = []
-    compute = sweeps._compute_optimum
-    monkeypatch.setattr(sweeps, "_compute_optimum", lambda mdp: calls.append(mdp.gamma) or compute(mdp))
+    compute = jobs._compute_optimum
+    monkeypatch.setattr(jobs, "_compute_optimum", lambda mdp: calls.append(mdp.gamma) or compute(mdp))
     return calls
 
 
@@ -377,9 +377,9 @@ def test_a_tampered_notebook_sweep_entry_is_recomputed_with_one_line(tmp_path, n
 KILLED_WHILE_STAMPING = """
 import os, signal, sys
 from pathlib import Path
-from ipmd.experiments import sweeps
+from ipmd.experiments import studies
 os.fsync = lambda fd: os.kill(os.getpid(), signal.SIGKILL)  # killed after writing, before the rename
-sweeps._forget_if_the_code_changed(Path(sys.argv[1]))
+studies._forget_if_the_code_changed(Path(sys.argv[1]))
 """
 
 

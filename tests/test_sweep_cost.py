@@ -12,6 +12,7 @@ import pytest
 
 import ipmd
 from ipmd._core.io import sha256
+from ipmd.experiments import jobs, store
 from ipmd.experiments import sweeps as experiments
 
 TWO_PROBLEMS = {
@@ -35,13 +36,13 @@ MIXED = {  # tables with different columns (transitions for the actor-critic onl
 def optimum_calls(monkeypatch):
     """The problems whose f* the sweep computed (rather than read from its cache), in order."""
     calls = []
-    compute = experiments._compute_optimum
+    compute = jobs._compute_optimum
 
     def counted(mdp):
         calls.append((mdp.n_states, mdp.gamma))
         return compute(mdp)
 
-    monkeypatch.setattr(experiments, "_compute_optimum", counted)
+    monkeypatch.setattr(jobs, "_compute_optimum", counted)
     return calls
 
 
@@ -78,7 +79,7 @@ def test_a_resumed_sweep_reads_every_optimum_from_disk(tmp_path, optimum_calls):
     clean_results, clean_runs = sorted_results(out), sorted_runs(out)
     optimum_calls.clear()
     forget_runs(out)
-    experiments._built_problem.cache_clear()  # as a new process would start
+    jobs._built_problem.cache_clear()  # as a new process would start
     experiments.sweep(TWO_PROBLEMS, out, progress=False)
     assert optimum_calls == []  # all 12 runs again, no optimum recomputed
     pd.testing.assert_frame_equal(sorted_results(out), clean_results, check_exact=True)
@@ -113,8 +114,8 @@ def test_a_corrupt_cache_file_is_recomputed(tmp_path, optimum_calls, corrupt):
 def test_results_are_the_same_with_and_without_the_cache(tmp_path, monkeypatch):
     experiments.sweep(PER_SEED, tmp_path / "cached", progress=False)
     with monkeypatch.context() as patch:  # every run computes its own f*, as before the cache
-        patch.setattr(experiments, "_cached_optimum", lambda path, problem: None)
-        patch.setattr(experiments, "_built_problem", experiments._problem)
+        patch.setattr(jobs, "_cached_optimum", lambda path, problem: None)
+        patch.setattr(jobs, "_built_problem", jobs._problem)
         experiments.sweep(PER_SEED, tmp_path / "uncached", progress=False)
     pd.testing.assert_frame_equal(sorted_results(tmp_path / "cached"), sorted_results(tmp_path / "uncached"),
                                   check_exact=True)
@@ -129,14 +130,14 @@ def test_results_are_the_same_with_and_without_the_cache(tmp_path, monkeypatch):
 
 def test_the_problem_is_built_once_per_worker_across_seeds_and_settings(tmp_path, monkeypatch):
     built = []
-    problem = experiments._problem
-    monkeypatch.setattr(experiments, "_problem", lambda tasks, gamma: built.append(tasks) or problem(tasks, gamma))
-    experiments._built_problem.cache_clear()
+    problem = jobs._problem
+    monkeypatch.setattr(jobs, "_problem", lambda tasks, gamma: built.append(tasks) or problem(tasks, gamma))
+    jobs._built_problem.cache_clear()
     try:
         experiments.sweep({**TWO_PROBLEMS, "problem": {**TWO_PROBLEMS["problem"], "tasks": "thesis:n=2"}},
                           tmp_path / "out", progress=False)
     finally:
-        experiments._built_problem.cache_clear()
+        jobs._built_problem.cache_clear()
     assert built == ["thesis:n=2"]  # 6 runs
 
 
@@ -152,7 +153,7 @@ def test_blas_is_scanned_once_per_worker_and_restored_after_a_serial_sweep(tmp_p
 
     before = [lib["num_threads"] for lib in threadpoolctl.threadpool_info()]
     monkeypatch.setattr(threadpoolctl, "ThreadpoolController", Counted)
-    monkeypatch.setattr(experiments, "_BLAS", experiments._OneBlasThread())  # a new worker
+    monkeypatch.setattr(jobs, "_BLAS", jobs._OneBlasThread())  # a new worker
     spec = {**TWO_PROBLEMS, "seeds": 4}
     experiments.sweep(spec, tmp_path / "out", progress=False)
     runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
@@ -174,7 +175,7 @@ def run_by_run_results(out: Path) -> pd.DataFrame:
             continue
         frame = pd.read_parquet(out / "runs" / f"{run}.parquet")
         settings = {key: value for key, value in row.items()
-                    if key not in experiments._OUTCOMES and not key.startswith("k_to_")}
+                    if key not in store._OUTCOMES and not key.startswith("k_to_")}
         settings["seed"] = np.uint64(settings["seed"])  # one exact integer dtype in every run (issue 22)
         frames.append(frame.assign(**settings)[["run", *settings, *[c for c in frame.columns if c != "run"]]])
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -25,7 +25,7 @@ from test_signals import as_a_terminal_job
 
 import ipmd
 from ipmd import steps
-from ipmd.experiments import sweeps
+from ipmd.experiments import dispatch, store, studies, sweeps
 
 ROOT = Path(__file__).parents[1]
 BASE = {"name": "integrity", "seeds": 2, "master_seed": 3,
@@ -270,7 +270,7 @@ def test_a_run_table_corrupt_past_its_footer_is_named(tmp_path):
     data = first.read_bytes()
     first.write_bytes(data[:4] + b"\x00" * (len(data) - 4 - 200) + data[-200:])
     with pytest.raises(ValueError, match=re.escape(f"{first} is corrupt")) as caught:
-        sweeps._results_table(out / "runs", [json.loads(first.with_suffix(".json").read_text())])
+        store._results_table(out / "runs", [json.loads(first.with_suffix(".json").read_text())])
     assert "delete it and run the sweep again" in str(caught.value) and "\n" not in str(caught.value)
 
 
@@ -367,7 +367,7 @@ def test_committed_tables_whose_seeds_disagree_are_refused(tmp_path):
     results = pd.DataFrame({"run": ["a", "b"], "seed": [1.0, 5.0]})
     runs = pd.DataFrame({"run": ["a", "b"], "seed": np.array([1, 2], np.uint64)})
     with pytest.raises(ValueError, match="disagree on the seeds"):
-        sweeps._committed_seeds(results, runs, tmp_path)
+        studies._committed_seeds(results, runs, tmp_path)
 
 
 # -- workers ----------------------------------------------------------------------------------
@@ -376,8 +376,8 @@ def test_committed_tables_whose_seeds_disagree_are_refused(tmp_path):
     (12, 2, 2, 2), (-1, 10, 4, 4), (3, 10, 8, 3), (1, 5, 4, 1), (8, 1, 4, 1), (-1, 3, 16, 3), (16, 100, 4, 4),
 ])
 def test_workers_are_at_most_jobs_runs_and_cores(monkeypatch, jobs, runs, cores, expected):
-    monkeypatch.setattr(sweeps, "_cores", lambda: cores)
-    assert sweeps._workers(jobs, runs) == expected
+    monkeypatch.setattr(dispatch, "_cores", lambda: cores)
+    assert dispatch.n_workers(jobs, runs) == expected
 
 
 def loky_workers():
@@ -475,13 +475,13 @@ def test_a_killed_worker_is_one_line_and_the_pool_stops(tmp_path):
 def test_an_interrupt_in_the_caller_stops_the_pool_before_it_propagates(tmp_path, monkeypatch, scheduler):
     if scheduler:
         pytest.importorskip("dask.distributed")
-    store, stored = sweeps._store, []
+    store_run, stored = dispatch.store_run, []
 
     def interrupted(out, result):
-        stored.append(store(out, result))
+        stored.append(store_run(out, result))
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sweeps, "_store", interrupted)
+    monkeypatch.setattr(dispatch, "store_run", interrupted)
     before = set(psutil.Process().children(recursive=True))
     with pytest.raises(KeyboardInterrupt):
         sweeps.sweep(spec_with(top={"seeds": 4}, solver={"iterations": 30}), tmp_path, jobs=2, scheduler=scheduler,
