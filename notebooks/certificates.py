@@ -123,6 +123,63 @@ print(rates.to_string(index=False))
 assert rates["entry block"].notna().sum() >= 3
 
 # %% [markdown]
+# **Random mazes with unique optimal actions.** 4×4 `gridworld.random_mazes` (obstacle density
+# 0.3, slip 0.1, γ = 0.7, N = 2, cyclic), kept only if no state where actions differ has tied
+# summed optimal Q (`local_rate.optimal_sets`): the seeds of 0–199 that qualify. Deterministic
+# grid moves make ties common (most seeds have some), and the condition charges the
+# within-block fall 2cτα with c = ΔR/(2(1 − γ)), so a small constant step α = 0.1 enters sooner
+# (in errors) than α = 1, which enters only at rounding level. Every qualifying seed is run; a
+# seed whose gap Δ is small does not enter within the run, and the table says so.
+
+# %%
+from ipmd.theory.local_rate import optimal_sets
+
+MAZE_SEEDS = range(60) if fast() else range(200)
+MAZE_K, MAZE_ALPHA = (600, 0.1) if fast() else (6000, 0.1)
+record_settings(local_rate_mazes={"side": 4, "n_tasks": 2, "density": 0.3, "slip": 0.1, "gamma": 0.7,
+                                  "seeds scanned": [MAZE_SEEDS.start, MAZE_SEEDS.stop], "step": MAZE_ALPHA,
+                                  "iterations": MAZE_K, "kappa": 0.5})
+
+
+def maze(seed):
+    return ipmd.gridworld.random_mazes(4, 2, density=0.3, seed=seed, slip=0.1, gamma=0.7)
+
+
+def unique_optimal_actions(mdp) -> bool:
+    sets = optimal_sets(mdp)
+    return not np.any((sets.optimal.sum(axis=1) > 1) & sets.differ)
+
+
+qualifying = [seed for seed in MAZE_SEEDS if unique_optimal_actions(maze(seed))]
+print(f"{len(qualifying)} of {len(MAZE_SEEDS)} seeds have unique optimal actions: {qualifying}")
+maze_rows = []
+for seed in qualifying:
+    mdp = maze(seed)
+    maze_run = ipmd.ipmd(mdp, MAZE_K, MAZE_ALPHA, keep_policies=True)
+    rate = bounds.local_rate(mdp, maze_run, kappa=0.5)
+    row = {"seed": seed, "gap": rate.gap, "entry block": np.nan, "error at entry": np.nan,
+           "proven exponent": rate.rate, "measured exponent": np.nan, "m·gap": rate.tau // mdp.n_tasks * rate.gap,
+           "largest error / bound": np.nan}
+    if rate.entry_block is not None:
+        block_errors = ipmd.optimal_objective(mdp) - np.concatenate([[maze_run.objective0],
+                                                                      maze_run.objective])[::rate.tau]
+        guaranteed = np.arange(rate.entry_block, rate.last_block + 1)
+        assert np.all(block_errors[guaranteed] <= rate.tail_bound[guaranteed]), seed  # never above the proven tail
+        step_sums = np.concatenate([[0.0], np.cumsum(rate.steps)])
+        fitted = guaranteed[block_errors[guaranteed] > 1e-11]
+        row.update({"entry block": rate.entry_block, "error at entry": block_errors[rate.entry_block]})
+        if fitted.size > 2:  # enough measurable errors for a slope
+            measured = float(-np.polyfit(step_sums[fitted], np.log(block_errors[fitted]), 1)[0])
+            assert measured >= rate.rate, seed  # at least the proven exponent
+            row.update({"measured exponent": measured,
+                        "largest error / bound": float(np.max(block_errors[fitted] / rate.tail_bound[fitted]))})
+    maze_rows.append(row)
+maze_rates = pd.DataFrame(maze_rows)
+print(maze_rates.to_string(index=False))
+if not fast():  # the seeds with the larger gaps enter and give a slope within the 6,000 iterations
+    assert maze_rates["measured exponent"].notna().sum() >= 3
+
+# %% [markdown]
 # ## The figure
 
 # %%
@@ -153,3 +210,4 @@ save_table(along, "certificates_run")
 save_table(bound_rows, "certificates_bound")
 save_table(stops, "certificates_stops")
 save_table(rates, "certificates_local_rate")
+save_table(maze_rates, "certificates_local_rate_mazes")

@@ -10,22 +10,25 @@ from ipmd import notebooks as runner
 
 NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 EXPECTED = {
-    "figure_4_1_gridworlds": ["figure_4_1.pdf", "figure_4_1.png", "figure_4_1.csv"],
-    "figure_4_2_convergence": ["figure_4_2.pdf", "figure_4_2.png", "figure_4_2.csv"],
+    "figure_4_1_gridworlds": ["figure_4_1.pdf", "figure_4_1.png", "figure_4_1.csv", "figure_4_1_certificates.csv"],
+    "figure_4_2_convergence": ["figure_4_2.pdf", "figure_4_2.png", "figure_4_2.csv", "figure_4_2_certificates.csv"],
     "theory": ["theory_iterates.png", "theory_iterates.csv", "theory_rates.csv", "theory_checks.csv",
-               "theory_claims.csv", "theory_search.csv"],
+               "theory_claims.csv", "theory_search.csv", "theory_certificates.csv"],
     "beyond_the_thesis": ["beyond_the_thesis.png", "beyond_pmd_vs_ipmd.csv", "beyond_orders.csv", "beyond_sweep.csv"],
-    "sample_complexity": ["sample_complexity.png", "sample_complexity.csv", "sample_complexity_runs.csv"],
+    "sample_complexity": ["sample_complexity.png", "sample_complexity.csv", "sample_complexity_runs.csv",
+                          "sample_complexity_certificates.csv"],
     "aggregated": ["aggregated.png", "aggregated_methods.csv", "aggregated_rates.csv", "aggregated_checks.csv",
-                   "aggregated_sampled.csv", "aggregated_tuning.csv", "aggregated_random.csv"],
+                   "aggregated_sampled.csv", "aggregated_tuning.csv", "aggregated_random.csv",
+                   "aggregated_certificates.csv"],
     "scaling": ["scaling.png", "scaling.csv", "scaling_exponents.csv", "scaling_curves.csv"],
     "sample_scaling": ["sample_scaling.png", "sample_scaling.csv", "sample_scaling_slopes.csv",
                        "sample_scaling_bound.csv"],
     "certificates": ["certificates.png", "certificates_run.csv", "certificates_bound.csv", "certificates_stops.csv",
-                     "certificates_local_rate.csv"],
+                     "certificates_local_rate.csv", "certificates_local_rate_mazes.csv"],
     "environments": ["environments.png", "environments_problems.csv", "environments_methods.csv",
                      "environments_checks.csv", "environments_scale.csv", "environments_advantages.csv",
-                     "environments_steps.csv", "environments_live.csv", "environments_model_free.csv"],
+                     "environments_steps.csv", "environments_live.csv", "environments_model_free.csv",
+                     "environments_certificates.csv"],
 }
 
 
