@@ -92,6 +92,7 @@ lab: $(STAMP)
 # and what the actor-critic's records cost (build/bench/actor_critic.csv).
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
+	$(PY) benchmarks/bench_solvers.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_actor_critic.py
 	$(PY) benchmarks/bench_commands.py

@@ -43,11 +43,11 @@ def test_the_cli_offers_the_same_solvers():
 
 
 @pytest.mark.parametrize("name", ["maze", "garnet", "thesis"])
-def test_auto_picks_gmres_for_random_transitions_and_a_direct_solver_for_mazes(name):
+def test_auto_picks_bicgstab_for_random_transitions_and_a_direct_solver_for_small_mazes(name):
     mdp = problems()[name]
     chosen = evaluation.solver_name(mdp)
     if name == "garnet":
-        assert chosen == "gmres"
+        assert chosen == "bicgstab"  # certified within the probe (issue 33), where GMRES was chosen before
     else:
         assert chosen in DIRECT
     assert evaluation.solver_name(gw.thesis_tasks()) == "lapack"  # the dense layout
@@ -73,18 +73,23 @@ def dense_layout():
 
 
 @pytest.mark.parametrize("name", ["maze", "garnet", "thesis"])
-@pytest.mark.parametrize("solver", ["auto", "gmres", *DIRECT])
+@pytest.mark.parametrize("solver", ["auto", "gmres", "bicgstab", *DIRECT])
 def test_every_solver_agrees_with_scipys_superlu(name, solver, dense_layout):
+    """To 1e-10; BiCGSTAB to 1e-10 relative to ‖V‖∞, what its certified residual guarantees
+    (ipmd.evaluation.iterative)."""
     mdp = problems()[name]
+    relative = (solver if solver != "auto" else evaluation.solver_name(mdp)) == "bicgstab"
     rng = np.random.default_rng(7)
     for pi in (ipmd.uniform_policy(mdp), rng.dirichlet(np.ones(mdp.n_actions), size=mdp.n_states)):
         V = evaluation.solve_values(mdp, pi, mdp.reward_sum[None], solver)[0]
-        np.testing.assert_allclose(V, reference_values(mdp, pi), rtol=0, atol=1e-10)
+        reference = reference_values(mdp, pi)
+        np.testing.assert_allclose(V, reference, rtol=0, atol=1e-10 * (np.abs(reference).max() if relative else 1))
     dense_pi_star, dense = dense_layout(name)
     pi_star = ipmd.optimal_policy(mdp, solver=solver)
     np.testing.assert_array_equal(pi_star, dense_pi_star)  # the dense layout, LAPACK
     run = ipmd.ipmd(mdp, 15, steps.theorem(mdp.n_tasks), solver=solver)
-    np.testing.assert_allclose(run.objective, dense.objective, rtol=0, atol=1e-10)
+    scale = np.abs(dense.objective).max() if relative else 1
+    np.testing.assert_allclose(run.objective, dense.objective, rtol=0, atol=1e-10 * scale)
     assert run.settings["solver"] == (evaluation.solver_name(mdp) if solver == "auto" else solver)
     assert dense.settings["solver"] == "lapack"
 
@@ -99,7 +104,8 @@ def test_the_choice_is_recorded_by_every_method():
     runs = [ipmd.ipmd(mdp, 3, 0.5), ipmd.pmd(mdp, 3, 0.5, solver="superlu"),
             ipmd.aggregated_ipmd(mdp, 3, 0.5), baselines.adaptive_pmd(mdp, 3, solver="superlu"),
             baselines.federated_npg(mdp, 3, 0.5), ipmd.actor_critic(mdp, 50, 0.1, seed=0)]
-    assert [run.settings["solver"] for run in runs] == ["gmres", "superlu", "gmres", "superlu", "gmres", "gmres"]
+    assert [run.settings["solver"] for run in runs] == ["bicgstab", "superlu", "bicgstab", "superlu", "bicgstab",
+                                                        "bicgstab"]
 
 
 def test_the_environment_overrides_auto_but_not_an_explicit_choice(monkeypatch):
@@ -221,7 +227,7 @@ def test_the_cli_takes_and_reports_the_solver(capsys):
     from ipmd.cli import main
 
     assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0", "--iterations", "3"]) == 0
-    assert "solver gmres" in capsys.readouterr().out
+    assert "solver bicgstab" in capsys.readouterr().out
     assert main(["run", "--tasks", "garnet:states=1000,actions=3,branching=4,tasks=2,seed=0", "--iterations", "3",
                  "--solver", "superlu"]) == 0
     assert "solver superlu" in capsys.readouterr().out
@@ -243,12 +249,12 @@ def test_a_sweep_takes_the_solver_and_records_the_choice(tmp_path):
             "solver": {"iterations": 4, "solver": ["auto", "superlu"]}}
     results = experiments.sweep(spec, tmp_path / "out", progress=False)
     runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
-    assert dict(zip(runs.solver, runs.solver_used)) == {"auto": "gmres", "superlu": "superlu"}
+    assert dict(zip(runs.solver, runs.solver_used)) == {"auto": "bicgstab", "superlu": "superlu"}
     assert "solver_used" not in results and sorted(results.solver.unique()) == ["auto", "superlu"]
     final = results.groupby("solver").objective.last()
     assert abs(final["auto"] - final["superlu"]) < 1e-10
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
-    assert list(manifest["solvers"].values()) == [["gmres", "superlu"]]
+    assert list(manifest["solvers"].values()) == [["bicgstab", "superlu"]]
     with pytest.raises(ValueError, match="spec solver.solver must be one of"):
         experiments.load_spec({**spec, "solver": {"iterations": 4, "solver": "lu"}})
 
@@ -270,7 +276,9 @@ def _uniform_system(mdp):
     return matrix, mdp.R.sum(axis=0).mean(axis=1)
 
 
-def test_gmres_at_its_stagnation_level_is_still_chosen_for_every_seed():
+def test_gmres_at_its_stagnation_level_is_still_chosen_for_every_seed(monkeypatch):
+    """The GMRES rule, with BiCGSTAB's probe (which comes first since issue 33) given no iterations."""
+    monkeypatch.setattr(linsolve, "BICGSTAB_PROBE_ITERATIONS", (0, 0))
     residuals = []
     for seed in EDGE_SEEDS:
         mdp = generators.garnet(1000, 3, 4, 2, seed=seed, gamma=0.99)

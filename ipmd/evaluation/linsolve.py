@@ -23,6 +23,14 @@ by :class:`PatternSolver`, and each solve does only the numeric work:
 ``"pardiso"`` (Intel MKL PARDISO through ``pypardiso``, ``pip install 'ipmd[pardiso]'``)
     The fastest measured (``make bench``), but MKL is a 229 MB download and 1.2 GB on disk, too
     much for a default. pypardiso analyses at every call.
+``"bicgstab"`` (BiCGSTAB with Jacobi preconditioning, :mod:`ipmd.evaluation.iterative`)
+    Both columns iterated together, each stopped by the certified residual
+    ‖b − Ax‖∞ ≤ 10⁻¹⁰ δ ‖x‖∞ (δ = 1 − γ, the matrix's row-dominance gap), checked on x's own
+    residual after the iteration: the relative error in V is then at most 10⁻¹⁰ (Varah's bound
+    ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ)). A column not certified within
+    :data:`ipmd.evaluation.iterative.MAX_ITERATIONS` iterations is solved by the fastest direct
+    solver installed instead (UMFPACK, else SuperLU; analysed on first need).
+    :meth:`PatternSolver.solve` takes the previous solution as ``guess=`` (a warm start).
 ``"gmres"`` (SciPy's restarted GMRES)
     Per right-hand side, to a relative residual of :data:`GMRES_RTOL`; columns on which it does
     not converge are solved by SuperLU instead. For random transitions (GARNET), whose LU
@@ -32,17 +40,26 @@ by :class:`PatternSolver`, and each solve does only the numeric work:
 ``solver="auto"`` (the default everywhere) decides once per problem, from the matrix of the
 uniform policy (so the choice does not depend on which π is evaluated first):
 
-1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than GMRES's
-   interpreted iterations), restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
+1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than an iterative
+   method's interpreted iterations), BiCGSTAB gets :data:`BICGSTAB_PROBE_ITERATIONS` iterations
+   on that system (40 below :data:`DIRECT_FROM` non-zeros, 100 from it: a factorisation costs
+   more per non-zero as the problem grows); if it meets its certified residual within them, the
+   problem is BiCGSTAB's (issue 33: mazes at γ = 0.9 and GARNETs; not mazes at γ = 0.99, on
+   which it needs over a hundred). The probe's arithmetic uses no BLAS (its sums are numpy's pairwise ones), so its
+   answer is the same in every process;
+2. otherwise restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
    system; if its relative residual is then at most :data:`PROBE_ACCEPT` (ten times
    :data:`GMRES_RTOL`: a margin above float64's stagnation level, so that rounding does not
    decide), the problem is GMRES's (every GARNET of the tests and benchmarks from that size; no
    maze). The choice is a deterministic function of the matrix: the same problem gets the same
    solver in every process, whatever the BLAS thread count;
-2. otherwise a direct solver: PARDISO if installed, else UMFPACK if installed, else SuperLU,
-   each from :data:`DIRECT_FROM` non-zeros of the matrix (SuperLU below, where all three cost
-   about the same and SuperLU's start-up is the smallest);
-3. before the first factorisation the size of the LU factors is estimated (a symbolic Cholesky
+3. otherwise a direct solver: UMFPACK if installed, from :data:`DIRECT_FROM` non-zeros of the
+   matrix, else SuperLU. PARDISO is never chosen automatically: on one thread it was measured
+   slower than both (issue 33: 0.87 of a bare SuperLU at 10⁵ states, against 0.64 for the
+   package's SuperLU and 0.66 for UMFPACK). The size where UMFPACK starts was re-measured for
+   issue 33 (``make bench``, section ``solvers``): SuperLU is 9–31% faster on mazes up to 20,000
+   states (10⁵ non-zeros) and the two are level at 40,000 (2·10⁵);
+4. before the first factorisation the size of the LU factors is estimated (a symbolic Cholesky
    count of A + Aᵀ under an approximate minimum degree ordering, when ``kvxopt`` is installed),
    and a problem whose factors would not fit in memory is refused with the estimate.
 
@@ -82,14 +99,26 @@ from scipy.sparse.linalg import gmres, splu
 from .._core.floating import flush_subnormals, rescan_blas, single_threaded_blas
 from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
+from . import iterative
 
-__all__ = ["SOLVERS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver",
-           "installed", "probe_residual", "requested_solver", "solve", "LAYOUTS", "SPARSE_FROM_STATES",
-           "SPARSE_MAX_ROW_NONZEROS", "SPARSE_FROM_STATES_ANY", "SPARSE_MAX_ROW_NONZEROS_ANY", "Layout",
-           "choose_layout", "requested_layout"]
+__all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM",
+           "DIRECT_FROM", "PatternSolver", "installed", "probe_budget", "probe_iterations", "probe_residual",
+           "requested_solver", "solve", "LAYOUTS", "SPARSE_FROM_STATES", "SPARSE_MAX_ROW_NONZEROS",
+           "SPARSE_FROM_STATES_ANY", "SPARSE_MAX_ROW_NONZEROS_ANY", "Layout", "choose_layout", "requested_layout"]
 
 #: The names ``solver=`` accepts.
-SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
+SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso", "bicgstab")
+
+#: BiCGSTAB iterations the automatic choice allows on the uniform policy's system before it
+#: takes the problem for BiCGSTAB (issue 33): (below :data:`DIRECT_FROM` non-zeros, from it). A
+#: solve costs about iterations × columns × 3.6 ns × nnz (two products with A an iteration, one
+#: BLAS thread), a direct solve 0.4 µs × nnz at 5·10⁴ non-zeros and 1–1.2 µs × nnz from 5·10⁵
+#: (its fill-in grows): with the two columns of an IPMD iteration BiCGSTAB breaks even near 55
+#: iterations at 5·10⁴ non-zeros and near 140 from 5·10⁵. Each budget keeps a margin below
+#: (a missed gain costs less than a loss, and later policies may need a few more iterations).
+#: Measured with the certified rule from x = 0: 36 on 10⁴- and 10⁵-state mazes at γ = 0.9, 55 at
+#: γ = 0.95, 113 at γ = 0.99; 11–13 on GARNETs of 1,000–2,000 states.
+BICGSTAB_PROBE_ITERATIONS = (40, 100)
 
 #: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
 #: times ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ) (‖r‖∞ ≤ ‖r‖₂). Not smaller: GMRES stagnates at a relative
@@ -118,11 +147,12 @@ PROBE_ITERATIONS = 40
 #: thread count either.
 PROBE_ACCEPT = 10 * GMRES_RTOL
 
-#: Non-zeros of I − γP_π from which "auto" tries GMRES. Below, SuperLU: on a 6×6 maze (36 states)
+#: Non-zeros of I − γP_π from which "auto" tries BiCGSTAB and GMRES. Below, SuperLU: on a 6×6 maze (36 states)
 #: GMRES converges within the probe, but each of its solves costs several times a factorisation.
 GMRES_FROM = 10_000
 
-#: Non-zeros of I − γP_π from which "auto" prefers PARDISO or UMFPACK to SuperLU, when installed.
+#: Non-zeros of I − γP_π from which "auto" prefers UMFPACK to SuperLU, when installed (measured
+#: again for issue 33: SuperLU 9–31% faster up to 10⁵ non-zeros, level at 2·10⁵).
 DIRECT_FROM = 200_000
 
 #: The layouts exact evaluation runs in, and what ``layout=`` / ``IPMD_LAYOUT`` accept.
@@ -257,7 +287,7 @@ class PatternSolver:
     Attributes
     ----------
     name : str
-        The solver used: ``"superlu"``, ``"gmres"``, ``"umfpack"`` or ``"pardiso"``.
+        The solver used: ``"superlu"``, ``"gmres"``, ``"umfpack"``, ``"pardiso"`` or ``"bicgstab"``.
     reason : str
         Why, in a few words (for ``"auto"``, the rule that decided).
     """
@@ -275,10 +305,18 @@ class PatternSolver:
         self.name = name
         self._backend = _BACKENDS[name](matrix)
 
-    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    def solve(self, values: np.ndarray, rhs: np.ndarray, *, guess: np.ndarray | None = None) -> np.ndarray:
         """x with A x = ``rhs`` for the matrix A of ``values`` (in the pattern's CSC order);
-        ``rhs`` is (n,) or (n, m)."""
-        return self._backend.solve(values, np.asarray(rhs, dtype=np.float64))
+        ``rhs`` is (n,) or (n, m). ``guess``, of ``rhs``'s shape, is where BiCGSTAB starts (the
+        previous solution, a warm start); the other solvers ignore it."""
+        rhs = np.asarray(rhs, dtype=np.float64)
+        if guess is not None:
+            guess = np.asarray(guess, dtype=np.float64)
+            if guess.shape != rhs.shape:
+                raise ValueError(f"guess must have the shape of rhs, {rhs.shape}, got {guess.shape}")
+        if isinstance(self._backend, _BiCGSTAB):
+            return self._backend.solve(values, rhs, guess)
+        return self._backend.solve(values, rhs)
 
 
 def solve(matrix: Sparse, rhs: np.ndarray, solver: str = "auto") -> np.ndarray:
@@ -303,22 +341,45 @@ def probe_residual(matrix: Sparse, rhs: np.ndarray) -> float:
         return float(np.linalg.norm(rhs - matrix @ x)) / norm
 
 
+def probe_budget(nonzeros: int) -> int:
+    """The BiCGSTAB iterations the automatic choice allows a matrix of ``nonzeros`` non-zeros
+    (:data:`BICGSTAB_PROBE_ITERATIONS`)."""
+    return BICGSTAB_PROBE_ITERATIONS[int(nonzeros >= DIRECT_FROM)]
+
+
+def probe_iterations(matrix: Sparse, rhs: np.ndarray, limit: int | None = None) -> int | None:
+    """The BiCGSTAB iterations (:func:`ipmd.evaluation.iterative.bicgstab`) that certify the
+    solution of A x = b from x = 0 (``matrix`` A, ``rhs`` b; b = 1 if ``rhs`` is 0), or None if
+    not within ``limit`` (default: the budget of :data:`BICGSTAB_PROBE_ITERATIONS` for the
+    matrix's size): what the automatic choice asks."""
+    rhs = np.asarray(rhs, dtype=np.float64)
+    if not rhs.any():
+        rhs = np.ones(matrix.shape[0])
+    limit = probe_budget(matrix.nnz) if limit is None else limit
+    with single_threaded_blas():
+        solution = iterative.bicgstab(sps.csr_matrix(matrix), rhs[:, None], max_iterations=limit)
+    return solution.iterations if bool(solution.certified[0]) else None
+
+
 def _choose(matrix: Sparse, rhs: np.ndarray) -> tuple[str, str]:
     """The automatic rule of the module docstring, on ``matrix`` and ``rhs``."""
     if matrix.nnz < GMRES_FROM:
         return "superlu", f"below {GMRES_FROM:,} non-zeros"
+    budget = probe_budget(matrix.nnz)
+    iterations = probe_iterations(matrix, rhs, budget)
+    if iterations is not None:
+        return "bicgstab", f"BiCGSTAB certified the uniform policy's V in {iterations} ≤ {budget} iterations"
+    bicgstab_slow = f"BiCGSTAB not certified within {budget} iterations; "
     residual = probe_residual(matrix, rhs)
     if residual <= PROBE_ACCEPT:
         return "gmres", (f"GMRES reached a relative residual of {residual:.2g} ≤ {PROBE_ACCEPT:.0e} within "
                          f"{PROBE_ITERATIONS} iterations on the uniform policy")
     slow = f"GMRES did not converge within {PROBE_ITERATIONS} iterations (relative residual {residual:.2g})"
-    if matrix.nnz >= DIRECT_FROM:
-        for name in ("pardiso", "umfpack"):
-            if installed(name):
-                check_factor_memory(matrix, name, slow)
-                return name, f"{slow}; {name}, the fastest direct solver installed, from {DIRECT_FROM:,} non-zeros"
+    if matrix.nnz >= DIRECT_FROM and installed("umfpack"):
+        check_factor_memory(matrix, "umfpack", slow)
+        return "umfpack", f"{bicgstab_slow}{slow}; umfpack, the fastest direct solver, from {DIRECT_FROM:,} non-zeros"
     check_factor_memory(matrix, "superlu", slow)
-    return "superlu", slow + ("" if matrix.nnz >= DIRECT_FROM else f"; below {DIRECT_FROM:,} non-zeros")
+    return "superlu", bicgstab_slow + slow + ("" if matrix.nnz >= DIRECT_FROM else f"; below {DIRECT_FROM:,} non-zeros")
 
 
 # -- the memory estimate ------------------------------------------------------------------------
@@ -476,5 +537,44 @@ class _GMRES(_Pattern):
         return solution.reshape(rhs.shape)
 
 
+class _BiCGSTAB:
+    """Jacobi-preconditioned BiCGSTAB on the CSR copy of each matrix (its gather from the CSC
+    order computed once), certified column by column (:mod:`ipmd.evaluation.iterative`); the
+    fastest direct solver installed (analysed on first need) where it is not.
+
+    Attributes
+    ----------
+    iterations : int
+        Iterations of the last solve.
+    fallbacks : int
+        Columns solved directly so far (not certified within the iteration limit).
+    """
+
+    def __init__(self, matrix: Sparse) -> None:
+        self.shape = matrix.shape
+        order = _Pattern(matrix).matrix(np.arange(matrix.nnz, dtype=np.float64)).tocsr()
+        order.sort_indices()
+        self.gather = order.data.astype(np.int64)
+        self.indices, self.indptr = order.indices, order.indptr
+        self.fallback: _Backend | None = None
+        self.pattern = matrix
+        self.iterations = self.fallbacks = 0
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
+        matrix = sps.csr_matrix((values[self.gather], self.indices, self.indptr), shape=self.shape)
+        columns = rhs.reshape(rhs.shape[0], -1)
+        start = None if guess is None else guess.reshape(columns.shape)
+        solution = iterative.bicgstab(matrix, columns, guess=start, max_iterations=iterative.MAX_ITERATIONS)
+        self.iterations = solution.iterations
+        x = solution.x
+        missed = np.flatnonzero(~solution.certified)
+        if missed.size:  # not certified: the direct solve, one factorisation for all of them
+            if self.fallback is None:
+                self.fallback = (_UMFPACK if installed("umfpack") else _SuperLU)(_Pattern(self.pattern).matrix(values))
+            x[:, missed] = self.fallback.solve(values, np.ascontiguousarray(columns[:, missed]))
+            self.fallbacks += missed.size
+        return x.reshape(rhs.shape)
+
+
 _BACKENDS: dict[str, Callable[[Sparse], _Backend]] = {"superlu": _SuperLU, "umfpack": _UMFPACK, "pardiso": _PARDISO,
-                                                      "gmres": _GMRES}
+                                                      "gmres": _GMRES, "bicgstab": _BiCGSTAB}
