@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 __all__ = ["main"]
 
 #: ``--solver``'s choices: :data:`ipmd.linsolve.SOLVERS` (not imported here, to keep the start quick).
-LINEAR_SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso")
+LINEAR_SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso", "bicgstab")
 
 
 class UsageError(Exception):
@@ -450,7 +450,8 @@ def _parser() -> argparse.ArgumentParser:
                           "(default: 0.5 with --mirror tsallis; refused with the other mirrors)")
     run.add_argument("--solver", choices=LINEAR_SOLVERS, default="auto",
                      help="the linear solver of the exact evaluations in the sparse layout: auto (chosen per problem), "
-                          "superlu, gmres, umfpack (ipmd[umfpack]) or pardiso (ipmd[pardiso])")
+                          "superlu, gmres, umfpack (ipmd[umfpack]), pardiso (ipmd[pardiso]) or bicgstab "
+                          "(Jacobi-preconditioned, certified residual, direct fallback)")
     run.add_argument("--tol", type=float, default=None,
                      help="stop at the first iterate whose reach certificate C(π) is <= TOL, a proven "
                           "f(π*) − f(π) <= TOL that needs no f(π*) (docs/theory.md); --iterations is then a maximum "
