@@ -3,8 +3,9 @@
 :func:`certificate` is the reach certificate C(π) of ``docs/theory.md`` ("The reach
 certificate"), from the performance-difference lemma (Lemma 3.3) and the objective of
 Eq. (2.5); its computation lives in :mod:`ipmd.evaluation.certificate`, the layer the solvers
-can import (their ``tol=`` stops on it). :func:`ipmd.theory.checks.advantage_gap`, max g/(1 − γ),
-is the cheaper and looser certificate it refines: 0 ≤ f(π*) − f(π) ≤ C(π) ≤ advantage_gap(π).
+can import (their ``tol=`` stops on it). :func:`advantage_gap`, max g/(1 − γ), is the
+cheaper and looser certificate it refines: 0 ≤ f(π*) − f(π) ≤ C(π) ≤ advantage_gap(π) (also
+``ipmd.theory.checks.advantage_gap`` and ``ipmd.theory.advantage_gap``).
 :func:`sampled_certificate` is Ĉ(π), the same solve on a reward built from Monte Carlo Q
 estimates, ≥ C(π) with probability ≥ 1 − δ (``docs/theory.md``, "The sampled certificate").
 """
@@ -20,13 +21,14 @@ import scipy.sparse as sps
 from .._core.types import FloatArray, Seed
 from .._core.validate import check_memory, integer, random_seed, real
 from ..evaluation.certificate import Certificate, certificate_from_values, reach_certificate
+from ..evaluation.exact import expected_next, solve_values
 from ..evaluation.policy import check_policy
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
 from ..sampling.estimators import check_budget, monte_carlo_q, monte_carlo_rounds
-from .bounds import empirical_bernstein_error, monte_carlo_error
+from .sampling_bounds import empirical_bernstein_error, monte_carlo_error
 
-__all__ = ["certificate", "Certificate", "certificate_from_values", "sampled_certificate", "SampledCertificate",
-           "monte_carlo_returns"]
+__all__ = ["certificate", "Certificate", "certificate_from_values", "advantage_gap", "sampled_certificate",
+           "SampledCertificate", "monte_carlo_returns"]
 
 #: The error bounds :func:`sampled_certificate` takes for its Q estimates.
 SAMPLED_BOUNDS = ("hoeffding", "first_reward", "bernstein")
@@ -56,6 +58,25 @@ def certificate(mdp: MultiTaskMDP, pi: npt.ArrayLike, *, solver: str = "auto") -
         C(π) ≥ 0 (:func:`ipmd.evaluation.certificate.reach_certificate`).
     """
     return reach_certificate(mdp, pi, solver=solver)
+
+
+def advantage_gap(mdp: MultiTaskMDP, pi: npt.ArrayLike) -> float:
+    """A computable certificate f(π*) − f(π) ≤ max_s max_a A_π(s, a) / (1 − γ), without f*.
+
+    A_π = Q_π − V_π is the advantage of the summed reward Σᵢ ℛⁱ (one solve, whatever N is). By
+    the performance-difference lemma, f(π*) − f(π) = E_{s∼d_ρ^{π*}} E_{a∼π*}[A_π(s, a)]/(1 − γ),
+    and a mean under any distribution is at most the maximum. The certificate is ≥ 0 (max_a Q ≥
+    V) and 0 exactly when π is greedy for its own Q everywhere, i.e. optimal from every state.
+    This is the advantage gap of Ju and Lan, "Strongly-polynomial time and validation analysis
+    of policy gradient methods" (2024), here in its max-over-states form for the summed
+    objective; it bounds the error under every ρ at once, so it can be loose under a
+    concentrated ρ. Works in both layouts.
+    """
+    pi = check_policy(pi, mdp)
+    V = solve_values(mdp, pi, mdp.reward_sum[None])
+    Q = mdp.reward_sum + mdp.gamma * expected_next(mdp, V)[0]
+    advantage = Q - V[0][:, None]
+    return float(max(advantage.max(), 0.0) / (1.0 - mdp.gamma))
 
 
 @dataclass(frozen=True)
