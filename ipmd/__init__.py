@@ -13,14 +13,17 @@ The package is built in layers, one folder each, every layer importing only thos
     ipmd.theory        Theorem 3.6 and its repair (bounds), the lemma checks, violation search
     ipmd.solvers       IPMD, PMD, aggregated IPMD, baselines, actor-critic, the descent loop, Run
     ipmd.sampling      the simulator and the Q estimators of Algorithms 2.2 and 2.3
-    ipmd.evaluation    exact V, Q and π*, the linear solvers, policies and the mirror step
-    ipmd.problems      MultiTaskMDP, GridWorlds, GARNETs, Appendix A's code, spec strings
+    ipmd.evaluation    exact V, Q and π*, the linear solvers, policies, the mirror steps (Appendix A's too)
+    ipmd.problems      MultiTaskMDP and its checks, GridWorlds, GARNETs, Gymnasium's tables, spec strings
     ipmd.schedules     step sizes and task orders
     ipmd._core         argument checks, atomic files, paths, floating point, compiled kernels
 
 The modules keep their short public names: ``ipmd.bounds`` is ``ipmd.theory.bounds``,
 ``ipmd.gridworld`` is ``ipmd.problems.gridworld`` (the same module object; :data:`MODULES`
 lists them), so ``import ipmd.bounds`` and ``from ipmd.gridworld import thesis_tasks`` work.
+They are the documented short API and stay, not deprecated: one module under two names, never a
+copy, written throughout the README, the notebooks and the docs. The list does not grow with new
+modules (docs/contributing/house.md).
 
 ``import ipmd`` itself imports nothing heavy: every name below (``ipmd.ipmd``, ``ipmd.evaluate``,
 ``ipmd.bounds``, …) is imported on first access (PEP 562), so ``ipmd --help`` and a Ctrl-C in
