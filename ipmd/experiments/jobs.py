@@ -235,10 +235,12 @@ def execute(job: dict, out: str) -> dict:
                 parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
             method = setting["method"]
             linear = setting.get("solver", "auto")  # the linear solver of the exact evaluations
+            # Run.certificate after every update: passed only when asked, so other runs call as before
+            certified = {"certify": True} if setting.get("certify") and applies("certify", setting) else {}
             if method == "pmd":
                 assert step is not None  # parsed for every method but adaptive PMD and federated NPG
                 result = pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"),
-                                  solver=linear)
+                                  solver=linear, **certified)
             elif method == "adaptive_pmd":
                 result = baselines.adaptive_pmd(mdp, setting["iterations"], c0=setting.get("c0", 1.0), solver=linear)
             elif method == "federated_npg":
@@ -250,6 +252,7 @@ def execute(job: dict, out: str) -> dict:
                 if setting["order"] in ("bounded", "block"):
                     options["tau"] = setting.get("tau", mdp.n_tasks)
                 if method in ("ipmd", "aggregated_ipmd"):
+                    options.update(certified)
                     estimator = setting.get("q_estimator")
                     if estimator is not None:
                         options.update(q_estimator=estimator, q_budget=setting.get("q_budget"))
@@ -283,6 +286,8 @@ def execute(job: dict, out: str) -> dict:
             if result.q_errors is not None:  # ε_k, and its running maximum over updates 1, …, k
                 columns["q_error"] = result.q_errors[updates[index] - 1]
                 columns["q_error_max"] = np.maximum.accumulate(result.q_errors)[updates[index] - 1]
+            if result.certificate is not None:  # C(π_{k+1}) ≥ f* − f(π_{k+1}), at the positions of objective
+                columns["certificate"] = result.certificate[index]
             errors, initial = optimum - result.objective, optimum - result.objective0
             for target in job.get("targets", []):  # the first k from which the error stays ≤ target·e₀
                 k = iterations_to_error(errors, target * initial) if initial > 0 else 0

@@ -27,7 +27,7 @@ SPEC_KEYS = {
     "problem": {"tasks": str, "gamma": float},
     "solver": {"method": str, "order": str, "step": str, "iterations": int, "tau": int, "q_estimator": str,
                "q_budget": int, "horizon": int, "epsilon": float, "critic_step": float, "mirror": str,
-               "c0": float, "graph": str, "solver": str},
+               "c0": float, "graph": str, "solver": str, "certify": bool},
 }
 REQUIRED = {"": ("name", "seeds"), "problem": ("tasks",), "solver": ("iterations",)}
 DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", "order": "cyclic", "step": "theorem"}
@@ -35,8 +35,11 @@ DEFAULTS = {"master_seed": 0, "record": "log", "gamma": 0.99, "method": "ipmd", 
 #: setting may carry for an option that does not apply to its method: a zipped list must give
 #: every setting a value (``step = "adaptive"`` names adaptive PMD's own step).
 NEUTRAL = {"order": ("cyclic",), "step": ("theorem", "adaptive"), "mirror": ("exact",), "graph": ("ring",),
-           "c0": (1.0,), "epsilon": (0.0,)}
+           "c0": (1.0,), "epsilon": (0.0,), "certify": (False,)}
 METHODS = ("ipmd", "pmd", "actor_critic", "aggregated_ipmd", "adaptive_pmd", "federated_npg")
+#: The methods that take ``certify=True`` (``Run.certificate``, the reach certificate C(π_{k+1}) ≥
+#: f* − f(π_{k+1}) after every update): a spec's ``certify = true`` applies to these only.
+CERTIFIED = ("ipmd", "pmd", "aggregated_ipmd")
 
 
 def load_spec(spec: PathLike | dict[str, Any]) -> dict[str, Any]:
@@ -236,6 +239,8 @@ def applies(key: str, setting: dict) -> bool:
         return method == "adaptive_pmd"
     if key == "graph":
         return method == "federated_npg"
+    if key == "certify":
+        return method in CERTIFIED
     return True
 
 
@@ -245,7 +250,8 @@ def _why_not(key: str, setting: dict) -> str:
              "epsilon": "method 'actor_critic' or q_estimator = 'td'", "critic_step": "method 'actor_critic'",
              "c0": "method 'adaptive_pmd'", "graph": "method 'federated_npg'", "mirror": "method 'ipmd' or 'pmd'",
              "order": f"a method of {_ORDERED}", "q_estimator": f"a method of {_SAMPLED}",
-             "tau": "step 'theorem' or order 'bounded'/'block'", "step": "a method other than 'adaptive_pmd'"}
+             "tau": "step 'theorem' or order 'bounded'/'block'", "step": "a method other than 'adaptive_pmd'",
+             "certify": f"a method of {CERTIFIED}"}
     context = f"method {method!r}" + (f" with q_estimator {setting['q_estimator']!r}"
                                       if setting.get("q_estimator") and key in ("horizon", "epsilon") else "")
     return f"it has no effect on {context} (it needs {needs.get(key, 'another method')})"
@@ -300,17 +306,19 @@ def _checked(section: str, key: str, value: Any) -> Any:
     if isinstance(value, tuple):
         value = list(value)
     values = value if isinstance(value, list) else [value]
+    if kind is bool and isinstance(value, list):  # certify: one value for the whole sweep
+        raise ValueError(f"spec {name} must be one bool (true or false), not a list: it is not swept")
     if isinstance(value, list) and (not value or key in ("name", "seeds", "master_seed", "record")):
         raise ValueError(f"spec {name} cannot be an {'empty ' if not value else ''}list")
     plain = []
     for item in values:  # numpy scalars as Python's (a spec goes into JSON and the run ids)
-        if isinstance(item, (np.integer, np.floating, np.str_)):
+        if isinstance(item, (np.integer, np.floating, np.str_, np.bool_)):
             item = item.item()
-        ok = isinstance(item, kind) and not isinstance(item, bool)
+        ok = isinstance(item, bool) if kind is bool else isinstance(item, kind) and not isinstance(item, bool)
         if kind is float and isinstance(item, int) and not isinstance(item, bool):
             ok = True
         if not ok:
-            plural = " or a list of them" if section else ""
+            plural = " or a list of them" if section and kind is not bool else ""
             raise TypeError(f"spec {name} must be {kind.__name__}{plural}, got {item!r}")
         if kind is float:
             try:

@@ -29,7 +29,7 @@ from .jobs import (
     problem_key,
     problem_of,
 )
-from .spec import as_list, load_spec
+from .spec import applies, as_list, load_spec
 
 __all__: list[str] = []
 
@@ -62,12 +62,15 @@ class _Kept:
 def kept_run(runs: Path, run: str, setting: dict) -> _Kept:
     """Whether ``runs`` holds a finished, usable result of ``run``: its record says ok, its
     outcomes are finite, its digest (:func:`_run_digest`) matches the record and the table, the
-    table has the columns of this release (sample-based IPMD runs carry ``q_error``) and it is
+    table has the columns of this release (sample-based IPMD runs carry ``q_error``; a setting with
+    ``certify = true`` carries ``certificate``, finite and ≥ 0) and it is
     plausible: every objective at most the run's f* (:data:`OPTIMUM_TOLERANCE`), every error f*
     minus the objective, as :func:`execute` computes them."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    certified = bool(setting.get("certify")) and applies("certify", setting)
+    certificate = ("certificate",) if certified else ()  # read only for certified runs
     try:
         text = (runs / f"{run}.json").read_text()
     except FileNotFoundError:
@@ -89,7 +92,8 @@ def kept_run(runs: Path, run: str, setting: dict) -> _Kept:
         data = (runs / f"{run}.parquet").read_bytes()
         with pq.ParquetFile(pa.BufferReader(data)) as file:  # a quarter of read_table's CPU
             names = set(file.schema_arrow.names)
-            table = file.read(columns=[name for name in ("objective", "error") if name in names], use_threads=False)
+            table = file.read(columns=[name for name in ("objective", "error", *certificate) if name in names],
+                              use_threads=False)
     except FileNotFoundError:
         return _Kept(False, f"has no table {run}.parquet")
     except (OSError, ValueError):  # pyarrow's ArrowInvalid is a ValueError
@@ -104,6 +108,12 @@ def kept_run(runs: Path, run: str, setting: dict) -> _Kept:
     if setting.get("q_estimator") and setting.get("method", "ipmd") in ("ipmd", "aggregated_ipmd") \
             and "q_error" not in names:
         return _Kept(False, "has a table without q_error (written by an older ipmd)")
+    if certified:
+        if "certificate" not in names:
+            return _Kept(False, "has a table without certificate, which its setting (certify = true) records")
+        certificates = table.column("certificate").to_numpy(zero_copy_only=False)
+        if not (np.isfinite(certificates).all() and (certificates >= 0).all()):
+            return _Kept(False, "holds a certificate that is not a finite number >= 0")
     optimum = row["optimum"]
     objective = table.column("objective").to_numpy(zero_copy_only=False)
     errors = table.column("error").to_numpy(zero_copy_only=False)

@@ -22,6 +22,10 @@ A spec (a TOML file or the equivalent dict)::
     solver = "auto"       # optional: the linear solver of the exact evaluations (ipmd.linsolve);
                           # runs.parquet records the one used (solver_used), manifest.json the
                           # ones each problem used (solvers)
+    certify = true        # optional, one bool (not swept; default false), for ipmd, pmd and
+                          # aggregated_ipmd only: each run records C(π_{k+1}) ≥ f* − f(π_{k+1}),
+                          # the reach certificate (ipmd.theory.certificate), and results.parquet
+                          # gets the column certificate at the recorded k; objective is unchanged
 
 Any value given as a list is swept; the settings are the Cartesian product of the lists. The
 seed of replicate j is drawn from ``numpy.random.SeedSequence(master_seed)`` spawned at j (the
