@@ -1,6 +1,6 @@
 """Numeric checks of the thesis' proof of Theorem 3.6 along real runs: Lemmas 3.2–3.5,
 Assumption 1, the three step-size sums after Eq. (3.7), Eq. (3.5) as printed and corrected, the
-per-task gaps and the display before "summing up" (:func:`lemma_checks` runs them all).
+per-task gaps and the display before "summing up" (:func:`~ipmd.theory.checks.lemma_checks` runs them all).
 
 Where the thesis prints an inequality that does not hold, or states it the wrong way round, the
 check tests what the proof actually uses and the docstring says what is printed. Users import

@@ -1,13 +1,15 @@
 """The forms of Theorem 3.6 evaluated: float64 from the lambdified sympy expressions of
 :mod:`ipmd.theory.forms`, vectorised over k, and mpmath where float64 overflows on the way.
 
-:func:`evaluate_form` evaluates any form of ``FORMS``; :func:`repaired_from_steps` is the repaired
-bound (R6 of ``docs/theorem_3_6.md``) with the exact sums of a given step sequence, and
-:func:`block_step_terms` and :func:`block_error_terms` the per-block terms of R4 and E4;
-:func:`trivial_bound`, :func:`informative_from` and :func:`first_k_below` say where a form first
-drops below N·ΔR/(1 − γ) or a threshold. The forms by name (``theorem_3_6``, ``proof_final``,
-``corrected``, ``repaired``) are functions of :mod:`ipmd.theory.bounds`, where users import all of
-these (``ipmd.bounds.X``) and the reference documents them.
+:func:`~ipmd.theory.bounds.evaluate_form` evaluates any form of ``FORMS``;
+:func:`~ipmd.theory.bounds.repaired_from_steps` is the repaired bound (R6 of
+``docs/theorem_3_6.md``) with the exact sums of a given step sequence, and
+:func:`~ipmd.theory.bounds.block_step_terms` and :func:`~ipmd.theory.bounds.block_error_terms` the
+per-block terms of R4 and E4; :func:`~ipmd.theory.bounds.trivial_bound`,
+:func:`~ipmd.theory.bounds.informative_from` and :func:`~ipmd.theory.bounds.first_k_below` say where
+a form first drops below N·ΔR/(1 − γ) or a threshold. The forms by name (``theorem_3_6``,
+``proof_final``, ``corrected``, ``repaired``) are functions of :mod:`ipmd.theory.bounds`, where
+users import all of these (``ipmd.bounds.X``) and the reference documents them.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from . import forms
 from ._arguments import check_arguments, float_or_inf, q_errors, reward_range, square_or_inf
 
 __all__ = [
-    "BLOCK_ORDERS", "evaluate_form", "check_block_order", "block_error_terms", "block_step_terms",
+    "BLOCK_ORDERS", "evaluate_form", "block_error_terms", "block_step_terms",
     "repaired_from_steps", "trivial_bound", "Informative", "informative_from", "first_k_below",
 ]  # fmt: skip
 

@@ -1,6 +1,6 @@
 """Numeric checks of the repaired chain of ``docs/theorem_3_6.md`` along real runs, step by step:
-R1–R7 with exact Q and E0–E6 with estimates within ``q_error`` (:func:`repaired_checks` runs them
-all as a table), ending in :func:`repaired_holds`, the bound ``ipmd.bounds.repaired`` against the
+R1–R7 with exact Q and E0–E6 with estimates within ``q_error`` (:func:`~ipmd.theory.checks.repaired_checks` runs them
+all as a table), ending in :func:`~ipmd.theory.checks.repaired_holds`, the bound ``ipmd.bounds.repaired`` against the
 best iterate.
 
 Users import these as ``ipmd.theory.X`` or ``ipmd.theory.checks.X``, where the reference documents

@@ -1,9 +1,9 @@
 """Sampling bounds: what a Monte Carlo estimate of Q achieves and what the repaired bound with
 inexact Q then costs in samples (``docs/theorem_3_6.md``, E7–E8; ``docs/sampling.md``).
 
-:func:`monte_carlo_error` is the Hoeffding ε of one ``sampling.monte_carlo_q`` estimate (truncated
-or geometric rollouts), :func:`empirical_bernstein_error` the variance-adaptive radii per pair, and
-:func:`sample_complexity` the transitions sufficient for ``repaired(k, q_error=ε)`` to reach a
+:func:`~ipmd.theory.bounds.monte_carlo_error` is the Hoeffding ε of one ``sampling.monte_carlo_q`` estimate (truncated
+or geometric rollouts), :func:`~ipmd.theory.bounds.empirical_bernstein_error` the variance-adaptive radii per pair, and
+:func:`~ipmd.theory.bounds.sample_complexity` the transitions sufficient for ``repaired(k, q_error=ε)`` to reach a
 target. Users import these as ``ipmd.bounds.X`` (:mod:`ipmd.theory.bounds`), where the reference
 documents them.
 """

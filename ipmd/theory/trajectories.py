@@ -1,6 +1,7 @@
-"""What every check of :mod:`ipmd.theory.checks` shares: the outcome of a check (:class:`Check`),
-a run's iterates with their exact values (:class:`Trajectory`, :func:`trajectory`), and the
-helpers the lemma checks (:mod:`ipmd.theory.lemmas`) and the repaired chain's
+"""What every check of :mod:`ipmd.theory.checks` shares: the outcome of a check
+(:class:`~ipmd.theory.checks.Check`), a run's iterates with their exact values
+(:class:`~ipmd.theory.checks.Trajectory`, :func:`~ipmd.theory.checks.trajectory`), and the helpers
+the lemma checks (:mod:`ipmd.theory.lemmas`) and the repaired chain's
 (:mod:`ipmd.theory.repaired_chain`) both use: the worst slack of an inequality, the Q each update
 used, π* with the per-task gaps and Φ_t, and the step size of Theorem 3.6.
 
