@@ -30,8 +30,8 @@ from . import linsolve
 from .exact import expected_next, solve_values
 from .policy import check_policy
 
-__all__ = ["Certificate", "reach_certificate", "certificate_from_values", "summed_values", "advantage_maximum",
-           "SWEEPS", "IMPROVEMENT_RTOL"]
+__all__ = ["Certificate", "reach_certificate", "certificate_from_values", "unchecked_certificate", "summed_values",
+           "advantage_maximum", "SWEEPS", "IMPROVEMENT_RTOL"]
 
 #: Policy iteration switches a state's action only where its Q beats the current one by more than
 #: this times max(1, max|Q|): above rounding, so the iteration never cycles on ties.
@@ -114,7 +114,13 @@ def certificate_from_values(mdp: MultiTaskMDP, v_sum: npt.ArrayLike, *, start: n
     -------
     Certificate
     """
-    multitask_mdp(mdp)
+    return unchecked_certificate(multitask_mdp(mdp), v_sum, start=start, solver=solver)
+
+
+def unchecked_certificate(mdp: MultiTaskMDP, v_sum: npt.ArrayLike, *, start: npt.ArrayLike | None = None,
+                          solver: str = "auto") -> Certificate:
+    """:func:`certificate_from_values` for an ``mdp`` already checked: the solver loop's, which
+    checked it once before the first update (the other arguments are checked here)."""
     linsolve.requested_solver(solver)
     S, A, gamma = mdp.n_states, mdp.n_actions, mdp.gamma
     v_sum = np.asarray(v_sum, dtype=np.float64)

@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 from .._core.types import FloatArray
 from .._core.validate import boolean, check_memory, integer, positive, progress_disable
 from ..evaluation.appendix_a import appendix_q, slsqp_mirror_step
-from ..evaluation.certificate import certificate_from_values
+from ..evaluation.certificate import unchecked_certificate
 from ..evaluation.exact import Evaluator
 from ..evaluation.mirror import (
     TSALLIS_INDEX,
@@ -57,17 +57,17 @@ ChooseStep: TypeAlias = Callable[[int, FloatArray, "FloatArray | None", FloatArr
 def solver_arguments(mdp: MultiTaskMDP, iterations: int, pi0: npt.ArrayLike | None, mirror: str = "exact",
                      keep_policies: bool = False) -> np.ndarray:
     """Check the arguments every solver takes and return π₀ (a fresh array; uniform if ``pi0`` is
-    None). Refuses a run whose record would not fit in memory before anything is allocated."""
+    None). Refuses a run whose record would not fit in memory before anything but π₀ is allocated."""
     multitask_mdp(mdp)
     iterations = integer("iterations", iterations, minimum=1)
+    if mirror not in MIRRORS:
+        raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
+    # π₀ (S·A floats) before the record's check: the MDP's checks in one visit to its layer
+    start = uniform_policy(mdp) if pi0 is None else check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
     per_iteration = _BYTES_PER_ITERATION + (8 * mdp.n_states * mdp.n_actions if keep_policies else 0)
     check_memory(f"iterations = {iterations}" + (" with keep_policies=True" if keep_policies else ""),
                  float(iterations) * per_iteration)
-    if mirror not in MIRRORS:
-        raise ValueError(f"mirror must be one of {MIRRORS}, got {mirror!r}")
-    if pi0 is None:
-        return uniform_policy(mdp)
-    return check_policy(pi0, mdp, name="pi0", strictly_positive=True).copy()
+    return start
 
 
 def certificate_arguments(tol: object, certify: object) -> tuple[float | None, bool]:
@@ -279,7 +279,7 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None
         if certifying:  # C(π_{k+1}) ≥ f(π*) − f(π_{k+1}), docs/theory.md "The reach certificate"
             # V of Σᵢ ℛⁱ came with f(π_{k+1}) from the same factorization
             assert evaluator.summed_values is not None  # set by every solve
-            found = certificate_from_values(mdp, evaluator.summed_values, start=previous, solver=descent.solver)
+            found = unchecked_certificate(mdp, evaluator.summed_values, start=previous, solver=descent.solver)
             certificates[k], previous = found.value, found.actions
             if tol is not None and found.value <= tol:
                 made = k + 1
