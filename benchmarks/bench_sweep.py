@@ -23,6 +23,7 @@ from pathlib import Path
 
 import ipmd
 from ipmd import gridworld, steps
+from ipmd.experiments import jobs, store
 from ipmd.experiments import sweeps as experiments
 
 ITERATIONS = 50
@@ -79,7 +80,7 @@ def sweep_benchmark(repeat: int = 7) -> dict:
         fresh = iter(range(10**6))
 
         def sweep(spec):
-            experiments._built_problem.cache_clear()  # a worker's first run builds the problem, as the loop does
+            jobs._built_problem.cache_clear()  # a worker's first run builds the problem, as the loop does
             return experiments.sweep(spec, Path(tmp) / f"{spec['name']}-{next(fresh)}", jobs=1, progress=False)
 
         sweep(SEEDS)  # warm: imports, compiled kernels
@@ -98,9 +99,9 @@ def sweep_benchmark(repeat: int = 7) -> dict:
         out = Path(tmp) / "assembled"
         experiments.sweep(SEEDS, out, jobs=1, progress=False)
         # the assembly alone: the sweep's last step (a private function, timed here by name)
-        all_runs = [experiments._run_id(setting, experiments.replicate_seed(0, j))
+        all_runs = [jobs.run_id(setting, experiments.replicate_seed(0, j))
                     for setting in experiments.expand(experiments.load_spec(SEEDS)) for j in range(SEEDS["seeds"])]
-        assembly = cpu_seconds(lambda: experiments._assemble(out, all_runs, SEEDS["name"]), repeat)
+        assembly = cpu_seconds(lambda: store.assemble(out, all_runs, SEEDS["name"]), repeat)
         numbers["assembly"] = assembly
         print(f"  assembling the tables: {assembly:.3f} s (target ≤ 0.2)")
         with contextlib.redirect_stderr(io.StringIO()):  # "all 40 runs already finished"
