@@ -97,6 +97,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_actor_critic.py
 	$(PY) benchmarks/bench_commands.py
 	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_optimum.py
+	$(PY) benchmarks/bench_monte_carlo.py
 
 # The documentation site into build/docs/, offline and strict: every warning an error (-W, all of
 # them reported: --keep-going), every cross-reference resolved (-n), always from scratch (-E, a

@@ -1,4 +1,5 @@
-"""The per-transition loops of Algorithms 2.2 and 2.3, written once and run compiled or not.
+"""The per-transition loops of Algorithms 2.2 and 2.3 (and of the Monte Carlo estimator and the
+optimum's value iteration), written once and run compiled or not.
 
 Each kernel here is plain Python over flat sequences (``x[i]``, ``len(x)``, ``math``, loops and
 scalars only). With numba installed, :func:`kernel` compiles it (``numba.njit``, no fastmath, so
@@ -9,8 +10,10 @@ same order, so both paths give the same numbers bit for bit (``tests/test_compil
 them to it), the compiled one 20–60× faster.
 
 What a kernel does is documented where it is called: :func:`ipmd.sampling.td_q` (Algorithm
-2.2, one trajectory or interleaved chains on one table) and :func:`ipmd.actor_critic`
-(Algorithm 2.3).
+2.2, one trajectory or interleaved chains on one table), :func:`ipmd.actor_critic`
+(Algorithm 2.3), :func:`ipmd.sampling.monte_carlo_q` (:func:`rollouts`; interpreted, that
+estimator runs its numpy loop instead, the same numbers) and :func:`ipmd.optimal_policy`
+(:func:`gauss_seidel_sweeps`, its start; interpreted, numpy's Jacobi sweeps instead).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["COMPILED", "compile_kernels", "kernel", "sequence", "array", "uniforms", "six_uniforms", "transition",
-           "td_chains", "actor_critic_steps", "cholesky_count"]
+           "td_chains", "actor_critic_steps", "cholesky_count", "gauss_seidel_sweeps", "uniform", "rollouts"]
 
 #: What a kernel indexes: a contiguous numpy array when compiled, a flat Python list when
 #: interpreted (:func:`sequence`).
@@ -148,6 +151,12 @@ def six_uniforms(stream: Stream) -> tuple[float, float, float, float, float, flo
     return rng.random(), rng.random(), rng.random(), rng.random(), rng.random(), rng.random()
 
 
+def uniform(stream: Stream) -> float:
+    """The next uniform on [0, 1) of ``stream`` (a Generator's ``random()``; compiled, PCG64
+    stepped inline as for :func:`six_uniforms`)."""
+    return cast(np.random.Generator, stream).random()
+
+
 @contextmanager
 def uniforms(rng: np.random.Generator) -> Iterator[Stream]:
     """The stream the kernels draw from while the block runs: ``rng`` itself, or, compiled and on
@@ -219,6 +228,19 @@ def _register_uniforms(numba: Any) -> None:  # the numba module, imported by the
 
         def generator(stream: Any) -> tuple[float, float, float, float, float, float]:
             return stream.random(), stream.random(), stream.random(), stream.random(), stream.random(), stream.random()
+        return generator
+
+    @overload(uniform, inline="always")
+    def uniform_overload(stream: Any) -> Callable[..., Any]:
+        if isinstance(stream, types.Array):
+            def pcg64(stream: Any) -> float:
+                hi, lo, u = pcg64_step(stream[0], stream[1], stream[2], stream[3])
+                stream[0], stream[1] = hi, lo
+                return u
+            return pcg64
+
+        def generator(stream: Any) -> float:
+            return stream.random()
         return generator
 
 
@@ -415,3 +437,81 @@ def cholesky_count(indptr: Flat, indices: Flat, order: Flat, inverse: Flat, n: i
         if count > budget:
             return count
     return count
+
+
+@kernel
+def gauss_seidel_sweeps(indptr: Flat, indices: Flat, data: Flat, reward: Flat, n_states: int, n_actions: int,
+                        gamma: float, v: Flat, threshold: float, most: int) -> tuple[int, float]:
+    """Gauss–Seidel value iteration on one MDP, in place on ``v`` (S): up to ``most`` sweeps of
+
+        V(s) ← maxₐ [r(s, a) + γ Σ_s' P[s, a, s'] V(s')],   for each state s in turn,
+
+    each backup reading the values already updated in its sweep (Puterman 1994, §6.3.3). The
+    sweeps alternate in direction, s = 0, 1, …, S − 1 then S − 1, …, 0 (symmetric Gauss–Seidel):
+    a value then travels along a whole path of a maze in one sweep, whichever way the path
+    runs. P is CSR over rows s·A + a (``indptr``, ``indices``, ``data``), ``reward`` (S·A) flat
+    the same way. Stops after the first sweep whose largest change maxₛ |V_new(s) − V_old(s)| is
+    at most ``threshold``; returns (sweeps done, that change). Every sweep, in either order, is a
+    γ-contraction of ‖·‖∞ with fixed point V*; what the result certifies is stated by the caller
+    (:func:`ipmd.evaluation.exact.optimal_policy`)."""
+    change = math.inf
+    for sweep in range(most):
+        change = 0.0
+        for i in range(n_states):
+            s = i if sweep % 2 == 0 else n_states - 1 - i
+            best = -math.inf
+            for a in range(n_actions):
+                row = s * n_actions + a
+                total = 0.0
+                for k in range(indptr[row], indptr[row + 1]):
+                    total += data[k] * v[indices[k]]
+                value = reward[row] + gamma * total
+                if value > best:
+                    best = value
+            difference = abs(best - v[s])
+            if difference > change:
+                change = difference
+            v[s] = best
+        if change <= threshold:
+            return sweep + 1, change
+    return most, change
+
+
+@kernel
+def rollouts(returns: Flat, alive: Flat, states: Flat, actions: Flat, lengths: Flat, reward: Flat, gamma: float,
+             discounted: bool, next_states: Flat, next_cdf: Flat, width: int, pi_cdf: Flat, n_actions: int,
+             stream: Stream) -> None:
+    """All Monte Carlo rollouts of :func:`ipmd.sampling.monte_carlo_q` to their ends, in place on
+    ``returns``; the same operations in the same order as its numpy loop, so the same numbers.
+
+    Rollout i starts at (``states[i]``, ``actions[i]``) and takes ``lengths[i]`` steps; ``alive``
+    holds the indices 0, 1, … of all rollouts. Step t of every live rollout, in the order of
+    ``alive``: Gᵢ ← Gᵢ + γᵗ r(s, a) if ``discounted`` else Gᵢ + r(s, a) (``reward`` S·A); then for
+    each in turn s′ ∼ P(·|s, a) by inverse CDF from one uniform of ``stream``
+    (``next_cdf[(s·A + a)·W : …]`` over ``next_states``), then for each in turn a′ ∼ π(·|s′)
+    from one uniform (``pi_cdf[s′·A : s′·A + A]``); the rollouts with lengths[i] > t + 1 go on.
+    ``alive``, ``states`` and ``actions`` are scratch afterwards."""
+    count = len(alive)
+    discount = 1.0
+    t = 0
+    while count > 0:
+        for j in range(count):
+            sa = states[j] * n_actions + actions[j]
+            i = alive[j]
+            returns[i] = returns[i] + (discount * reward[sa] if discounted else reward[sa])
+            row = sa * width
+            states[j] = next_states[row + _bisect_right(next_cdf, row, row + width, uniform(stream))]
+        for j in range(count):
+            start = states[j] * n_actions
+            actions[j] = _bisect_right(pi_cdf, start, start + n_actions, uniform(stream))
+        t += 1
+        discount *= gamma
+        kept = 0
+        for j in range(count):
+            i = alive[j]
+            if lengths[i] > t:
+                alive[kept] = i
+                states[kept] = states[j]
+                actions[kept] = actions[j]
+                kept += 1
+        count = kept

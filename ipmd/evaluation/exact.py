@@ -30,6 +30,7 @@ import numpy.typing as npt
 import scipy.sparse as sps
 from scipy.linalg import lapack, lu_factor, lu_solve
 
+from .._core import compiled
 from .._core.types import FloatArray, Sparse
 from .._core.validate import integer
 from ..problems.mdp import MultiTaskMDP, multitask_mdp
@@ -253,50 +254,86 @@ def objective(mdp: MultiTaskMDP, pi: npt.ArrayLike, solver: str = "auto") -> flo
     return float(mdp.rho @ V)
 
 
-#: Above this many non-zeros per state·action of a dense-layout P (as a fraction of S), the dense
-#: layout's optimal_policy keeps to dense solves instead of converting to the sparse layout.
-_DENSE_FRACTION = 0.25
-
-#: Below this many states the dense layout's optimal_policy keeps to LAPACK (a 100-state solve
-#: costs microseconds; converting and analysing would cost milliseconds).
+#: Below this many states a problem evaluated in the dense layout goes straight to policy
+#: iteration from action 0 everywhere (a 100-state solve costs microseconds); from it on, and in
+#: the sparse layout, policy iteration starts from value iteration (:func:`optimal_policy`).
 _DENSE_STATES = 500
+
+#: The most Gauss–Seidel sweeps of the compiled start (far more than any problem here needs: a
+#: 10⁵-state maze at γ = 0.99 takes about 60); past it policy iteration goes on from the greedy
+#: policy reached, so the result stays exact.
+_MOST_SWEEPS = 100_000
+
+#: The relative accuracy ε/(1 + max|r|/(1−γ)) of the compiled start (:func:`optimal_policy`),
+#: a hundred times below policy iteration's tolerance, so that the start's Q errs by less than
+#: the gaps policy iteration would act on and its first evaluation usually confirms it.
+_START_TOLERANCE = 1e-12
+
+
+@dataclass(frozen=True)
+class _Optimum:
+    """What :func:`optimal_policy` finds: the canonical π* (S, A) and, when π* is the policy
+    whose value the last evaluation computed, that value V_{π*} of the summed reward (S,), as
+    :func:`solve_values` gives it (the very solve :func:`objective` makes), else None."""
+
+    pi: np.ndarray
+    values: np.ndarray | None
 
 
 def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str = "auto") -> np.ndarray:
     """The exact optimal deterministic policy of the multi-task objective, (n_states, n_actions).
 
-    P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward Σᵢ ℛⁱ and π* is the optimal
-    policy of that single MDP, optimal from every state at once. Found by Howard's policy
-    iteration; in the sparse layout it starts from value iteration stopped by a certified rule
-    that makes its greedy policy ε-optimal (policy iteration then usually confirms it with one
-    exact solve). A dense-layout P with few non-zeros (the GridWorlds) and at least 500 states
-    is converted to the sparse layout first: the same policy, without the dense S×S solves.
-    The result is canonical: at convergence each state takes the
-    lowest-numbered action whose Q* is within ``1e-10·max(1, |Q*|)`` of the best (so ties break
-    towards action 0, whatever the path taken). ``solver`` as in :func:`evaluate`.
+    P is shared, so Σᵢ Vⁱ_π is the value of π for the summed reward r = Σᵢ ℛⁱ and π* is the
+    optimal policy of that single MDP, optimal from every state at once. Found in two stages:
+
+    1. **A start π₀ from value iteration** on r, in the sparse layout and in the dense one from
+       500 states (below that, action 0 everywhere): compiled symmetric Gauss–Seidel sweeps from
+       V = 0 (:func:`ipmd._core.compiled.gauss_seidel_sweeps`; with numba not in use, Jacobi
+       sweeps in numpy, :func:`_value_iteration_start`), stopped at the first sweep whose largest
+       change Δ = ‖V_{n+1} − V_n‖∞ is at most ε(1−γ)/(2γ), with ε = 10⁻¹²·c, c = 1 + max|r|/(1−γ)
+       (a bound on |V*|; ε is raised to 32·(machine epsilon)·c·γ/(1−γ) if smaller, where rounding
+       could keep Δ from shrinking; 10⁻¹⁰·c for the Jacobi sweeps).
+
+       *Bound.* Each sweep G, in either order, is a γ-contraction of ‖·‖∞ with fixed point V*
+       (Puterman 1994, §6.3.3), so V = V_{n+1} = G V_n has ‖V − V*‖∞ ≤ γ(Δ + ‖V − V*‖∞), i.e.
+       ‖V − V*‖∞ ≤ γΔ/(1−γ) ≤ ε/2. π₀(s) = argmaxₐ Q(s, a), Q = r + γPV (the exact argmax, ties
+       to the lowest action), has T_{π₀}V = TV with T the Bellman optimality operator, so
+       ‖V_{π₀} − V‖∞ ≤ ‖TV − V‖∞/(1−γ) ≤ (1+γ)‖V − V*‖∞/(1−γ) and ‖V_{π₀} − V*‖∞ ≤ ε/(1−γ); and
+       as |Q − Q*| ≤ γ‖V − V*‖∞ ≤ γε/2, π₀ is optimal in every state where the best action's Q*
+       beats every other by more than γε. π₀ need not be optimal: stage 2 decides; the start
+       only sets how many evaluations that takes (one, usually).
+    2. **Howard's policy iteration from π₀,** each policy evaluated exactly (:func:`solve_values`,
+       the layout and solver :func:`objective` uses), Q_π = r + γPV_π, and a state switched to
+       argmaxₐ Q_π(s, a) where that beats its action by more than ``1e-10·max(1, max|Q_π|)``. It
+       stops when no state can switch: π is greedy with respect to its own exact value, so V_π
+       solves the optimality equation V = TV and π is optimal (Puterman 1994, Theorem 6.4.2), to
+       the rounding of the solve and the tolerance.
+
+    The result is canonical: each state takes the lowest-numbered action whose Q_π (of the last,
+    optimal π) is within ``1e-10·max(1, max|Q_π|)`` of the best, so ties break towards action 0,
+    whatever the path taken. Where values fall below the tolerance (γ = 0.9 on a large maze) the
+    canonical policy is not the one last evaluated, and :func:`optimal_objective` evaluates it
+    once more. ``solver`` as in :func:`evaluate`.
     """
+    return _optimum(mdp, max_iterations, solver).pi
+
+
+def _optimum(mdp: MultiTaskMDP, max_iterations: int, solver: str) -> _Optimum:
+    """:func:`optimal_policy`, with V_{π*} of the last evaluation when it is π*'s."""
     multitask_mdp(mdp)
     max_iterations = integer("max_iterations", max_iterations, minimum=1)
     linsolve.requested_solver(solver)
     reward = mdp.reward_sum
-    if not mdp.is_sparse and mdp.n_states >= _DENSE_STATES:
-        mdp = _sparse_twin(mdp) or mdp  # the same P and γ: only reward, P and γ are used below
-    n_states = mdp.n_states
+    rewards = reward[None]
+    chosen, evaluated = evaluation_layout(mdp)  # the layout objective() evaluates in
+    n_states, n_actions = mdp.n_states, mdp.n_actions
     states = np.arange(n_states)
-    # Value iteration first in the sparse layout (a sweep is one sparse product, a solve costs far
-    # more); a small dense problem goes straight to policy iteration (a solve costs microseconds).
-    actions = _value_iteration_start(mdp, reward) if mdp.is_sparse else np.zeros(n_states, dtype=np.intp)
-    if mdp.is_sparse:
-        system = sparse_system(mdp, solver)
+    actions = _start(evaluated, reward, chosen.name == "sparse")
     for _ in range(max_iterations):
-        if mdp.is_sparse:
-            pi = np.zeros((n_states, mdp.n_actions))
-            pi[states, actions] = 1.0
-            v = system.solve(pi, reward[states, actions])
-        else:
-            P_pi = mdp.P[states, actions]  # (S, S)
-            v = np.linalg.solve(np.eye(n_states) - mdp.gamma * P_pi, reward[states, actions])
-        q = reward + mdp.gamma * expected_next(mdp, v)
+        pi = np.zeros((n_states, n_actions))
+        pi[states, actions] = 1.0
+        v = solve_values(mdp, pi, rewards, solver)[0]
+        q = reward + mdp.gamma * expected_next(evaluated, v)
         tolerance = 1e-10 * max(1.0, float(np.abs(q).max()))
         current = q[states, actions]
         improvable = q.max(axis=1) > current + tolerance
@@ -306,9 +343,46 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str 
     else:  # pragma: no cover - policy iteration terminates in finitely many steps
         raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
     canonical = np.argmax(q >= q.max(axis=1, keepdims=True) - tolerance, axis=1)
-    pi = np.zeros((n_states, mdp.n_actions))
+    same = bool(np.array_equal(canonical, actions))
+    pi = np.zeros((n_states, n_actions))
     pi[states, canonical] = 1.0
-    return pi
+    return _Optimum(pi, v if same else None)
+
+
+def _start(mdp: MultiTaskMDP, reward: np.ndarray, sparse: bool) -> np.ndarray:
+    """Stage 1 of :func:`optimal_policy` on ``mdp`` (the problem evaluated, sparse or dense):
+    the greedy actions (S,) of value iteration on ``reward`` (S, A), or action 0 everywhere for a
+    dense problem below :data:`_DENSE_STATES` states."""
+    if not sparse and mdp.n_states < _DENSE_STATES:
+        return np.zeros(mdp.n_states, dtype=np.intp)
+    if compiled.COMPILED:
+        return _gauss_seidel_start(mdp, reward)
+    return _value_iteration_start(mdp, reward)
+
+
+def _stopping_threshold(gamma: float, reward: np.ndarray, tolerance: float) -> float:
+    """ε(1−γ)/(2γ) with ε = ``tolerance``·(1 + max|r|/(1−γ)): the largest change of a sweep at which
+    value iteration stops (:func:`optimal_policy`, stage 1)."""
+    scale = 1.0 + float(np.abs(reward).max()) / (1 - gamma)
+    return tolerance * scale * (1 - gamma) / (2 * gamma)
+
+
+def _gauss_seidel_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = _START_TOLERANCE) -> np.ndarray:
+    """Greedy actions (S,) of compiled Gauss–Seidel value iteration from V = 0 on ``reward``
+    (S, A), stopped by :func:`_stopping_threshold` (:func:`optimal_policy`, stage 1); exact
+    ties to the lowest action, as ``np.argmax``."""
+    S, A = mdp.n_states, mdp.n_actions
+    P = mdp.P if mdp.is_sparse else sps.csr_matrix(mdp.P.reshape(S * A, S))
+    scale = 1.0 + float(np.abs(reward).max()) / (1 - mdp.gamma)
+    threshold = max(_stopping_threshold(mdp.gamma, reward, tolerance), 16 * float(np.finfo(np.float64).eps) * scale)
+    # (ε raised to 32·eps·c·γ/(1−γ) makes the threshold ε(1−γ)/(2γ) = 16·eps·c.)
+    v = np.zeros(S)
+    # Fresh writeable copies, so that the kernel is compiled for one signature only.
+    compiled.gauss_seidel_sweeps(P.indptr.astype(np.int64), P.indices.astype(np.int64),
+                                 np.array(P.data, dtype=np.float64), np.array(reward, dtype=np.float64).ravel(),
+                                 int(S), int(A), float(mdp.gamma), v, threshold, int(_MOST_SWEEPS))
+    q = reward + mdp.gamma * expected_next(mdp, v)
+    return np.argmax(q, axis=1).astype(np.intp)
 
 
 _TWINS: dict[tuple[int, float], tuple[weakref.ref[np.ndarray], MultiTaskMDP]] = {}
@@ -341,21 +415,14 @@ def _sparse_copy(mdp: MultiTaskMDP) -> MultiTaskMDP:
     return twin[1]
 
 
-def _sparse_twin(mdp: MultiTaskMDP) -> MultiTaskMDP | None:
-    """:func:`_sparse_copy` if the dense ``mdp.P`` has at most :data:`_DENSE_FRACTION` non-zeros,
-    else None."""
-    return _sparse_copy(mdp) if _nonzeros(mdp) <= _DENSE_FRACTION * mdp.P.size else None
-
-
 def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float = 1e-10) -> np.ndarray:
     """Greedy actions of value iteration stopped by the certified rule
     ‖V_{n+1} − V_n‖∞ ≤ ε(1−γ)/(2γ), which makes the greedy policy ε-optimal (Puterman 1994,
-    Theorem 6.3.1), with ε = ``tolerance``·(1 + max|r|/(1−γ)). A warm start for policy iteration
-    (each sweep is one product with P), and policy iteration from an ε-optimal policy needs few
-    exact solves (one to confirm it, usually)."""
+    Theorem 6.3.1), with ε = ``tolerance``·(1 + max|r|/(1−γ)): the start of
+    :func:`optimal_policy` when numba is not in use (each sweep is one product with P); policy
+    iteration from an ε-optimal policy needs few exact solves (one to confirm it, usually)."""
     gamma = mdp.gamma
-    scale = 1.0 + float(np.abs(reward).max()) / (1 - gamma)
-    threshold = tolerance * scale * (1 - gamma) / (2 * gamma)
+    threshold = _stopping_threshold(gamma, reward, tolerance)
     v = np.zeros(mdp.n_states)
     q = reward
     for _ in range(1_000_000):
@@ -370,8 +437,14 @@ def _value_iteration_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: flo
 
 def optimal_objective(mdp: MultiTaskMDP, solver: str = "auto") -> float:
     """f(π*) = max_π f(π), the optimal value of Eq. (2.5) with ρ = ``mdp.rho``; ``solver`` as
-    in :func:`evaluate`."""
-    return objective(mdp, optimal_policy(mdp, solver=solver), solver)
+    in :func:`evaluate`. It is ``objective(mdp, optimal_policy(mdp))``, bit for bit: f is read
+    from the exact evaluation of π* that ended policy iteration (the same solve, by
+    :func:`solve_values`, that :func:`objective` makes), evaluated anew only when the canonical
+    π* differs from the policy last evaluated (a tie broken differently)."""
+    optimum = _optimum(mdp, 10_000, solver)
+    if optimum.values is None:
+        return objective(mdp, optimum.pi, solver)
+    return float(mdp.rho @ optimum.values)
 
 
 class Evaluator:

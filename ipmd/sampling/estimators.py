@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Protocol, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from .._core.compiled import COMPILED, Flat, sequence, td_chains, transition, uniforms
+from .._core.compiled import COMPILED, Flat, rollouts, sequence, td_chains, transition, uniforms
 from .._core.compiled import array as as_array
 from .._core.types import FloatArray, Seed, Sparse
 from .._core.validate import check_memory, integer, is_integer, is_real, random_seed, real
@@ -355,7 +355,10 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, 
     m, the number of rounds (one rollout per (s, a) each), is fixed from ``budget`` before any
     length is drawn: the largest m whose total length exceeds the budget with probability
     below 1e-9 (a Chernoff bound; in that event whole rounds are dropped). With truncation
-    m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together as arrays. ``budget`` is at most
+    m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together, one step of every live rollout at a
+    time (its next states, then its next actions, each from one uniform in rollout order); with
+    numba the loop is compiled (:func:`ipmd._core.compiled.rollouts`, the same numbers bit for
+    bit, about 1.6× faster), else it runs on numpy arrays. ``budget`` is at most
     :data:`MAX_BUDGET` = 2⁶³ − 1 (and the rollouts held at once must fit in memory).
 
     Returns (Q, transitions): Q (n_states, n_actions) and the transitions sampled (≤ budget).
@@ -394,6 +397,13 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, 
     states, actions = start_sa // A, start_sa % A
     returns = np.zeros(start_sa.size)
     alive = np.arange(start_sa.size)
+    if COMPILED:  # the loop below, compiled: the same draws and operations in the same order
+        with uniforms(rng) as stream:
+            rollouts(returns, alive.astype(np.int64), states.astype(np.int64), actions.astype(np.int64),
+                     lengths.astype(np.int64), np.ascontiguousarray(reward, dtype=np.float64).ravel(), float(gamma),
+                     horizon is not None, sampler.next_states.astype(np.int64).ravel(), sampler.cdf.ravel(),
+                     int(sampler.width), pi_cdf.ravel(), int(A), stream)
+        alive = alive[:0]
     discount = 1.0
     t = 0
     while alive.size:
