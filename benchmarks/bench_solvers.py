@@ -3,9 +3,11 @@
 
 - ``solvers``: an exact IPMD iteration (Evaluator: one solve, two right-hand sides) with
   ``solver="auto"`` and with every solver offered (:data:`ipmd.linsolve.SOLVERS` installed here),
-  in turns, on random mazes of 10⁴ states at γ = 0.9 and 0.99, of 10⁵ states at γ = 0.9, and on a
-  2,000-state GARNET; medians of the repetitions, on one BLAS thread. Targets: auto within 1.2×
-  of the fastest solver offered on each; auto at most 0.6× SuperLU on the 10⁵ maze at γ = 0.9.
+  in turns (the order reversed every other turn), on random mazes of 10⁴ states at γ = 0.9 and
+  0.99, of 10⁵ states at γ = 0.9, and on a 2,000-state GARNET at γ = 0.99; medians of the
+  repetitions, on one BLAS thread. Targets: auto within 1.2× of the fastest solver offered on
+  each; auto at most 0.6× SuperLU on the 10⁵ maze at γ = 0.9. The table goes to
+  ``build/bench/solvers.csv`` (with the machine), for the pages to quote.
   Every solver's V of the uniform policy against SciPy's SuperLU (its default: COLAMD, partial
   pivoting), relative to ‖V‖∞ (BiCGSTAB's certificate is relative: 10⁻¹⁰).
 - ``choices``: for every problem that ``make figures`` runs live (not read from a committed
@@ -29,9 +31,11 @@ import numpy as np
 import ipmd
 from ipmd import generators, gridworld, linsolve, steps
 from ipmd._core.floating import single_threaded_blas
+from ipmd._core.io import atomic_write_text
 from ipmd.evaluation.exact import Evaluator, SparseSystem, evaluation_layout, solver_name
 
 ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "build" / "bench" / "solvers.csv"
 
 #: The commit whose automatic rule ``choices`` compares with (the last before issue 33).
 BASE = "43679f6"
@@ -55,11 +59,12 @@ def solver_benchmarks(repeat: int = 5) -> None:
     """The ``solvers`` section of the module docstring."""
     from scipy.sparse.linalg import splu
 
-    problems = {"maze 10⁴, γ = 0.9": (gridworld.random_mazes(100, 6, seed=1, gamma=0.9, rho="uniform"), 4),
-                "maze 10⁴, γ = 0.99": (gridworld.random_mazes(100, 6, seed=1, gamma=0.99, rho="uniform"), 4),
+    problems = {"maze 10⁴, γ = 0.9": (gridworld.random_mazes(100, 6, seed=1, gamma=0.9, rho="uniform"), 10),
+                "maze 10⁴, γ = 0.99": (gridworld.random_mazes(100, 6, seed=1, gamma=0.99, rho="uniform"), 10),
                 "maze 10⁵, γ = 0.9": (gridworld.random_mazes(316, 6, seed=1, gamma=0.9, rho="uniform"), 3),
-                "GARNET 2,000, γ = 0.99": (generators.garnet(2000, 4, 5, 6, seed=0), 4)}
+                "GARNET 2,000, γ = 0.99": (generators.garnet(2000, 4, 5, 6, seed=0, gamma=0.99), 20)}
     names = ["auto", *offered()]
+    rows = ["problem,n_states,nonzeros,solver,chosen,ms_per_iteration,of_fastest,relative_error,machine"]
     print(f"solvers side by side ({machine()}; one BLAS thread): an exact IPMD iteration (ms, median of {repeat} "
           f"runs in turns), ratio to the fastest offered; |ΔV|/‖V‖∞ against SciPy's SuperLU")
     with single_threaded_blas():
@@ -68,8 +73,8 @@ def solver_benchmarks(repeat: int = 5) -> None:
             seconds: dict[str, list[float]] = {name: [] for name in names}
             for name in names:  # the choice and the analysis, before the clock
                 ipmd.ipmd(mdp, 1, schedule, solver=name)
-            for _ in range(repeat):  # in turns: a slow spell of the machine hits every solver
-                for name in names:
+            for turn in range(repeat):  # in turns, the order reversed every other: a slow spell hits every solver
+                for name in names if turn % 2 == 0 else names[::-1]:
                     seconds[name].append(ipmd.ipmd(mdp, iterations, schedule, solver=name).wall_time / iterations)
             median = {name: float(np.median(values)) for name, values in seconds.items()}
             fastest = min(median[name] for name in names[1:])
@@ -81,6 +86,7 @@ def solver_benchmarks(repeat: int = 5) -> None:
             reference = splu(system).solve(rhs)
             print(f"  {label} (S = {mdp.n_states:,}, nnz {system.nnz:,}): auto chose {chosen}")
             for name in names:
+                error = ""
                 line = f"    {name:<9} {median[name] * 1e3:9.1f} ms  ×{median[name] / fastest:5.2f} of the fastest"
                 if name == "auto":
                     ratio = median["auto"] / fastest
@@ -90,8 +96,14 @@ def solver_benchmarks(repeat: int = 5) -> None:
                         line += f"; {against:4.2f} of SuperLU (target ≤ 0.6: {'met' if against <= 0.6 else 'NOT met'})"
                 else:
                     values = linsolve.PatternSolver(system, rhs[:, 0], name).solve(system.data, rhs)
-                    line += f"   |ΔV|/‖V‖∞ {np.abs(values - reference).max() / np.abs(reference).max():.1e}"
+                    error = f"{np.abs(values - reference).max() / np.abs(reference).max():.1e}"
+                    line += f"   |ΔV|/‖V‖∞ {error}"
                 print(line, flush=True)
+                rows.append(f'"{label}",{mdp.n_states},{system.nnz},{name},{chosen if name == "auto" else name},'
+                            f'{median[name] * 1e3:.2f},{median[name] / fastest:.3f},{error},"{machine()}"')
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(OUT, "\n".join(rows) + "\n")
+    print(f"  wrote {OUT.relative_to(ROOT)}")
 
 
 # -- the problems make figures runs live ---------------------------------------------------------

@@ -127,8 +127,8 @@ def test_auto_takes_bicgstab_on_a_maze_at_gamma_09_and_a_direct_solver_at_099():
 
 def test_the_probe_budget_grows_with_the_size():
     small, large = linsolve.BICGSTAB_PROBE_ITERATIONS
-    assert linsolve.probe_budget(linsolve.DIRECT_FROM - 1) == small < large == linsolve.probe_budget(
-        linsolve.DIRECT_FROM)
+    assert linsolve.probe_budget(linsolve.BICGSTAB_LARGE_FROM - 1) == small < large == linsolve.probe_budget(
+        linsolve.BICGSTAB_LARGE_FROM)
 
 
 def test_a_garnet_is_certified_as_fast_as_the_dense_solve_says():

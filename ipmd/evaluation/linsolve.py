@@ -21,10 +21,12 @@ by :class:`PatternSolver`, and each solve does only the numeric work:
     GPL-3.0 and ipmd is MIT, so it is an optional extra (which the lock installs, so the tests
     and figures use it), not a core dependency.
 ``"pardiso"`` (Intel MKL PARDISO through ``pypardiso``, ``pip install 'ipmd[pardiso]'``)
-    The fastest measured (``make bench``), but MKL is a 229 MB download and 1.2 GB on disk, too
-    much for a default. pypardiso analyses at every call.
+    Once measured the fastest, not reproduced for issue 33 (on one thread 0.87 of a bare SuperLU
+    at 10⁵ states, against 0.64 for the package's SuperLU); MKL is a 229 MB download and 1.2 GB
+    on disk, too much for a default. pypardiso analyses at every call. Only by name.
 ``"bicgstab"`` (BiCGSTAB with Jacobi preconditioning, :mod:`ipmd.evaluation.iterative`)
-    Both columns iterated together, each stopped by the certified residual
+    Column by column (SciPy's product of a CSR matrix with one vector is faster than two
+    products with a vector each as one block of two), each stopped by the certified residual
     ‖b − Ax‖∞ ≤ 10⁻¹⁰ δ ‖x‖∞ (δ = 1 − γ, the matrix's row-dominance gap), checked on x's own
     residual after the iteration: the relative error in V is then at most 10⁻¹⁰ (Varah's bound
     ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ)). A column not certified within
@@ -42,11 +44,11 @@ uniform policy (so the choice does not depend on which π is evaluated first):
 
 1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than an iterative
    method's interpreted iterations), BiCGSTAB gets :data:`BICGSTAB_PROBE_ITERATIONS` iterations
-   on that system (40 below :data:`DIRECT_FROM` non-zeros, 100 from it: a factorisation costs
+   on that system (40 below :data:`BICGSTAB_LARGE_FROM` non-zeros, 100 from it: a factorisation costs
    more per non-zero as the problem grows); if it meets its certified residual within them, the
    problem is BiCGSTAB's (issue 33: mazes at γ = 0.9 and GARNETs; not mazes at γ = 0.99, on
-   which it needs over a hundred). The probe's arithmetic uses no BLAS (its sums are numpy's pairwise ones), so its
-   answer is the same in every process;
+   which it needs over a hundred). The probe's arithmetic uses no BLAS (its sums are numpy's
+   pairwise ones), so its answer is the same in every process;
 2. otherwise restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
    system; if its relative residual is then at most :data:`PROBE_ACCEPT` (ten times
    :data:`GMRES_RTOL`: a margin above float64's stagnation level, so that rounding does not
@@ -56,9 +58,9 @@ uniform policy (so the choice does not depend on which π is evaluated first):
 3. otherwise a direct solver: UMFPACK if installed, from :data:`DIRECT_FROM` non-zeros of the
    matrix, else SuperLU. PARDISO is never chosen automatically: on one thread it was measured
    slower than both (issue 33: 0.87 of a bare SuperLU at 10⁵ states, against 0.64 for the
-   package's SuperLU and 0.66 for UMFPACK). The size where UMFPACK starts was re-measured for
-   issue 33 (``make bench``, section ``solvers``): SuperLU is 9–31% faster on mazes up to 20,000
-   states (10⁵ non-zeros) and the two are level at 40,000 (2·10⁵);
+   package's SuperLU and 0.66 for UMFPACK). UMFPACK starts where the probes do (it was 200,000
+   non-zeros before issue 33): inside an IPMD iteration it is 2–9% faster than SuperLU on mazes
+   from 2,500 to 20,000 states (:data:`DIRECT_FROM`);
 4. before the first factorisation the size of the LU factors is estimated (a symbolic Cholesky
    count of A + Aᵀ under an approximate minimum degree ordering, when ``kvxopt`` is installed),
    and a problem whose factors would not fit in memory is refused with the estimate.
@@ -101,16 +103,17 @@ from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
 from . import iterative
 
-__all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "GMRES_RTOL", "PROBE_ITERATIONS", "PROBE_ACCEPT", "GMRES_FROM",
-           "DIRECT_FROM", "PatternSolver", "installed", "probe_budget", "probe_iterations", "probe_residual",
-           "requested_solver", "solve", "LAYOUTS", "SPARSE_FROM_STATES", "SPARSE_MAX_ROW_NONZEROS",
-           "SPARSE_FROM_STATES_ANY", "SPARSE_MAX_ROW_NONZEROS_ANY", "Layout", "choose_layout", "requested_layout"]
+__all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "BICGSTAB_LARGE_FROM", "GMRES_RTOL", "PROBE_ITERATIONS",
+           "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed", "probe_budget",
+           "probe_iterations", "probe_residual", "requested_solver", "solve", "LAYOUTS", "SPARSE_FROM_STATES",
+           "SPARSE_MAX_ROW_NONZEROS", "SPARSE_FROM_STATES_ANY", "SPARSE_MAX_ROW_NONZEROS_ANY", "Layout",
+           "choose_layout", "requested_layout"]
 
 #: The names ``solver=`` accepts.
 SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso", "bicgstab")
 
 #: BiCGSTAB iterations the automatic choice allows on the uniform policy's system before it
-#: takes the problem for BiCGSTAB (issue 33): (below :data:`DIRECT_FROM` non-zeros, from it). A
+#: takes the problem for BiCGSTAB (issue 33): (below :data:`BICGSTAB_LARGE_FROM` non-zeros, from it). A
 #: solve costs about iterations × columns × 3.6 ns × nnz (two products with A an iteration, one
 #: BLAS thread), a direct solve 0.4 µs × nnz at 5·10⁴ non-zeros and 1–1.2 µs × nnz from 5·10⁵
 #: (its fill-in grows): with the two columns of an IPMD iteration BiCGSTAB breaks even near 55
@@ -119,6 +122,9 @@ SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso", "bicgstab")
 #: Measured with the certified rule from x = 0: 36 on 10⁴- and 10⁵-state mazes at γ = 0.9, 55 at
 #: γ = 0.95, 113 at γ = 0.99; 11–13 on GARNETs of 1,000–2,000 states.
 BICGSTAB_PROBE_ITERATIONS = (40, 100)
+
+#: Non-zeros from which the larger budget of :data:`BICGSTAB_PROBE_ITERATIONS` applies.
+BICGSTAB_LARGE_FROM = 200_000
 
 #: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
 #: times ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ) (‖r‖∞ ≤ ‖r‖₂). Not smaller: GMRES stagnates at a relative
@@ -147,13 +153,19 @@ PROBE_ITERATIONS = 40
 #: thread count either.
 PROBE_ACCEPT = 10 * GMRES_RTOL
 
-#: Non-zeros of I − γP_π from which "auto" tries BiCGSTAB and GMRES. Below, SuperLU: on a 6×6 maze (36 states)
-#: GMRES converges within the probe, but each of its solves costs several times a factorisation.
+#: Non-zeros of I − γP_π from which "auto" tries BiCGSTAB and GMRES. Below, SuperLU: on a 6×6
+#: maze (36 states) GMRES converges within the probe, but each of its solves costs several times a
+#: factorisation. Every problem that ``make figures`` runs live is below (4,990 at most: the
+#: 32×32 maze of the aggregated study; ``python benchmarks/bench_solvers.py choices``).
 GMRES_FROM = 10_000
 
-#: Non-zeros of I − γP_π from which "auto" prefers UMFPACK to SuperLU, when installed (measured
-#: again for issue 33: SuperLU 9–31% faster up to 10⁵ non-zeros, level at 2·10⁵).
-DIRECT_FROM = 200_000
+#: Non-zeros of I − γP_π from which "auto" prefers UMFPACK to SuperLU, when installed: from
+#: :data:`GMRES_FROM` on (200,000 before issue 33). Measured for issue 33 on mazes at γ = 0.99, an
+#: exact IPMD iteration (10 iterations, medians of 6 runs in turns, one BLAS thread), UMFPACK
+#: against SuperLU: 0.95 at 2,500 states (12,400 non-zeros), 0.98 at 5,041, 0.93 at 10⁴ (49,600),
+#: 0.91 at 19,881. (A bare factor-and-solve of one matrix, timed alone, favoured SuperLU by 9–31%
+#: at those sizes; inside the iteration, which is what a run costs, UMFPACK wins.)
+DIRECT_FROM = GMRES_FROM
 
 #: The layouts exact evaluation runs in, and what ``layout=`` / ``IPMD_LAYOUT`` accept.
 LAYOUTS = ("auto", "dense", "sparse")
@@ -344,7 +356,7 @@ def probe_residual(matrix: Sparse, rhs: np.ndarray) -> float:
 def probe_budget(nonzeros: int) -> int:
     """The BiCGSTAB iterations the automatic choice allows a matrix of ``nonzeros`` non-zeros
     (:data:`BICGSTAB_PROBE_ITERATIONS`)."""
-    return BICGSTAB_PROBE_ITERATIONS[int(nonzeros >= DIRECT_FROM)]
+    return BICGSTAB_PROBE_ITERATIONS[int(nonzeros >= BICGSTAB_LARGE_FROM)]
 
 
 def probe_iterations(matrix: Sparse, rhs: np.ndarray, limit: int | None = None) -> int | None:
