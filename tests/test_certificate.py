@@ -357,3 +357,25 @@ def test_cli_help_shows_the_tol_default(capsys):
     assert exit_.value.code == 0
     help_text = " ".join(capsys.readouterr().out.split())
     assert "--tol TOL" in help_text and "(default: none, run all --iterations)" in help_text
+
+
+def test_certify_at_update_numbers_records_those_only() -> None:
+    """``certify`` given update numbers: C(π_k) there (as certify=True gives it), NaN elsewhere,
+    the run itself unchanged bit for bit; bad numbers refused naming ``certify``."""
+    import ipmd
+
+    mdp = ipmd.generators.garnet(6, 3, 2, 2, seed=4, gamma=0.8)
+    every = ipmd.ipmd(mdp, 40, 1.0, certify=True)
+    some = ipmd.ipmd(mdp, 40, 1.0, certify=[1, 7, 40])
+    assert np.array_equal(every.objective, some.objective)
+    at = np.array([0, 6, 39])
+    np.testing.assert_allclose(some.certificate[at], every.certificate[at], rtol=1e-12, atol=1e-12)
+    assert np.isnan(np.delete(some.certificate, at)).all()
+    assert some.settings["certified_updates"] == 3 and "certify" not in some.settings
+    pmd = ipmd.pmd(mdp, 10, 1.0, certify=np.array([10]))
+    assert np.isnan(pmd.certificate[:9]).all() and pmd.certificate[9] >= ipmd.optimal_objective(mdp) - pmd.objective[9]
+    for bad, kind, match in (([0, 3], ValueError, "certify's update numbers"),
+                             ([3, 3], ValueError, "increase strictly"), ([41], ValueError, r"within \[1, 40\]"), ([], TypeError, "certify must be"),
+                             ([1.5], TypeError, "certify must be"), ("yes", TypeError, "certify must be a bool")):
+        with pytest.raises(kind, match=match):
+            ipmd.ipmd(mdp, 40, 1.0, certify=bad)

@@ -146,3 +146,18 @@ def test_a_kept_run_with_a_damaged_certificate_is_recomputed(swept, tmp_path, ca
     assert f"{table_path.with_suffix('.json')} " in err and "certificate" in err and "recomputed" in err, err
     pd.testing.assert_frame_equal(again, clean,
                                   check_exact=True)
+
+
+def test_a_log_record_certifies_exactly_the_recorded_updates(tmp_path):
+    """record = "log" thins 400 updates (to 115, ``analysis.log_spaced``): those, and only those, are certified
+    (ipmd's ``certify`` given their update numbers), each C(π_k) ≥ the error and equal to the
+    value iteration above."""
+    spec = {**SPEC, "record": "log", "solver": {"method": "ipmd", "step": STEP, "iterations": 400, "certify": True}}
+    results = sweeps.sweep(spec, tmp_path / "log", progress=False)
+    assert len(results) == ipmd.analysis.log_spaced(400).size < 400 and results.certificate.notna().all()
+    assert (results.certificate >= results.error - 1e-12).all()
+    mdp = parse_tasks(TASKS, GAMMA)
+    run = ipmd.ipmd(mdp, 400, parse_step(STEP, mdp.n_tasks), keep_policies=True)
+    for k in (int(results.k.iloc[1]), int(results.k.iloc[-1])):
+        recorded = results.loc[results.k == k, "certificate"].item()
+        assert recorded == pytest.approx(certificate_by_hand(mdp, run.policies[k]), rel=1e-9, abs=1e-12), k

@@ -235,8 +235,13 @@ def execute(job: dict, out: str) -> dict:
                 parse_step(setting["step"], mdp.n_tasks, setting.get("tau"))
             method = setting["method"]
             linear = setting.get("solver", "auto")  # the linear solver of the exact evaluations
-            # Run.certificate after every update: passed only when asked, so other runs call as before
-            certified = {"certify": True} if setting.get("certify") and applies("certify", setting) else {}
+            # C(π_k) at the updates the table records (every one, or log-spaced): passed only when
+            # asked, so other runs call as before
+            from .analysis import iterations_to_error, log_spaced
+
+            certified: dict[str, Any] = {}
+            if setting.get("certify") and applies("certify", setting):
+                certified["certify"] = True if record == "all" else log_spaced(setting["iterations"]) + 1
             if method == "pmd":
                 assert step is not None  # parsed for every method but adaptive PMD and federated NPG
                 result = pmd(mdp, setting["iterations"], step, mirror=setting.get("mirror", "exact"),
@@ -275,8 +280,6 @@ def execute(job: dict, out: str) -> dict:
             row["solver_used"] = result.settings["solver"]
             highest = max(float(np.max(result.objective, initial=-np.inf)), float(result.objective0))
             optimum, cache, note = _optimum(mdp, problem, Path(out), highest)
-            from .analysis import iterations_to_error, log_spaced
-
             updates = result.updates  # the k of each recorded f: every k, or the actor-critic's record_every grid
             index = np.arange(updates.size) if record == "all" else log_spaced(updates.size)
             columns = {"k": updates[index], "objective": result.objective[index],

@@ -70,11 +70,25 @@ def solver_arguments(mdp: MultiTaskMDP, iterations: int, pi0: npt.ArrayLike | No
     return start
 
 
-def certificate_arguments(tol: object, certify: object) -> tuple[float | None, bool]:
+def certificate_arguments(tol: object, certify: object,
+                          iterations: int | None = None) -> tuple[float | None, bool | np.ndarray]:
     """``tol`` (None, or a finite float > 0; TypeError for a bool or a non-number, ValueError for
-    NaN, inf or ≤ 0) and ``certify`` (a bool), checked: the stopping rule of the solvers."""
-    certify = boolean("certify", certify)
-    return (None if tol is None else positive("tol", tol)), certify
+    NaN, inf or ≤ 0) and ``certify``, checked: the stopping rule of the solvers.
+
+    ``certify`` is a bool, or the update numbers k after which to record C(π_k): a non-empty,
+    strictly increasing sequence of ints in [1, ``iterations``] (returned as an int64 array; a
+    sweep certifies only the updates it records)."""
+    tol = None if tol is None else positive("tol", tol)
+    if isinstance(certify, (bool, np.bool_)) or not isinstance(certify, (list, tuple, range, np.ndarray)):
+        return tol, boolean("certify", certify)
+    updates = np.asarray(certify)
+    if updates.dtype.kind not in "iu" or updates.ndim != 1 or updates.size == 0:
+        raise TypeError(f"certify must be a bool or a non-empty sequence of update numbers (int), got {certify!r}")
+    top = iterations if iterations is not None else np.iinfo(np.int64).max
+    if updates[0] < 1 or updates[-1] > top or np.any(np.diff(updates) <= 0):
+        raise ValueError(f"certify's update numbers must increase strictly within [1, {top}], got "
+                         f"{updates[:3].tolist()}{' …' if updates.size > 3 else ''} to {int(updates[-1])}")
+    return tol, updates.astype(np.int64)
 
 
 def truncated(array: np.ndarray, length: int) -> np.ndarray:
@@ -205,13 +219,14 @@ class Trajectory:
 
 def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None = False,
                    keep_policies: bool = False, desc: str = "", tol: float | None = None,
-                   certify: bool = False) -> Trajectory:
+                   certify: bool | npt.ArrayLike = False) -> Trajectory:
     """Run steps [2] and [3] of Algorithm 3.1 for every update of ``descent``.
 
     ``tol`` (checked by :func:`certificate_arguments`) stops the loop after the first update k
     whose iterate has a reach certificate C(π_{k+1}) ≤ ``tol``
     (:mod:`ipmd.evaluation.certificate`), so f(π*) − f(π_{k+1}) ≤ ``tol``; ``certify`` records
-    C(π_{k+1}) after every update without stopping. Either puts the certificates in
+    C(π_{k+1}) after every update without stopping (True), or after the given update numbers
+    only (NaN at the others; with ``tol`` every update is certified). Either puts the certificates in
     ``Trajectory.certificate``; each takes V of the summed reward from the factorization that gave
     f(π_{k+1}) (``Evaluator.summed_values``) and costs policy iteration
     on the reward g warm-started from the previous iterate's maximiser (usually one solve), and
@@ -228,11 +243,16 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None
     (:func:`~ipmd.evaluation.mirror.tsallis_dual`): both stay finite where π_k underflows to 0.
     """
     disable = progress_disable(progress)
-    tol, certify = certificate_arguments(tol, certify)
-    certifying = tol is not None or certify
     rewards, index, alphas, pi0 = descent.rewards, descent.reward_index, descent.steps, descent.pi0
-    evaluator = Evaluator(mdp, rewards, solver=descent.solver)
     K = alphas.shape[0]
+    tol, certify = certificate_arguments(tol, certify, K)
+    certifying = tol is not None or certify is not False
+    # after which updates k (0-based) C(π_{k+1}) is computed: every one, or certify's update numbers
+    certified = np.ones(K, dtype=bool)
+    if tol is None and not isinstance(certify, bool):
+        certified[:] = False
+        certified[certify - 1] = True
+    evaluator = Evaluator(mdp, rewards, solver=descent.solver)
     exact = descent.mirror == "exact"
     tsallis = descent.mirror == "tsallis"
     pi = pi0
@@ -247,7 +267,7 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None
         policies[0] = pi0
     objective0, v = evaluator.solve(pi, index[0])
     if certifying:
-        certificates = np.empty(K)
+        certificates = np.full(K, np.nan)
         previous = None  # the maximiser of the last certificate: the next one starts from it
         made = K
     start = time.perf_counter()  # the loop only: f(π₀) is not an iteration's cost
@@ -276,7 +296,7 @@ def mirror_descent(mdp: MultiTaskMDP, descent: Descent, *, progress: bool | None
         objective[k], v = evaluator.solve(pi, index[min(k + 1, K - 1)])
         if policies is not None:  # keep_policies
             policies[k + 1] = pi
-        if certifying:  # C(π_{k+1}) ≥ f(π*) − f(π_{k+1}), docs/theory.md "The reach certificate"
+        if certifying and certified[k]:  # C(π_{k+1}) ≥ f(π*) − f(π_{k+1}), docs/theory.md "The reach certificate"
             # V of Σᵢ ℛⁱ came with f(π_{k+1}) from the same factorization
             assert evaluator.summed_values is not None  # set by every solve
             found = unchecked_certificate(mdp, evaluator.summed_values, start=previous, solver=descent.solver)

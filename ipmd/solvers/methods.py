@@ -48,7 +48,7 @@ def ipmd(
     solver: str = "auto",
     tsallis_index: float | None = None,
     tol: float | None = None,
-    certify: bool = False,
+    certify: bool | npt.ArrayLike = False,
 ) -> Run:
     """Incremental Policy Mirror Descent, Algorithm 3.1, with exact or sampled Q.
 
@@ -110,13 +110,15 @@ def ipmd(
         f(π*) − f(π_{k+1}) ≤ ``tol``; ``iterations`` is then a maximum and ``Run.iterations`` the
         updates made. The certificates up to the stop are in ``Run.certificate``; ``tol`` is
         recorded in ``Run.settings["tol"]``. None (the default): run all ``iterations``.
-    certify : bool
-        Record C(π_{k+1}) after every update in ``Run.certificate`` without stopping (False by
-        default: ``Run.certificate`` is None). Either option costs, per update, one more solve for
-        V of the summed reward (none for PMD) and the certificate's policy iteration,
-        warm-started from the previous iterate's maximiser (one to four solves): measured, 4–6
-        times the time of an update on the thesis mazes and on a 10⁴-state maze, counted in
-        ``Run.wall_time``. Runs without ``tol`` and ``certify`` are unchanged bit for bit.
+    certify : bool or array_like of int
+        True: record C(π_{k+1}) after every update in ``Run.certificate`` without stopping. Update
+        numbers (strictly increasing, in [1, ``iterations``], as ``Run.updates``): record it after
+        those only, NaN at the others (a sweep certifies the updates it records). False (the
+        default): ``Run.certificate`` is None. A certificate costs the certificate's policy
+        iteration on the reward g, warm-started from the last certificate's maximiser (usually
+        one solve; V of the summed reward comes with the update's own solve): measured, 3–4 times
+        the time of an update on the thesis mazes, counted in ``Run.wall_time``. ``Run.objective``
+        is the same bit for bit with and without it.
 
     Returns
     -------
@@ -139,7 +141,7 @@ def ipmd(
     """
     pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     index = mirror_index(mirror, tsallis_index)
-    tol, certify = certificate_arguments(tol, certify)
+    tol, certify = certificate_arguments(tol, certify, iterations)
     rng = np.random.default_rng(random_seed("seed", seed))
     tasks = task_sequence(order, mdp.n_tasks, iterations, rng, tau=tau)
     alphas = _steps.resolve(step, iterations)
@@ -181,7 +183,7 @@ def aggregated_ipmd(
     mirror: str = "exact",
     tsallis_index: float | None = None,
     tol: float | None = None,
-    certify: bool = False,
+    certify: bool | npt.ArrayLike = False,
 ) -> Run:
     """Incremental *aggregated* policy mirror descent: Algorithm 3.1 with a memory of every task's Q.
 
@@ -217,7 +219,7 @@ def aggregated_ipmd(
                          "per-state solve is for reproducing the thesis' IPMD and PMD)")
     pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     index = mirror_index(mirror, tsallis_index)
-    tol, certify = certificate_arguments(tol, certify)
+    tol, certify = certificate_arguments(tol, certify, iterations)
     initial_pass = boolean("initial_pass", initial_pass)
     N, shape = mdp.n_tasks, (mdp.n_states, mdp.n_actions)
     check_memory(f"aggregated_ipmd's memory of N = {N} Q-functions", 8.0 * N * shape[0] * shape[1])
@@ -326,7 +328,7 @@ def pmd(
     solver: str = "auto",
     tsallis_index: float | None = None,
     tol: float | None = None,
-    certify: bool = False,
+    certify: bool | npt.ArrayLike = False,
 ) -> Run:
     """Centralised policy mirror descent: Algorithm 2.1 on the summed Q (§3.1, first display),
 
@@ -349,7 +351,7 @@ def pmd(
     """
     pi0 = solver_arguments(mdp, iterations, pi0, mirror, keep_policies)
     index = mirror_index(mirror, tsallis_index)
-    tol, certify = certificate_arguments(tol, certify)
+    tol, certify = certificate_arguments(tol, certify, iterations)
     alphas = _steps.resolve(step, iterations)
     summed = np.zeros(iterations, dtype=np.intp)  # every update steps on the one summed reward
     trajectory = mirror_descent(mdp, Descent(mdp.reward_sum[None], summed, alphas, pi0, mirror, solver=solver,
@@ -367,15 +369,18 @@ def pmd(
     )
 
 
-def _certificate_fields(tol: float | None, certify: bool, iterations: int) -> dict[str, Any]:
+def _certificate_fields(tol: float | None, certify: bool | np.ndarray, iterations: int) -> dict[str, Any]:
     """``Run.settings`` of a certified run: ``"tol"`` and ``"max_iterations"`` (the
-    ``iterations`` asked for) with ``tol``, ``"certify": True`` with ``certify``; nothing for
-    other runs, whose settings stay as they were before certificates existed."""
+    ``iterations`` asked for) with ``tol``; ``"certify": True`` with ``certify=True``, and
+    ``"certified_updates"`` (how many) with update numbers; nothing for other runs, whose
+    settings stay as they were before certificates existed."""
     fields: dict[str, Any] = {}
     if tol is not None:
         fields.update(tol=tol, max_iterations=int(iterations))
-    if certify:
+    if certify is True:
         fields["certify"] = True
+    elif certify is not False:
+        fields["certified_updates"] = int(np.size(certify))
     return fields
 
 

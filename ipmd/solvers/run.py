@@ -101,7 +101,8 @@ class Run:
         For the exact-evaluation solvers asked for it (``tol=`` or ``certify=True`` of
         :func:`ipmd.ipmd`, :func:`ipmd.pmd`, :func:`ipmd.aggregated_ipmd`): ``certificate[k]`` =
         C(π_{k+1}) ≥ f(π*) − f(π_{k+1}), the reach certificate of the iterate after update k
-        (:func:`ipmd.theory.certificates.certificate`, from the exact Q), positions as ``objective``. With
+        (:func:`ipmd.theory.certificates.certificate`, from the exact Q), positions as ``objective``;
+        NaN after the updates a ``certify`` of update numbers left out. With
         ``tol`` the run stops at the first k with ``certificate[k]`` ≤ ``tol``, so K may be fewer
         than the iterations asked (``settings["max_iterations"]``). None for every other run, and
         in files saved before the field existed.
