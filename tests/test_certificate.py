@@ -375,7 +375,8 @@ def test_certify_at_update_numbers_records_those_only() -> None:
     pmd = ipmd.pmd(mdp, 10, 1.0, certify=np.array([10]))
     assert np.isnan(pmd.certificate[:9]).all() and pmd.certificate[9] >= ipmd.optimal_objective(mdp) - pmd.objective[9]
     for bad, kind, match in (([0, 3], ValueError, "certify's update numbers"),
-                             ([3, 3], ValueError, "increase strictly"), ([41], ValueError, r"within \[1, 40\]"), ([], TypeError, "certify must be"),
+                             ([3, 3], ValueError, "increase strictly"), ([41], ValueError, r"within \[1, 40\]"),
+                             ([], TypeError, "certify must be"),
                              ([1.5], TypeError, "certify must be"), ("yes", TypeError, "certify must be a bool")):
         with pytest.raises(kind, match=match):
             ipmd.ipmd(mdp, 40, 1.0, certify=bad)
