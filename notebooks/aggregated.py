@@ -31,7 +31,15 @@ import pandas as pd
 
 import ipmd
 from ipmd import analysis, experiments, theory
-from ipmd.outputs import PALETTE, check_certificates, fast, record_settings, save_figure, save_table
+from ipmd.outputs import (
+    PALETTE,
+    check_certificates,
+    check_sweep_certificates,
+    fast,
+    record_settings,
+    save_figure,
+    save_table,
+)
 from ipmd.problems.specs import parse_task_spec
 
 certified = []  # the runs that record C(π_k), checked (check_certificates); tabled at the end
@@ -98,6 +106,7 @@ def curves_of(results: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
 
 # %%
 tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=60)
+certified.append(check_sweep_certificates("sweep aggregated_tuning", tuning_results, tuning_runs))
 tuning = tuning_runs[["method", "step", "optimum", "objective0", "error", "k_to_1e-10"]].copy()
 tuning["relative_error"] = tuning.error / (tuning.optimum - tuning.objective0)
 tuning["alpha"] = tuning.step.str.partition(":")[2].astype(float)
@@ -117,6 +126,7 @@ SMALL_METHODS = [300] * 4 + [50] * 5 + [300] * 3
 results, runs, _ = experiments.notebook_sweep(
     "aggregated_methods", fast(), fast_problem={"tasks": ["thesis", "maze:side=6,tasks=6,seed=1"]},
     iterations=SMALL_METHODS)
+certified.append(check_sweep_certificates("sweep aggregated_methods", results, runs))
 large_results, large_runs, _ = experiments.committed_sweep(
     "aggregated_large", fast(), fast_problem={"tasks": ["maze:side=8,tasks=6,seed=1,rho=uniform"]},
     iterations=[60, 60, 10, 10])
@@ -177,6 +187,7 @@ print(methods[methods.method.isin([LABELS[key] for key in CONSTANT])]
 random_results, random_runs, _ = experiments.notebook_sweep(
     "aggregated_random", fast(), fast_seeds=2, fast_problem={"tasks": ["thesis", "maze:side=6,tasks=6,seed=1"]},
     iterations=300)
+certified.append(check_sweep_certificates("sweep aggregated_random", random_results, random_runs))
 random_curves = curves_of(random_results, random_runs)
 random_rows = []
 for (name, method, seed), group in random_curves.groupby(["problem", "label", "seed"], sort=False):
@@ -206,6 +217,7 @@ save_table(random_table, "aggregated_random")
 rate_results, rate_runs, _ = experiments.notebook_sweep(
     "aggregated_rates", fast(), fast_seeds=1, fast_problem={"tasks": ["thesis:n=1", "thesis:n=2"], "gamma": [0.9]},
     iterations=400)
+certified.append(check_sweep_certificates("sweep aggregated_rates", rate_results, rate_runs))
 rate_rows, checks = [], []
 for run in rate_runs.itertuples():
     errors = rate_results[rate_results.run == run.run].sort_values("k").error.to_numpy()
@@ -249,6 +261,7 @@ print(checks.groupby("check").passed.agg(["sum", "size"]).to_string())
 
 # %%
 sampled_results, sampled_runs, _ = experiments.notebook_sweep("aggregated_sampled", fast(), iterations=30)
+certified.append(check_sweep_certificates("sweep aggregated_sampled (Monte Carlo Q)", sampled_results, sampled_runs))
 sampled = sampled_results
 sampled["group"] = [LABELS[(m, s)] for m, s in zip(sampled.method, sampled.step)]
 sampled["x"] = sampled.k  # seeds sample slightly different numbers of transitions: band over k

@@ -19,7 +19,15 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, steps
 from ipmd import gridworld as gw
-from ipmd.outputs import check_certificates, fast, record_settings, save_figure, save_table, series_styles
+from ipmd.outputs import (
+    check_certificates,
+    check_sweep_certificates,
+    fast,
+    record_settings,
+    save_figure,
+    save_table,
+    series_styles,
+)
 from ipmd.problems.specs import parse_task_spec
 
 mdp = gw.thesis_tasks(0.99)
@@ -63,7 +71,8 @@ save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 # %%
 from ipmd import experiments
 
-results, _, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300)
+results, orders_runs, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300)
+certified.append(check_sweep_certificates("sweep orders", results, orders_runs))
 K = orders_spec["solver"]["iterations"]
 orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
 SEEDS = sorted(orders.seed.unique())
@@ -88,6 +97,7 @@ save_table(bands, "beyond_orders")
 
 # %%
 results, runs, gamma_n_spec = experiments.notebook_sweep("gamma_n", fast(), iterations=1_000)
+certified.append(check_sweep_certificates("sweep gamma_n", results, runs))
 CAP = gamma_n_spec["solver"]["iterations"]
 sweep_rows = []
 for run in runs.itertuples():
@@ -101,6 +111,19 @@ for run in runs.itertuples():
 sweep = pd.DataFrame(sweep_rows).sort_values(["gamma", "n_tasks"]).reset_index(drop=True)
 print(sweep.to_string(index=False))
 save_table(sweep, "beyond_sweep")
+
+# %% [markdown]
+# ## What the runs prove about themselves
+#
+# Every run above records the reach certificate C(π_k) ≥ f(π*) − f(π_k) (docs/theory.md,
+# C1–C8; the sweeps with `certify = true`): 0 ≤ error ≤ C(π_k) asserted at every recorded
+# iterate, and certificate/error.
+
+# %%
+certified = pd.DataFrame(certified)
+print(certified[["run", "iterates", "smallest certificate / error", "median certificate / error",
+                 "largest certificate / error"]].to_string(index=False))
+save_table(certified, "beyond_certificates")
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))

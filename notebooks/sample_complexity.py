@@ -18,7 +18,7 @@ import pandas as pd
 import ipmd
 from ipmd import analysis, bounds, experiments, steps, theory
 from ipmd import gridworld as gw
-from ipmd.outputs import check_certificates, fast, save_figure, save_table, series_styles
+from ipmd.outputs import check_certificates, check_sweep_certificates, fast, save_figure, save_table, series_styles
 
 # Each experiment is a sweep spec under sweeps/ (10 seeds from one master seed), run by
 # ipmd.experiments on every core; finished runs are kept in paper_figures/.sweeps/.
@@ -41,6 +41,7 @@ parts, optima, iterations_of = [], {}, {}
 certified = []  # the runs that record C(π_k), checked (check_certificates); tabled at the end
 for name in SPECS:
     results, runs_of, spec = experiments.notebook_sweep(name, fast(), iterations=15)
+    certified.append(check_sweep_certificates(f"sweep {name}", results, runs_of))
     labels = runs_of.set_index("run").apply(label, axis=1)
     for run_id, group in results.groupby("run", sort=False):
         run_row = runs_of.set_index("run").loc[run_id]

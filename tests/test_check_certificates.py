@@ -60,3 +60,10 @@ def test_a_sweep_is_checked_over_all_its_runs() -> None:
         check_sweep_certificates("orders", results.drop(columns="certificate"), runs)
     with pytest.raises(ValueError, match="name runs that runs does not hold"):
         check_sweep_certificates("orders", results.assign(run=["a", "a", "c"]), runs)
+    # a run without any certificate (a baseline of a mixed sweep) is left out and counted
+    mixed = check_sweep_certificates("mixed", results.assign(certificate=[1.0, 1.0, np.nan]), runs)
+    assert mixed["runs"] == 1 and mixed["runs without certificates"] == 1 and mixed["iterates"] == 2
+    with pytest.raises(ValueError, match="must be finite"):  # a certified run missing one value
+        check_sweep_certificates("orders", results.assign(certificate=[1.0, np.nan, 1.0]), runs)
+    with pytest.raises(ValueError, match="no run of 'orders' recorded a certificate"):
+        check_sweep_certificates("orders", results.assign(certificate=np.nan), runs)

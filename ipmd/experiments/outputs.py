@@ -204,13 +204,15 @@ def check_sweep_certificates(label: str, results: pd.DataFrame, runs: pd.DataFra
     Returns
     -------
     dict
-        The row of :func:`check_certificates`, with the number of ``runs``.
+        The row of :func:`check_certificates` over the runs that recorded certificates, with their
+        number ``runs`` and the number of ``runs without certificates`` (a mixed sweep's methods
+        that record none, such as adaptive PMD).
 
     Raises
     ------
     ValueError
-        If ``results`` has no ``certificate`` column (the sweep did not certify) or names a run
-        that ``runs`` does not hold.
+        If ``results`` has no ``certificate`` column (the sweep did not certify), no run recorded
+        one, or ``results`` names a run that ``runs`` does not hold.
     """
     if "certificate" not in results.columns:
         raise ValueError(f"check_sweep_certificates: the results of {label!r} have no certificate column; "
@@ -218,8 +220,15 @@ def check_sweep_certificates(label: str, results: pd.DataFrame, runs: pd.DataFra
     optimum = results["run"].map(runs.set_index("run")["optimum"])
     if optimum.isna().any():
         raise ValueError(f"check_sweep_certificates: results of {label!r} name runs that runs does not hold")
-    row = check_certificates(label, results["error"], results["certificate"], optimum=optimum)
-    return {"run": row.pop("run"), "runs": int(results["run"].nunique()), **row}
+    # the runs of methods that record no certificate (a mixed sweep's baselines) have none at all;
+    # a certified run with a missing value is refused by check_certificates
+    certified = results["certificate"].notna().groupby(results["run"]).transform("any").to_numpy(dtype=bool)
+    if not certified.any():
+        raise ValueError(f"check_sweep_certificates: no run of {label!r} recorded a certificate")
+    row = check_certificates(label, results["error"][certified], results["certificate"][certified],
+                             optimum=optimum[certified])
+    return {"run": row.pop("run"), "runs": int(results["run"][certified].nunique()),
+            "runs without certificates": int(results["run"][~certified].nunique()), **row}
 
 
 # --- figures that stand alone -------------------------------------------------------------------
