@@ -114,29 +114,40 @@ def test_the_sweeps_stop_within_their_bound_of_the_fixed_point():
     indptr, indices, data, r = sweep_inputs(mdp)
     v_star = value_iteration(mdp)
     threshold = 1e-6
-    v = np.zeros(mdp.n_states)
-    sweeps, change = compiled.gauss_seidel_sweeps(indptr, indices, data, r, mdp.n_states, mdp.n_actions, mdp.gamma,
-                                                  v, threshold, 10_000)
+    S, A = mdp.n_states, mdp.n_actions
+    v, greedy = np.zeros(S), np.full(S, -1)
+    sweeps, change = compiled.gauss_seidel_sweeps(indptr, indices, data, r, S, A, mdp.gamma, v, greedy, threshold,
+                                                  10**9, 10_000)
     assert 1 < sweeps < 10_000 and change <= threshold
     # A sweep is a γ-contraction with fixed point V*: ‖V − V*‖∞ ≤ γ/(1−γ)·(the last sweep's change).
     assert np.abs(v - v_star).max() <= mdp.gamma / (1 - mdp.gamma) * change + 1e-12
-    v = np.zeros(mdp.n_states)
-    assert compiled.gauss_seidel_sweeps(indptr, indices, data, r, mdp.n_states, mdp.n_actions, mdp.gamma, v, 0.0,
+    q = r.reshape(S, A) + mdp.gamma * np.asarray(mdp.P @ v).reshape(S, A)
+    np.testing.assert_array_equal(greedy, q.argmax(axis=1))  # near V*, no near-ties here
+    v, greedy = np.zeros(S), np.full(S, -1)
+    assert compiled.gauss_seidel_sweeps(indptr, indices, data, r, S, A, mdp.gamma, v, greedy, 0.0, 10**9,
                                         3)[0] == 3  # the cap on sweeps holds
+    # Patience: it stops once `patience` sweeps in a row leave every greedy action as it was,
+    # and the bound holds at that sweep too.
+    v, greedy = np.zeros(S), np.full(S, -1)
+    sweeps, change = compiled.gauss_seidel_sweeps(indptr, indices, data, r, S, A, mdp.gamma, v, greedy, 0.0, 2,
+                                                  10_000)
+    assert sweeps < 10_000 and change > 0
+    assert np.abs(v - v_star).max() <= mdp.gamma / (1 - mdp.gamma) * change + 1e-12
 
 
 @pytest.mark.skipif(not compiled.COMPILED, reason="numba not in use")
 def test_the_compiled_sweeps_are_the_interpreted_ones_bit_for_bit():
     mdp = gw.random_mazes(5, 2, density=0.2, seed=1, slip=0.3, gamma=0.9)
     indptr, indices, data, r = sweep_inputs(mdp)
-    v = np.zeros(mdp.n_states)
-    fast = compiled.gauss_seidel_sweeps(indptr, indices, data, r, mdp.n_states, mdp.n_actions, mdp.gamma, v, 1e-9,
-                                        1000)
-    interpreted = np.zeros(mdp.n_states).tolist()
-    slow = compiled.gauss_seidel_sweeps.py_func(indptr.tolist(), indices.tolist(), data.tolist(), r.tolist(),
-                                                mdp.n_states, mdp.n_actions, mdp.gamma, interpreted, 1e-9, 1000)
+    S, A = mdp.n_states, mdp.n_actions
+    v, greedy = np.zeros(S), np.full(S, -1)
+    fast = compiled.gauss_seidel_sweeps(indptr, indices, data, r, S, A, mdp.gamma, v, greedy, 1e-9, 5, 1000)
+    interpreted, actions = np.zeros(S).tolist(), [-1] * S
+    slow = compiled.gauss_seidel_sweeps.py_func(indptr.tolist(), indices.tolist(), data.tolist(), r.tolist(), S, A,
+                                                mdp.gamma, interpreted, actions, 1e-9, 5, 1000)
     assert fast == slow
     assert v.tobytes() == np.array(interpreted).tobytes()
+    assert greedy.tolist() == actions
 
 
 @pytest.mark.parametrize("horizon, slip", [(None, 0.0), (None, 0.3), (6, 0.3)])

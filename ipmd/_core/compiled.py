@@ -441,7 +441,8 @@ def cholesky_count(indptr: Flat, indices: Flat, order: Flat, inverse: Flat, n: i
 
 @kernel
 def gauss_seidel_sweeps(indptr: Flat, indices: Flat, data: Flat, reward: Flat, n_states: int, n_actions: int,
-                        gamma: float, v: Flat, threshold: float, most: int) -> tuple[int, float]:
+                        gamma: float, v: Flat, greedy: Flat, threshold: float, patience: int,
+                        most: int) -> tuple[int, float]:
     """Gauss–Seidel value iteration on one MDP, in place on ``v`` (S): up to ``most`` sweeps of
 
         V(s) ← maxₐ [r(s, a) + γ Σ_s' P[s, a, s'] V(s')],   for each state s in turn,
@@ -450,16 +451,23 @@ def gauss_seidel_sweeps(indptr: Flat, indices: Flat, data: Flat, reward: Flat, n
     sweeps alternate in direction, s = 0, 1, …, S − 1 then S − 1, …, 0 (symmetric Gauss–Seidel):
     a value then travels along a whole path of a maze in one sweep, whichever way the path
     runs. P is CSR over rows s·A + a (``indptr``, ``indices``, ``data``), ``reward`` (S·A) flat
-    the same way. Stops after the first sweep whose largest change maxₛ |V_new(s) − V_old(s)| is
-    at most ``threshold``; returns (sweeps done, that change). Every sweep, in either order, is a
-    γ-contraction of ‖·‖∞ with fixed point V*; what the result certifies is stated by the caller
-    (:func:`ipmd.evaluation.exact.optimal_policy`)."""
+    the same way; ``greedy`` (S) receives each state's maximising action of its last backup (the
+    lowest on ties).
+
+    Stops after the first sweep whose largest change maxₛ |V_new(s) − V_old(s)| is at most
+    ``threshold``, or that ends ``patience`` sweeps in a row in which no state's maximising
+    action changed; returns (sweeps done, the last sweep's change). Every sweep, in either
+    order, is a γ-contraction of ‖·‖∞ with fixed point V*; what the result certifies is stated
+    by the caller (:func:`ipmd.evaluation.exact.optimal_policy`)."""
     change = math.inf
+    stable = 0
     for sweep in range(most):
         change = 0.0
+        switched = 0
         for i in range(n_states):
             s = i if sweep % 2 == 0 else n_states - 1 - i
             best = -math.inf
+            arg = 0
             for a in range(n_actions):
                 row = s * n_actions + a
                 total = 0.0
@@ -468,14 +476,18 @@ def gauss_seidel_sweeps(indptr: Flat, indices: Flat, data: Flat, reward: Flat, n
                 value = reward[row] + gamma * total
                 if value > best:
                     best = value
+                    arg = a
             difference = abs(best - v[s])
             if difference > change:
                 change = difference
             v[s] = best
-        if change <= threshold:
+            if greedy[s] != arg:
+                greedy[s] = arg
+                switched += 1
+        stable = stable + 1 if switched == 0 else 0
+        if change <= threshold or stable >= patience:
             return sweep + 1, change
     return most, change
-
 
 @kernel
 def rollouts(returns: Flat, alive: Flat, states: Flat, actions: Flat, lengths: Flat, reward: Flat, gamma: float,

@@ -264,6 +264,12 @@ _DENSE_STATES = 500
 #: policy reached, so the result stays exact.
 _MOST_SWEEPS = 100_000
 
+#: The compiled start also stops once this many sweeps in a row have changed no state's greedy
+#: action (:func:`optimal_policy`, stage 1): on a GARNET the values converge long after the
+#: policy has (2,600 sweeps at 10⁴ states, γ = 0.99), and policy iteration's few extra
+#: evaluations from there cost less than the sweeps it saves.
+_PATIENCE = 50
+
 #: The relative accuracy ε/(1 + max|r|/(1−γ)) of the compiled start (:func:`optimal_policy`),
 #: a hundred times below policy iteration's tolerance, so that the start's Q errs by less than
 #: the gaps policy iteration would act on and its first evaluation usually confirms it.
@@ -292,7 +298,10 @@ def optimal_policy(mdp: MultiTaskMDP, max_iterations: int = 10_000, solver: str 
        sweeps in numpy, :func:`_value_iteration_start`), stopped at the first sweep whose largest
        change Δ = ‖V_{n+1} − V_n‖∞ is at most ε(1−γ)/(2γ), with ε = 10⁻¹²·c, c = 1 + max|r|/(1−γ)
        (a bound on |V*|; ε is raised to 32·(machine epsilon)·c·γ/(1−γ) if smaller, where rounding
-       could keep Δ from shrinking; 10⁻¹⁰·c for the Jacobi sweeps).
+       could keep Δ from shrinking; 10⁻¹⁰·c for the Jacobi sweeps), or earlier, once 50 sweeps in
+       a row have changed no state's maximising action (modified policy iteration's trade: on a
+       GARNET the values settle long after the policy, and a few more exact evaluations cost
+       less than the sweeps; the bound below then holds with the last sweep's Δ as ε(1−γ)/(2γ)).
 
        *Bound.* Each sweep G, in either order, is a γ-contraction of ‖·‖∞ with fixed point V*
        (Puterman 1994, §6.3.3), so V = V_{n+1} = G V_n has ‖V − V*‖∞ ≤ γ(Δ + ‖V − V*‖∞), i.e.
@@ -377,10 +386,12 @@ def _gauss_seidel_start(mdp: MultiTaskMDP, reward: np.ndarray, tolerance: float 
     threshold = max(_stopping_threshold(mdp.gamma, reward, tolerance), 16 * float(np.finfo(np.float64).eps) * scale)
     # (ε raised to 32·eps·c·γ/(1−γ) makes the threshold ε(1−γ)/(2γ) = 16·eps·c.)
     v = np.zeros(S)
+    greedy = np.full(S, -1, dtype=np.int64)
     # Fresh writeable copies, so that the kernel is compiled for one signature only.
     compiled.gauss_seidel_sweeps(P.indptr.astype(np.int64), P.indices.astype(np.int64),
                                  np.array(P.data, dtype=np.float64), np.array(reward, dtype=np.float64).ravel(),
-                                 int(S), int(A), float(mdp.gamma), v, threshold, int(_MOST_SWEEPS))
+                                 int(S), int(A), float(mdp.gamma), v, greedy, threshold, int(_PATIENCE),
+                                 int(_MOST_SWEEPS))
     q = reward + mdp.gamma * expected_next(mdp, v)
     return np.argmax(q, axis=1).astype(np.intp)
 

@@ -358,8 +358,8 @@ def monte_carlo_q(mdp: MultiTaskMDP, pi: npt.ArrayLike, task: int, budget: int, 
     m = ⌊budget/(|𝒮||𝒜|H)⌋. All rollouts advance together, one step of every live rollout at a
     time (its next states, then its next actions, each from one uniform in rollout order); with
     numba the loop is compiled (:func:`ipmd._core.compiled.rollouts`, the same numbers bit for
-    bit, about 1.6× faster), else it runs on numpy arrays. ``budget`` is at most
-    :data:`MAX_BUDGET` = 2⁶³ − 1 (and the rollouts held at once must fit in memory).
+    bit, about 3× faster: ``benchmarks/bench_monte_carlo.py``), else it runs on numpy arrays.
+    ``budget`` is at most :data:`MAX_BUDGET` = 2⁶³ − 1 (and the rollouts held at once must fit in memory).
 
     Returns (Q, transitions): Q (n_states, n_actions) and the transitions sampled (≤ budget).
 
