@@ -3,7 +3,7 @@
 
 - ``solvers``: an exact IPMD iteration (Evaluator: one solve, two right-hand sides) with
   ``solver="auto"`` and with every solver offered (:data:`ipmd.linsolve.SOLVERS` installed here),
-  in turns (the order reversed every other turn), on random mazes of 10⁴ states at γ = 0.9 and
+  in turns (in a random order each), on random mazes of 10⁴ states at γ = 0.9 and
   0.99, of 10⁵ states at γ = 0.9, and on a 2,000-state GARNET at γ = 0.99; medians of the
   repetitions, on one BLAS thread. Targets: auto within 1.2× of the fastest solver offered on
   each; auto at most 0.6× SuperLU on the 10⁵ maze at γ = 0.9. The table goes to
@@ -55,27 +55,38 @@ def offered() -> list[str]:
     return [name for name in linsolve.SOLVERS if name != "auto" and linsolve.installed(name)]
 
 
-def solver_benchmarks(repeat: int = 5) -> None:
-    """The ``solvers`` section of the module docstring."""
+def solver_benchmarks(repeat: int = 7) -> None:
+    """The ``solvers`` section of the module docstring. Each turn runs the solvers in a random
+    order (seeded), each timed run right after an untimed one-iteration run of the same solver
+    (so that what ran before, a SuperLU filling 50 MB on the GARNET, is not charged to it); the
+    slowest solvers (GMRES on the mazes, the direct ones on the GARNET, 4–140× the fastest) run
+    fewer iterations: they decide nothing."""
     from scipy.sparse.linalg import splu
 
-    problems = {"maze 10⁴, γ = 0.9": (gridworld.random_mazes(100, 6, seed=1, gamma=0.9, rho="uniform"), 10),
-                "maze 10⁴, γ = 0.99": (gridworld.random_mazes(100, 6, seed=1, gamma=0.99, rho="uniform"), 10),
-                "maze 10⁵, γ = 0.9": (gridworld.random_mazes(316, 6, seed=1, gamma=0.9, rho="uniform"), 3),
-                "GARNET 2,000, γ = 0.99": (generators.garnet(2000, 4, 5, 6, seed=0, gamma=0.99), 20)}
+    # (problem, iterations per timed run, the slow solvers' iterations)
+    problems = {"maze 10⁴, γ = 0.9": (gridworld.random_mazes(100, 6, seed=1, gamma=0.9, rho="uniform"), 10,
+                                      {"gmres": 3}),
+                "maze 10⁴, γ = 0.99": (gridworld.random_mazes(100, 6, seed=1, gamma=0.99, rho="uniform"), 10,
+                                       {"gmres": 2}),
+                "maze 10⁵, γ = 0.9": (gridworld.random_mazes(316, 6, seed=1, gamma=0.9, rho="uniform"), 3, {}),
+                "GARNET 2,000, γ = 0.99": (generators.garnet(2000, 4, 5, 6, seed=0, gamma=0.99), 20,
+                                           {"superlu": 2, "umfpack": 2})}
+    rng = np.random.default_rng(0)
     names = ["auto", *offered()]
     rows = ["problem,n_states,nonzeros,solver,chosen,ms_per_iteration,of_fastest,relative_error,machine"]
     print(f"solvers side by side ({machine()}; one BLAS thread): an exact IPMD iteration (ms, median of {repeat} "
           f"runs in turns), ratio to the fastest offered; |ΔV|/‖V‖∞ against SciPy's SuperLU")
     with single_threaded_blas():
-        for label, (mdp, iterations) in problems.items():
+        for label, (mdp, iterations, slow) in problems.items():
             schedule = steps.theorem(mdp.n_tasks)
             seconds: dict[str, list[float]] = {name: [] for name in names}
             for name in names:  # the choice and the analysis, before the clock
                 ipmd.ipmd(mdp, 1, schedule, solver=name)
-            for turn in range(repeat):  # in turns, the order reversed every other: a slow spell hits every solver
-                for name in names if turn % 2 == 0 else names[::-1]:
-                    seconds[name].append(ipmd.ipmd(mdp, iterations, schedule, solver=name).wall_time / iterations)
+            for _ in range(repeat):  # in turns, so that a slow spell of the machine hits every solver
+                for name in rng.permutation(names):
+                    count = slow.get(name, iterations)
+                    ipmd.ipmd(mdp, 1, schedule, solver=name)
+                    seconds[name].append(ipmd.ipmd(mdp, count, schedule, solver=name).wall_time / count)
             median = {name: float(np.median(values)) for name, values in seconds.items()}
             fastest = min(median[name] for name in names[1:])
             chosen = solver_name(mdp)

@@ -52,9 +52,10 @@ uniform policy (so the choice does not depend on which π is evaluated first):
 2. otherwise restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
    system; if its relative residual is then at most :data:`PROBE_ACCEPT` (ten times
    :data:`GMRES_RTOL`: a margin above float64's stagnation level, so that rounding does not
-   decide), the problem is GMRES's (every GARNET of the tests and benchmarks from that size; no
-   maze). The choice is a deterministic function of the matrix: the same problem gets the same
-   solver in every process, whatever the BLAS thread count;
+   decide), the problem is GMRES's (before issue 33 every GARNET of the tests and benchmarks
+   from that size, which BiCGSTAB now takes first; no maze). The choice is a deterministic
+   function of the matrix: the same problem gets the same solver in every process, whatever the
+   BLAS thread count;
 3. otherwise a direct solver: UMFPACK if installed, from :data:`DIRECT_FROM` non-zeros of the
    matrix, else SuperLU. PARDISO is never chosen automatically: on one thread it was measured
    slower than both (issue 33: 0.87 of a bare SuperLU at 10⁵ states, against 0.64 for the
