@@ -12,7 +12,7 @@ Everything is measured in this one process, as ratios against baselines measured
   on Taxi-v4 given dense (evaluated sparse by the layout rule) against Taxi given sparse
   (target: ratio ≤ 1.2), and against Taxi forced to the dense layout (LAPACK), on one BLAS thread;
 - sampling throughput (:func:`sampling_benchmarks`): compiled TD on one trajectory against Monte
-  Carlo at the same budget (target: at least as fast), TD on many chains, and the compiled
+  Carlo at the same budget (their ratio, no target since issue 33), TD on many chains, and the compiled
   actor-critic (target ≥ 10⁶ transitions/s), in transitions per second.
 """
 
@@ -110,7 +110,9 @@ def sampling_benchmarks(repeat: int = 5) -> None:
     process and in turns (each repetition runs all of them, the best is kept), so that load on a
     shared machine hits them alike: ``monte_carlo_q`` and ``td_q`` on one trajectory (Algorithm
     2.2, compiled) at the same budget, 4 × 10⁶ transitions, under the uniform policy and under a
-    random (Dirichlet) one (target: TD at least as fast as Monte Carlo); ``td_q`` on 1,000 chains
+    random (Dirichlet) one (their ratio: since issue 33 compiled Monte Carlo rollouts outrun TD's
+    one trajectory, and benchmarks/bench_monte_carlo.py holds Monte Carlo to a minimal compiled
+    rollout); ``td_q`` on 1,000 chains
     sharing one table; and ``actor_critic`` (Algorithm 2.3, compiled; 10⁶ transitions recording f
     every 10⁵, and 10⁶ with the default records, log-spaced, 174 of them since issue 29; target
     ≥ 10⁶/s). Whole
@@ -146,7 +148,7 @@ def sampling_benchmarks(repeat: int = 5) -> None:
         line = f"  {name:<45}: {wall / 1e6:6.2f} wall {cpu / 1e6:6.2f} cpu"
         if name.startswith("td_q, one"):
             mc_wall, mc_cpu = best["monte_carlo_q, " + name.split(", ")[-1]]
-            line += f"   td/MC {wall / mc_wall:4.2f} wall {cpu / mc_cpu:4.2f} cpu   (target ≥ 1)"
+            line += f"   td/MC {wall / mc_wall:4.2f} wall {cpu / mc_cpu:4.2f} cpu   (no target: bench_monte_carlo.py)"
         elif name.startswith("actor_critic"):
             line += "   (target ≥ 1 M/s)"
         print(line)
