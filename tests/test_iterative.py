@@ -111,24 +111,28 @@ def test_the_backend_takes_a_guess_of_the_right_shape_only():
         iterative.bicgstab(A, b[:5])
 
 
-def test_auto_takes_bicgstab_on_a_maze_at_gamma_09_and_a_direct_solver_at_099():
-    """A 2,500-state maze (above GMRES_FROM non-zeros): certified in a few tens of iterations at
-    γ = 0.9, not within the budget at γ = 0.99 (over a hundred are needed there)."""
-    fast, slow = (gw.random_mazes(50, 2, seed=3, gamma=gamma) for gamma in (0.9, 0.99))
+def test_auto_takes_bicgstab_where_it_is_certified_within_the_budget_and_a_direct_solver_elsewhere():
+    """A 5,184-state maze (25,700 non-zeros, budget 40): certified in 36 iterations at γ = 0.9;
+    at γ = 0.99 not within the budget (over a hundred are needed there); a 2,500-state maze
+    (12,300 non-zeros, budget 25) at γ = 0.9 is a direct solver's, where it is faster."""
+    fast, slow = (gw.random_mazes(72, 1, seed=3, gamma=gamma) for gamma in (0.9, 0.99))
     assert evaluation.solver_name(fast) == "bicgstab"
     assert evaluation.solver_name(slow) in ("superlu", "umfpack")
+    assert evaluation.solver_name(gw.random_mazes(50, 1, seed=3, gamma=0.9)) in ("superlu", "umfpack")
     S = slow.n_states
     uniform = np.full((S, slow.n_actions), 1.0 / slow.n_actions)
     matrix = evaluation.exact.SparseSystem(slow).matrix(uniform)
     budget = linsolve.probe_budget(matrix.nnz)
+    assert budget == 40
     assert linsolve.probe_iterations(matrix, np.ones(S), budget) is None
     assert linsolve.probe_iterations(matrix, np.ones(S), 10 * budget) > budget
 
 
 def test_the_probe_budget_grows_with_the_size():
-    small, large = linsolve.BICGSTAB_PROBE_ITERATIONS
-    assert linsolve.probe_budget(linsolve.BICGSTAB_LARGE_FROM - 1) == small < large == linsolve.probe_budget(
-        linsolve.BICGSTAB_LARGE_FROM)
+    (_, smallest), *rest = linsolve.BICGSTAB_PROBE_ITERATIONS
+    assert linsolve.probe_budget(linsolve.GMRES_FROM) == smallest
+    for (start, budget), (_, before) in zip(rest, linsolve.BICGSTAB_PROBE_ITERATIONS):
+        assert linsolve.probe_budget(start - 1) == before < budget == linsolve.probe_budget(start)
 
 
 def test_a_garnet_is_certified_as_fast_as_the_dense_solve_says():

@@ -278,7 +278,7 @@ def _uniform_system(mdp):
 
 def test_gmres_at_its_stagnation_level_is_still_chosen_for_every_seed(monkeypatch):
     """The GMRES rule, with BiCGSTAB's probe (which comes first since issue 33) given no iterations."""
-    monkeypatch.setattr(linsolve, "BICGSTAB_PROBE_ITERATIONS", (0, 0))
+    monkeypatch.setattr(linsolve, "BICGSTAB_PROBE_ITERATIONS", ((0, 0),))
     residuals = []
     for seed in EDGE_SEEDS:
         mdp = generators.garnet(1000, 3, 4, 2, seed=seed, gamma=0.99)

@@ -44,10 +44,11 @@ uniform policy (so the choice does not depend on which π is evaluated first):
 
 1. from :data:`GMRES_FROM` non-zeros (below, a direct solve costs less than an iterative
    method's interpreted iterations), BiCGSTAB gets :data:`BICGSTAB_PROBE_ITERATIONS` iterations
-   on that system (40 below :data:`BICGSTAB_LARGE_FROM` non-zeros, 100 from it: a factorisation costs
-   more per non-zero as the problem grows); if it meets its certified residual within them, the
-   problem is BiCGSTAB's (issue 33: mazes at γ = 0.9 and GARNETs; not mazes at γ = 0.99, on
-   which it needs over a hundred). The probe's arithmetic uses no BLAS (its sums are numpy's
+   on that system (25 below 25,000 non-zeros, 40 below 200,000, 100 from there: a
+   factorisation costs more per non-zero as the problem grows); if it meets its certified
+   residual within them, the problem is BiCGSTAB's (issue 33: GARNETs, and mazes at γ = 0.9 from
+   25,000 non-zeros and up to γ = 0.97 from 200,000; not mazes at γ = 0.99, on which it needs
+   over a hundred). The probe's arithmetic uses no BLAS (its sums are numpy's
    pairwise ones), so its answer is the same in every process;
 2. otherwise restarted GMRES gets :data:`PROBE_ITERATIONS` iterations on that
    system; if its relative residual is then at most :data:`PROBE_ACCEPT` (ten times
@@ -104,7 +105,7 @@ from .._core.types import Sparse
 from .._core.validate import check_memory, memory_limit
 from . import iterative
 
-__all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "BICGSTAB_LARGE_FROM", "GMRES_RTOL", "PROBE_ITERATIONS",
+__all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "GMRES_RTOL", "PROBE_ITERATIONS",
            "PROBE_ACCEPT", "GMRES_FROM", "DIRECT_FROM", "PatternSolver", "installed", "probe_budget",
            "probe_iterations", "probe_residual", "requested_solver", "solve", "LAYOUTS", "SPARSE_FROM_STATES",
            "SPARSE_MAX_ROW_NONZEROS", "SPARSE_FROM_STATES_ANY", "SPARSE_MAX_ROW_NONZEROS_ANY", "Layout",
@@ -114,18 +115,17 @@ __all__ = ["SOLVERS", "BICGSTAB_PROBE_ITERATIONS", "BICGSTAB_LARGE_FROM", "GMRES
 SOLVERS = ("auto", "superlu", "gmres", "umfpack", "pardiso", "bicgstab")
 
 #: BiCGSTAB iterations the automatic choice allows on the uniform policy's system before it
-#: takes the problem for BiCGSTAB (issue 33): (below :data:`BICGSTAB_LARGE_FROM` non-zeros, from it). A
-#: solve costs about iterations × columns × 3.6 ns × nnz (two products with A an iteration, one
-#: BLAS thread), a direct solve 0.4 µs × nnz at 5·10⁴ non-zeros and 1–1.2 µs × nnz from 5·10⁵
-#: (its fill-in grows): with the two columns of an IPMD iteration BiCGSTAB breaks even near 55
-#: iterations at 5·10⁴ non-zeros and near 140 from 5·10⁵. Each budget keeps a margin below
-#: (a missed gain costs less than a loss, and later policies may need a few more iterations).
-#: Measured with the certified rule from x = 0: 36 on 10⁴- and 10⁵-state mazes at γ = 0.9, 55 at
-#: γ = 0.95, 113 at γ = 0.99; 11–13 on GARNETs of 1,000–2,000 states.
-BICGSTAB_PROBE_ITERATIONS = (40, 100)
-
-#: Non-zeros from which the larger budget of :data:`BICGSTAB_PROBE_ITERATIONS` applies.
-BICGSTAB_LARGE_FROM = 200_000
+#: takes the problem for BiCGSTAB (issue 33), by size: (from this many non-zeros, this many
+#: iterations), the last row that applies. The budget grows with the size because a
+#: factorisation costs more per non-zero as the factors fill in, while an iteration costs about
+#: the same per non-zero (two products with A). Each budget stays below where BiCGSTAB breaks
+#: even with the faster direct solver inside an exact IPMD iteration (two right-hand sides, one
+#: BLAS thread; a missed gain costs less than a loss): mazes at γ = 0.9, which need 36 iterations
+#: from x = 0, take 1.35× UMFPACK's time at 12,300 non-zeros (2,500 states), the same at 24,900,
+#: 0.96 of SuperLU's at 49,600 and 0.36 at 498,000; at 498,000, γ = 0.95 (56 iterations) takes
+#: 0.53 of UMFPACK's and γ = 0.97 (73) 0.66; γ = 0.99 needs 113 (0.83–1.0 of UMFPACK's at 10⁵
+#: states in issue 33's measure). GARNETs need 11–14 and take 0.08–0.3 of the direct solvers'.
+BICGSTAB_PROBE_ITERATIONS = ((0, 25), (25_000, 40), (200_000, 100))
 
 #: GMRES stops when ‖b − Ax‖₂ ≤ GMRES_RTOL·‖b‖₂. The error in V is then at most that residual
 #: times ‖(I − γP_π)⁻¹‖∞ ≤ 1/(1 − γ) (‖r‖∞ ≤ ‖r‖₂). Not smaller: GMRES stagnates at a relative
@@ -357,7 +357,7 @@ def probe_residual(matrix: Sparse, rhs: np.ndarray) -> float:
 def probe_budget(nonzeros: int) -> int:
     """The BiCGSTAB iterations the automatic choice allows a matrix of ``nonzeros`` non-zeros
     (:data:`BICGSTAB_PROBE_ITERATIONS`)."""
-    return BICGSTAB_PROBE_ITERATIONS[int(nonzeros >= BICGSTAB_LARGE_FROM)]
+    return [budget for start, budget in BICGSTAB_PROBE_ITERATIONS if nonzeros >= start][-1]
 
 
 def probe_iterations(matrix: Sparse, rhs: np.ndarray, limit: int | None = None) -> int | None:
