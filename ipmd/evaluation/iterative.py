@@ -23,9 +23,11 @@ from the matrix's entries, so the bound does not rest on how the caller built it
 BiCGSTAB is van der Vorst's ("Bi-CGSTAB: a fast and smoothly converging variant of Bi-CG for the
 solution of nonsymmetric linear systems", *SIAM J. Sci. Stat. Comput.* 13, 1992, Algorithm 3.1),
 right-preconditioned by the diagonal D of A (Jacobi): it iterates on A D⁻¹ y = b, x = D⁻¹ y, so
-its residual is the residual of x. The columns of a right-hand side (n, m) are iterated together
-(one sparse product with m columns costs less than m products with one), each with its own
-scalars; a column leaves the iteration once certified.
+its residual is the residual of x. The columns of a right-hand side (n, m) are solved one after
+the other: SciPy's product of a CSR matrix with an (n, 2) block took 0.19 ms on a 10⁴-state
+maze against 0.046 ms with one vector, and column sums over an (n, 2) C-ordered block 0.2 ms.
+
+Notation: the thesis' V, r_π and I − γP_π are x, b and A here.
 """
 
 from __future__ import annotations
