@@ -380,3 +380,27 @@ def test_certify_at_update_numbers_records_those_only() -> None:
                              ([1.5], TypeError, "certify must be"), ("yes", TypeError, "certify must be a bool")):
         with pytest.raises(kind, match=match):
             ipmd.ipmd(mdp, 40, 1.0, certify=bad)
+
+
+def test_a_policy_iteration_that_cycles_still_returns_an_upper_bound(monkeypatch) -> None:
+    """Rounding can make the improvement test switch back and forth between near-tied actions
+    (once, under other BLAS kernels). Forced here with a negative threshold, under which every
+    tied action looks improvable: the iteration stops at the first policy seen twice and returns
+    the smallest of its bounds, still ≥ the true error, ≤ the advantage gap, and ≥ the brute-force
+    C(π) (each v_μ gives an upper bound on the optimum of g)."""
+    from ipmd.evaluation import certificate as module
+
+    rng = np.random.default_rng(12)
+    mdp = random_mdp(rng, 4, 2, 2, 0.9)
+    # duplicate every action: ties everywhere, so a negative threshold cycles between the copies
+    P = np.repeat(np.asarray(mdp.P).reshape(4, 2, 4), 2, axis=1)
+    R = np.repeat(np.asarray(mdp.R), 2, axis=2)
+    tied = ipmd.MultiTaskMDP(P, R, 0.9, mdp.rho)
+    pi = random_policy(rng, tied, 0)
+    expected, gap = brute_force(tied, pi)
+    f_star, _ = optimum(tied)
+    monkeypatch.setattr(module, "IMPROVEMENT_RTOL", -1e-6)
+    found = module.certificate_from_values(tied, module.summed_values(tied, pi))
+    assert found.solves < module.MAX_ITERATIONS  # stopped by the cycle, not by the cap
+    assert expected - 1e-9 <= found.value <= gap + 1e-12
+    assert found.value >= error(tied, pi, f_star) - 1e-9

@@ -43,9 +43,12 @@ IMPROVEMENT_RTOL = 1e-11
 #: sweep is one product with P, ~1/300 of a solve there) 2–4.
 SWEEPS = 50
 
-#: Policy iterations allowed before giving up (each strictly improves a deterministic policy, so
-#: the iteration ends after finitely many; this guards against a defect only).
-MAX_ITERATIONS = 10_000
+#: Policy iterations allowed. In exact arithmetic each strictly improves a deterministic policy
+#: and the iteration ends; in floating point a test against IMPROVEMENT_RTOL can switch back and
+#: forth between near-tied actions (seen once, under other BLAS kernels, on a thesis maze). The
+#: iteration then stops at the first policy seen twice, or after this many, and returns the
+#: smallest of the upper bounds it computed: each v_μ gives one (``Certificate.value``).
+MAX_ITERATIONS = 1_000
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,9 @@ class Certificate:
     value : float
         C(π) = max_μ ρᵀ(I − γP_μ)⁻¹ g, made an upper bound despite rounding and policy
         iteration's stopping tolerance: ρᵀv_μ + max_s(max_a q_μ(s, a) − v_μ(s))₊/(1 − γ) for the
-        final μ (the residual term is at rounding level once policy iteration has converged).
+        final μ (the residual term is at rounding level once policy iteration has converged), an
+        upper bound for any v_μ (v* − v ≤ ‖(Tv − v)₊‖∞/(1 − γ)); if rounding made policy
+        iteration cycle, the smallest of these over the policies it evaluated.
     advantage_gap : float
         max_s g(s)/(1 − γ) ≥ ``value``, the looser certificate of
         :func:`ipmd.theory.checks.advantage_gap`.
@@ -141,10 +146,10 @@ def unchecked_certificate(mdp: MultiTaskMDP, v_sum: npt.ArrayLike, *, start: npt
     reward = np.broadcast_to(g[:, None], (S, A))[None]  # (1, S, A): g(s) under every action
     pi = np.zeros((S, A))
     solves = 0
+    seen: set[bytes] = set()  # the policies evaluated: one seen twice means rounding made a cycle
+    smallest = None  # (bound, actions, v_μ) of the smallest bound so far, kept for a cycle
     while True:
         solves += 1
-        if solves > MAX_ITERATIONS:  # pragma: no cover - policy iteration terminates in finitely many steps
-            raise RuntimeError(f"policy iteration for the certificate did not converge in {MAX_ITERATIONS} solves")
         pi[:] = 0.0
         pi[states, actions] = 1.0
         v = solve_values(mdp, pi, reward, solver)[0]  # v_μ = (I − γP_μ)⁻¹ g
@@ -154,12 +159,19 @@ def unchecked_certificate(mdp: MultiTaskMDP, v_sum: npt.ArrayLike, *, start: npt
         improvable = best > q[states, actions] + threshold
         if not improvable.any():  # Howard's test on the exact v_μ: μ is optimal (to the threshold)
             break
+        bound = float(mdp.rho @ v) + max(float((best - v).max()), 0.0) / (1.0 - gamma)
+        if smallest is None or bound < smallest[0]:
+            smallest = (bound, actions, v)
+        seen.add(actions.tobytes())
         # The greedy μ' of w = T^m v_μ ≥ v_μ has v_μ' ≥ w, strictly above v_μ where μ is improvable,
         # so no μ comes back; where ties leave μ unchanged, Howard's step on v_μ instead.
         lookahead = g[:, None] + gamma * expected_next(mdp, _sweeps(mdp, g, v))
         better = lookahead.max(axis=1) > lookahead[states, actions] + threshold
         switched = np.where(better, lookahead.argmax(axis=1), actions)
         actions = switched if np.any(switched != actions) else np.where(improvable, q.argmax(axis=1), actions)
+        if actions.tobytes() in seen or solves >= MAX_ITERATIONS:  # a cycle (rounding), or the cap
+            value, actions, v = smallest
+            return Certificate(min(max(value, 0.0), gap), gap, actions, v, solves)
     # v* − v_μ ≤ max_s(T v_μ − v_μ)₊ / (1 − γ) componentwise (T the Bellman optimality operator of g).
     residual = max(float((best - v).max()), 0.0)
     value = float(mdp.rho @ v) + residual / (1.0 - gamma)
