@@ -92,30 +92,41 @@ SEEDS = (0, 1, 2, 3)
 RATE_K = 600
 record_settings(local_rate={"garnet": [4, 3, 2, 2], "gamma": 0.7, "seeds": list(SEEDS), "step": 1.0,
                             "iterations": RATE_K, "kappa": 0.5})
-rate_rows, rate_curves = [], []
-for seed in SEEDS:
-    garnet = ipmd.generators.garnet(4, 3, 2, 2, seed=seed, gamma=0.7)
-    rate_run = ipmd.ipmd(garnet, RATE_K, 1.0, keep_policies=True)
-    rate = bounds.local_rate(garnet, rate_run, kappa=0.5)
+def tail_check(seed, mdp, run):
+    """The local rate of ``run`` (κ = 0.5) against its errors at block ends: the table's row, and
+    the guaranteed blocks' step sums, errors and bounds (None if the run never enters). Asserts
+    that no error from the entry block on exceeds the proven tail, and that the exponent fitted
+    where e > 10⁻¹¹ (below that f* − f is rounding; at least 3 such blocks) is at least the
+    proven one."""
+    rate = bounds.local_rate(mdp, run, kappa=0.5)
+    row = {"seed": seed, "gap": rate.gap, "entry block": np.nan, "error at entry": np.nan,
+           "proven exponent": rate.rate, "measured exponent": np.nan, "m·gap": rate.tau // mdp.n_tasks * rate.gap,
+           "largest error / bound": np.nan}
     if rate.entry_block is None:  # the condition never held within the run: nothing is guaranteed
-        rate_rows.append({"seed": seed, "gap": rate.gap, "entry block": np.nan, "error at entry": np.nan,
-                          "proven exponent": rate.rate, "measured exponent": np.nan,
-                          "m·gap": rate.tau // garnet.n_tasks * rate.gap, "largest error / bound": np.nan})
-        continue
-    block_errors = ipmd.optimal_objective(garnet) - np.concatenate([[rate_run.objective0],
-                                                                     rate_run.objective])[::rate.tau]
+        return row, None
+    block_errors = ipmd.optimal_objective(mdp) - np.concatenate([[run.objective0], run.objective])[::rate.tau]
     guaranteed = np.arange(rate.entry_block, rate.last_block + 1)
     assert np.all(block_errors[guaranteed] <= rate.tail_bound[guaranteed]), seed  # never above the proven tail
     step_sums = np.concatenate([[0.0], np.cumsum(rate.steps)])
     fitted = guaranteed[block_errors[guaranteed] > 1e-11]
-    measured = float(-np.polyfit(step_sums[fitted], np.log(block_errors[fitted]), 1)[0])
-    assert measured >= rate.rate, seed  # at least the proven exponent
-    rate_rows.append({"seed": seed, "gap": rate.gap, "entry block": rate.entry_block,
-                      "error at entry": block_errors[rate.entry_block], "proven exponent": rate.rate,
-                      "measured exponent": measured, "m·gap": rate.tau // garnet.n_tasks * rate.gap,
-                      "largest error / bound": float(np.max(block_errors[fitted] / rate.tail_bound[fitted]))})
-    rate_curves.append(pd.DataFrame({"seed": seed, "step sum": step_sums[guaranteed],
-                                     "error": block_errors[guaranteed], "bound": rate.tail_bound[guaranteed]}))
+    row.update({"entry block": rate.entry_block, "error at entry": block_errors[rate.entry_block]})
+    if fitted.size > 2:  # enough measurable errors for a slope
+        measured = float(-np.polyfit(step_sums[fitted], np.log(block_errors[fitted]), 1)[0])
+        assert measured >= rate.rate, seed  # at least the proven exponent
+        row.update({"measured exponent": measured,
+                    "largest error / bound": float(np.max(block_errors[fitted] / rate.tail_bound[fitted]))})
+    curve = pd.DataFrame({"seed": seed, "step sum": step_sums[guaranteed], "error": block_errors[guaranteed],
+                          "bound": rate.tail_bound[guaranteed]})
+    return row, curve
+
+
+rate_rows, rate_curves = [], []
+for seed in SEEDS:
+    garnet = ipmd.generators.garnet(4, 3, 2, 2, seed=seed, gamma=0.7)
+    row, curve = tail_check(seed, garnet, ipmd.ipmd(garnet, RATE_K, 1.0, keep_policies=True))
+    rate_rows.append(row)
+    if curve is not None:
+        rate_curves.append(curve)
 rates = pd.DataFrame(rate_rows)
 rate_curves = pd.concat(rate_curves, ignore_index=True)
 print(rates.to_string(index=False))
@@ -152,29 +163,8 @@ def unique_optimal_actions(mdp) -> bool:
 
 qualifying = [seed for seed in MAZE_SEEDS if unique_optimal_actions(maze(seed))]
 print(f"{len(qualifying)} of {len(MAZE_SEEDS)} seeds have unique optimal actions: {qualifying}")
-maze_rows = []
-for seed in qualifying:
-    mdp = maze(seed)
-    maze_run = ipmd.ipmd(mdp, MAZE_K, MAZE_ALPHA, keep_policies=True)
-    rate = bounds.local_rate(mdp, maze_run, kappa=0.5)
-    row = {"seed": seed, "gap": rate.gap, "entry block": np.nan, "error at entry": np.nan,
-           "proven exponent": rate.rate, "measured exponent": np.nan, "m·gap": rate.tau // mdp.n_tasks * rate.gap,
-           "largest error / bound": np.nan}
-    if rate.entry_block is not None:
-        block_errors = ipmd.optimal_objective(mdp) - np.concatenate([[maze_run.objective0],
-                                                                      maze_run.objective])[::rate.tau]
-        guaranteed = np.arange(rate.entry_block, rate.last_block + 1)
-        assert np.all(block_errors[guaranteed] <= rate.tail_bound[guaranteed]), seed  # never above the proven tail
-        step_sums = np.concatenate([[0.0], np.cumsum(rate.steps)])
-        fitted = guaranteed[block_errors[guaranteed] > 1e-11]
-        row.update({"entry block": rate.entry_block, "error at entry": block_errors[rate.entry_block]})
-        if fitted.size > 2:  # enough measurable errors for a slope
-            measured = float(-np.polyfit(step_sums[fitted], np.log(block_errors[fitted]), 1)[0])
-            assert measured >= rate.rate, seed  # at least the proven exponent
-            row.update({"measured exponent": measured,
-                        "largest error / bound": float(np.max(block_errors[fitted] / rate.tail_bound[fitted]))})
-    maze_rows.append(row)
-maze_rates = pd.DataFrame(maze_rows)
+maze_rates = pd.DataFrame([tail_check(seed, maze(seed), ipmd.ipmd(maze(seed), MAZE_K, MAZE_ALPHA,
+                                                                  keep_policies=True))[0] for seed in qualifying])
 print(maze_rates.to_string(index=False))
 if not fast():  # the seeds with the larger gaps enter and give a slope within the 6,000 iterations
     assert maze_rates["measured exponent"].notna().sum() >= 3

@@ -8,47 +8,9 @@ Assumption 1, or the block length for ``repaired``), ``gamma``, ``k`` iterations
 ``gap0`` = f(π*) − f(π₀), ``D0`` = E_{s∼ρ*}[D_{π₀}^{π*}(s)] and, for ``repaired`` only,
 ``r_range`` = r_max − r_min, with f(π) = Σᵢ E_{s∼ρ*}[Vⁱ_π(s)] (Eq. 2.5).
 
-Every form is listed in :data:`~ipmd.theory.bounds.FORMS` with a one-line verdict
-(:class:`~ipmd.theory.bounds.Form`). Only ``repaired`` is proven; the derivation, step by step
-against Eqs. (3.3)–(3.7), is in ``docs/theorem_3_6.md``.
-
-Forms
------
-``THEOREM_3_6``
-    The right-hand side of Eq. (3.2) exactly as printed::
-
-        (√8·gap0 + N·D0) / (2(1−γ)√k)  +  (4√2·N + Nτ(8(τ+1) + ln k)) / (2(1−γ)³√k)
-
-``PROOF_FINAL``
-    The last display of the proof, before it is "simplified" into (3.2), with
-    Δ = √(k+τ+2) − √(τ+3) and α₀ = 2/√(τ+1)::
-
-        γτα₀·gap0/(4(1−γ)τΔ) + Nτ·D0/(4(1−γ)τΔ) + Nγ√τ/((1−γ)²τΔ) + N(1+γ)τ²(1+ln(k+τ))/((1−γ)³τΔ)
-
-    It divides by zero at k = 1 (Δ = 0), so it needs k ≥ 2.
-``CORRECTED``
-    The same chain redone from Eq. (3.7) by :func:`~ipmd.theory.bounds.chain_from_3_7` with two slips mended:
-    the last line of Eq. (3.5) (and so 3.6) drops a factor 1/(1−γ), and "summing over
-    τ_k^i = k−τ+1, …, k" multiplies every term by τ except (2Nγ/(1−γ))(α_{k−τ} − α_k).
-    ``chain_from_3_7(v_power=2, difference_factor=1)`` reproduces ``PROOF_FINAL`` exactly.
-    It still rests on three unproven steps (see its verdict). Under Assumption 1 both it and
-    ``PROOF_FINAL`` are false (the skewed order of ``docs/theorem_3_6.md`` §5); for block orders
-    they are unproven (``Form.block_orders``).
-``REPAIRED``
-    A bound on the best iterate min_{1≤t≤k}[f(π*) − f(π_t)] proven in full
-    (:func:`~ipmd.theory.bounds.chain_repaired`, ``docs/theorem_3_6.md``) for *block orders*: the iterations fall
-    into consecutive blocks of τ in which every task is drawn exactly τ/N times (cyclic and
-    shuffled orders with τ = N), the exact mirror step (3.1), α_t = 2/√(t+τ+1) and rewards in
-    [r_min, r_max]. With B = ⌊k/τ⌋ complete blocks, ΔR = r_max − r_min::
-
-        N·[D0 + ΔR(τ−1)α₀ + ΔR²(τ+2)(1+ln B)/(2(1−γ)²)] / (4√τ(1−γ)(√(B+2) − √2)),  k ≥ τ,
-
-    and the trivial bound NΔR/(1−γ) for k < τ. It does not use gap0. With steps taken on estimates
-    ‖Q̂ − Q‖∞ ≤ ε (``q_error``) it gains the terms of :func:`~ipmd.theory.bounds.chain_inexact` (E0–E6), tending to
-    2Nε/(1−γ); for the start-state objective D0 is weighted by d_ρ^{π*} (§7). It does not cover every
-    order of Assumption 1: an order that draws some task more often than others can keep the
-    best iterate's error bounded away from 0 (``docs/theorem_3_6.md``, §5), so no bound that
-    tends to 0 holds under Assumption 1 alone.
+The formulas of the four forms, their verdicts and the symbols are described once, in the
+docstring of :mod:`ipmd.theory.bounds`, the module users import them from; only ``repaired`` is
+proven (``docs/theorem_3_6.md``).
 """
 
 from __future__ import annotations
