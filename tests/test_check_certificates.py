@@ -67,3 +67,33 @@ def test_a_sweep_is_checked_over_all_its_runs() -> None:
         check_sweep_certificates("orders", results.assign(certificate=[1.0, np.nan, 1.0]), runs)
     with pytest.raises(ValueError, match="no run of 'orders' recorded a certificate"):
         check_sweep_certificates("orders", results.assign(certificate=np.nan), runs)
+
+
+def test_the_committed_certificate_tables_hold_and_say_what_the_docs_say() -> None:
+    """paper_figures/*_certificates.csv, written by the notebooks: no error above its certificate
+    (the smallest ratio is at least 1 up to the notebooks' rounding allowance), and docs/theory.md's
+    paragraph "In the notebooks" quotes their totals."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    root = Path(__file__).resolve().parents[1]
+    tables = {path.name: pd.read_csv(path) for path in sorted((root / "paper_figures").glob("*_certificates.csv"))}
+    assert len(tables) == 7
+    rows = pd.concat(tables.values(), ignore_index=True)
+    assert (rows["smallest certificate / error"].dropna() >= 1 - 1e-6).all()
+    page = " ".join((root / "docs" / "theory.md").read_text(encoding="utf-8").split())
+    assert f"Over the {int(rows.iterates.sum()):,} recorded iterates" in page
+    assert f"The smallest certificate/error is {rows['smallest certificate / error'].min():.2f}" in page
+    medians = rows["median certificate / error"].dropna()
+    assert f"between {medians.min():.2f} and {medians.max():.0f}" in page
+    largest = rows["largest certificate / error"].max()
+    mantissa, exponent = f"{largest:.1e}".split("e")
+    superscript = str(int(exponent)).translate(str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻"))
+    assert f"The largest is {mantissa} × 10{superscript}" in page
+    environments = tables["environments_certificates.csv"]
+    family = environments.problem.str.extract(r"^(\w+)")[0]
+    ranges = environments.groupby(family)["median certificate / error"].agg(["min", "max"])
+    for name, low, high in (("FrozenLake", 1, 0), ("CliffWalking", 1, 1), ("Taxi", 0, 0)):
+        quoted = f"{ranges.loc[name, 'min']:.{low}f}–{ranges.loc[name, 'max']:.{high}f} on {name}"
+        assert quoted in page, quoted
