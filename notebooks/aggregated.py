@@ -105,8 +105,12 @@ def curves_of(results: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
 # the 3,000 evaluations. These two steps are then run on every problem below, not re-tuned.
 
 # %%
-tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=60)
-certified.append(check_sweep_certificates("sweep aggregated_tuning", tuning_results, tuning_runs))
+# (the fast setting, a smoke test, certifies the other sweeps only: here a certificate on the dense
+# 200-state GARNET costs about 2.5 updates, 4 ms against 1.6, measured)
+tuning_results, tuning_runs, _ = experiments.notebook_sweep("aggregated_tuning", fast(), iterations=60,
+                                                            **({"certify": False} if fast() else {}))
+if not fast():
+    certified.append(check_sweep_certificates("sweep aggregated_tuning", tuning_results, tuning_runs))
 tuning = tuning_runs[["method", "step", "optimum", "objective0", "error", "k_to_1e-10"]].copy()
 tuning["relative_error"] = tuning.error / (tuning.optimum - tuning.objective0)
 tuning["alpha"] = tuning.step.str.partition(":")[2].astype(float)

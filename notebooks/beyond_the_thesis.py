@@ -96,7 +96,7 @@ save_table(bands, "beyond_orders")
 # Also a sweep, `sweeps/gamma_n.toml`: the first N thesis mazes, cyclic order.
 
 # %%
-results, runs, gamma_n_spec = experiments.notebook_sweep("gamma_n", fast(), iterations=1_000)
+results, runs, gamma_n_spec = experiments.notebook_sweep("gamma_n", fast(), iterations=300)
 certified.append(check_sweep_certificates("sweep gamma_n", results, runs))
 CAP = gamma_n_spec["solver"]["iterations"]
 sweep_rows = []

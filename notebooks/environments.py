@@ -87,13 +87,15 @@ def methods(N: int, gamma: float, budget: int) -> list[tuple[str, str, object, i
 
 
 def run_method(mdp, solver: str, step, iterations: int, keep: bool = False):
-    """The run, with its reach certificates C(π_k) where the method records them (all but adaptive PMD)."""
+    """The run, with its reach certificates C(π_k) where the method records them (all but adaptive
+    PMD; in the fast setting, a smoke test, the theorem step's runs only)."""
+    certify = keep or not fast()
     if solver == "ipmd":
-        return ipmd.ipmd(mdp, iterations, step, keep_policies=keep, certify=True)
+        return ipmd.ipmd(mdp, iterations, step, keep_policies=keep, certify=certify)
     if solver == "aggregated_ipmd":
-        return ipmd.aggregated_ipmd(mdp, iterations, step, certify=True)
+        return ipmd.aggregated_ipmd(mdp, iterations, step, certify=certify)
     if solver == "pmd":
-        return ipmd.pmd(mdp, iterations, step, certify=True)
+        return ipmd.pmd(mdp, iterations, step, certify=certify)
     return ipmd.baselines.adaptive_pmd(mdp, iterations)
 
 

@@ -260,12 +260,13 @@ claim("continuing_rho_star_states", int(np.count_nonzero(continuing_rho)),
 # %%
 skewed = ipmd.MultiTaskMDP(np.ones((1, 2, 1)), np.array([[[0.4, 0.0]], [[0.0, 0.6]]]), 0.5, [1.0])
 K_SKEW = 10_000 if fast() else 100_000
-skew_run = ipmd.ipmd(skewed, K_SKEW, steps.theorem(3), order=np.resize([0, 0, 1], K_SKEW), certify=True)
+skew_run = ipmd.ipmd(skewed, K_SKEW, steps.theorem(3), order=np.resize([0, 0, 1], K_SKEW), certify=not fast())
 assert skew_run.tau == 3
 skew_error = ipmd.optimal_objective(skewed) - skew_run.objective
-# one state: the certificate is the error itself (docs/theory.md), so the ratio is 1 up to rounding
-certified.append(check_certificates("skewed order, one state (§5)", skew_error, skew_run.certificate,
-                                    optimum=ipmd.optimal_objective(skewed)))
+if not fast():  # (the fast setting, a smoke test, leaves the certificates of its 10⁴ updates out)
+    # one state: the certificate is the error itself (docs/theory.md), so the ratio is 1 up to rounding
+    certified.append(check_certificates("skewed order, one state (§5)", skew_error, skew_run.certificate,
+                                        optimum=ipmd.optimal_objective(skewed)))
 plateau = skew_error.min()
 skew_gap0 = ipmd.optimal_objective(skewed) - skew_run.objective0
 skew_D0 = float(np.log(2))  # KL(π* ‖ uniform) on the one state
