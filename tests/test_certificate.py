@@ -404,3 +404,17 @@ def test_a_policy_iteration_that_cycles_still_returns_an_upper_bound(monkeypatch
     assert found.solves < module.MAX_ITERATIONS  # stopped by the cycle, not by the cap
     assert expected - 1e-9 <= found.value <= gap + 1e-12
     assert found.value >= error(tied, pi, f_star) - 1e-9
+
+
+def test_a_run_certified_at_update_numbers_round_trips_through_save_and_load(tmp_path) -> None:
+    """NaN after the updates not certified is what the run holds, and what a saved file may hold;
+    a negative certificate is still refused (review of issue 31's certify= update numbers)."""
+    import ipmd
+
+    mdp = ipmd.generators.garnet(5, 2, 2, 2, seed=8, gamma=0.7)
+    run = ipmd.ipmd(mdp, 6, 0.5, certify=[1, 4])
+    loaded = ipmd.Run.load(run.save(tmp_path / "run"))
+    np.testing.assert_array_equal(loaded.certificate, run.certificate)
+    assert np.isnan(loaded.certificate[[1, 2, 4, 5]]).all() and np.isfinite(loaded.certificate[[0, 3]]).all()
+    stopped = ipmd.ipmd(mdp, 6, 0.5, certify=[1, 4], tol=1e-300)  # tol certifies every update
+    assert np.isfinite(stopped.certificate).all() and "certified_updates" not in stopped.settings

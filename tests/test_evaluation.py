@@ -179,3 +179,14 @@ def test_solver_fast_path_matches_evaluate(mdp, seed):
             assert f == pytest.approx(mdp.rho @ V.sum(axis=0), rel=1e-10, abs=1e-10)
             np.testing.assert_allclose(v, V[task], rtol=1e-10, atol=1e-10)
             np.testing.assert_allclose(evaluator.q(task, v), Q[task], rtol=1e-10, atol=1e-10)
+
+
+def test_the_evaluator_refuses_what_is_not_an_mdp_by_name():
+    """The solvers' Evaluator is public (the environments notebook builds one): a wrong problem is
+    a TypeError naming ``mdp`` (review of issue 32's walk changes)."""
+    import pytest
+
+    from ipmd.evaluation.exact import Evaluator
+
+    with pytest.raises(TypeError, match="mdp must be a MultiTaskMDP, got str"):
+        Evaluator("thesis", np.zeros((1, 2, 2)))

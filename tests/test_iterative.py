@@ -141,3 +141,15 @@ def test_a_garnet_is_certified_as_fast_as_the_dense_solve_says():
     V = evaluation.solve_values(mdp, pi, mdp.R, "bicgstab")
     dense = evaluation.solve_values(mdp.dense(), pi, mdp.R)  # LAPACK
     np.testing.assert_allclose(V, dense, rtol=0, atol=iterative.CERTIFIED_RTOL * np.abs(dense).max())
+
+
+def test_bicgstab_refuses_bad_options_by_name() -> None:
+    """Review of issue 33: a negative or fractional iteration limit, a non-positive tolerance and a 1-D right-hand side,
+    are errors naming the argument, not a silent uncertified result."""
+    A = sps.csr_matrix(np.eye(3) - 0.5 * np.full((3, 3), 1 / 3))
+    for options, match in (({"max_iterations": -1}, "max_iterations"), ({"max_iterations": 2.5}, "max_iterations"),
+                           ({"rtol": 0.0}, "rtol"), ({"rtol": float("nan")}, "rtol")):
+        with pytest.raises((TypeError, ValueError), match=match):
+            iterative.bicgstab(A, np.ones((3, 1)), **options)
+    with pytest.raises(ValueError, match=r"rhs must be an \(n, m\) array"):
+        iterative.bicgstab(A, np.ones(3))

@@ -489,6 +489,7 @@ def gauss_seidel_sweeps(indptr: Flat, indices: Flat, data: Flat, reward: Flat, n
             return sweep + 1, change
     return most, change
 
+
 @kernel
 def rollouts(returns: Flat, alive: Flat, states: Flat, actions: Flat, lengths: Flat, reward: Flat, gamma: float,
              discounted: bool, next_states: Flat, next_cdf: Flat, width: int, pi_cdf: Flat, n_actions: int,

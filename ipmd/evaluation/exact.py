@@ -130,12 +130,7 @@ def evaluation_layout(mdp: MultiTaskMDP, layout: str = "auto") -> tuple[linsolve
     one of :data:`ipmd.linsolve.LAYOUTS`) and the problem whose P and γ it evaluates: ``mdp``
     itself, or for a dense ``mdp`` evaluated sparse its sparse copy (made once while ``mdp.P``
     lives; use its P and γ only, its R and ρ are those of the first problem seen with this P)."""
-    return _layout(multitask_mdp(mdp), layout)
-
-
-def _layout(mdp: MultiTaskMDP, layout: str) -> tuple[linsolve.Layout, MultiTaskMDP]:
-    """:func:`evaluation_layout` of an ``mdp`` already checked (the :class:`Evaluator`'s: the
-    solver loop checks its problem once, before the first update)."""
+    multitask_mdp(mdp)
     requested = linsolve.requested_layout(layout)
     counted = not mdp.is_sparse and requested == "auto" and mdp.n_states >= linsolve.SPARSE_FROM_STATES
     chosen = linsolve.choose_layout(mdp.n_states, mdp.n_actions, _nonzeros(mdp) if counted else None,
@@ -498,12 +493,12 @@ class Evaluator:
 
     def __init__(self, mdp: MultiTaskMDP, rewards: np.ndarray, sparse: bool | None = None, solver: str = "auto",
                  layout: str = "auto") -> None:
+        chosen, evaluated = evaluation_layout(mdp, layout)  # which checks mdp first
         S, A = mdp.n_states, mdp.n_actions
         self.n_states, self.n_actions, self.gamma = S, A, mdp.gamma
         self.rho = mdp.rho
         self.reward_sum = np.ascontiguousarray(mdp.reward_sum)
         self.rewards = np.ascontiguousarray(rewards)  # (M, S, A): the rewards whose V and Q are asked for
-        chosen, evaluated = _layout(mdp, layout)
         self.layout, self.layout_reason = chosen.name, chosen.reason
         self.layout_converted = chosen.name != ("sparse" if mdp.is_sparse else "dense")
         self.layout_sparse = chosen.name == "sparse"

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sps
 
+from .._core.validate import integer, positive
+
 __all__ = ["CERTIFIED_RTOL", "MAX_ITERATIONS", "IterativeSolution", "dominance_gap", "certified", "bicgstab"]
 
 #: ε of the certified rule ‖b − Ax‖∞ ≤ ε δ ‖x‖∞: the relative error ‖x − x*‖∞/‖x‖∞ it guarantees.
@@ -121,7 +123,11 @@ def bicgstab(matrix: sps.csr_matrix, rhs: np.ndarray, *, gap: float | None = Non
     IterativeSolution
     """
     matrix = sps.csr_matrix(matrix)
-    b = np.array(rhs, dtype=np.float64, ndmin=2)
+    max_iterations = integer("max_iterations", max_iterations, minimum=0)  # 0: only the start is tested
+    rtol = positive("rtol", rtol)
+    b = np.array(rhs, dtype=np.float64)
+    if b.ndim != 2:
+        raise ValueError(f"rhs must be an (n, m) array, one system per column, got shape {b.shape}")
     n, m = b.shape
     if matrix.shape != (n, n):
         raise ValueError(f"rhs must have {matrix.shape[0]} rows, the matrix's, got {n}")

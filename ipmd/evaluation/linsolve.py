@@ -582,8 +582,10 @@ class _BiCGSTAB:
         x = solution.x
         missed = np.flatnonzero(~solution.certified)
         if missed.size:  # not certified: the direct solve, one factorisation for all of them
-            if self.fallback is None:
-                self.fallback = (_UMFPACK if installed("umfpack") else _SuperLU)(_Pattern(self.pattern).matrix(values))
+            if self.fallback is None:  # refused up front if its factors would not fit, as every factorisation
+                direct = "umfpack" if installed("umfpack") else "superlu"
+                check_factor_memory(self.pattern, direct, "BiCGSTAB did not certify every column")
+                self.fallback = (_UMFPACK if direct == "umfpack" else _SuperLU)(_Pattern(self.pattern).matrix(values))
             x[:, missed] = self.fallback.solve(values, np.ascontiguousarray(columns[:, missed]))
             self.fallbacks += missed.size
         return x.reshape(rhs.shape)

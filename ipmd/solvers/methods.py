@@ -113,7 +113,8 @@ def ipmd(
     certify : bool or array_like of int
         True: record C(π_{k+1}) after every update in ``Run.certificate`` without stopping. Update
         numbers (strictly increasing, in [1, ``iterations``], as ``Run.updates``): record it after
-        those only, NaN at the others (a sweep certifies the updates it records). False (the
+        those only, NaN at the others (a sweep certifies the updates it records; with ``tol``
+        every update is certified, as the stopping rule needs). False (the
         default): ``Run.certificate`` is None. A certificate costs the certificate's policy
         iteration on the reward g, warm-started from the last certificate's maximiser (usually
         one solve; V of the summed reward comes with the update's own solve): measured, 3–4 times
@@ -379,7 +380,7 @@ def _certificate_fields(tol: float | None, certify: bool | np.ndarray, iteration
         fields.update(tol=tol, max_iterations=int(iterations))
     if certify is True:
         fields["certify"] = True
-    elif certify is not False:
+    elif certify is not False and tol is None:  # with tol every update is certified
         fields["certified_updates"] = int(np.size(certify))
     return fields
 

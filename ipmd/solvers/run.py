@@ -30,7 +30,7 @@ _FORMAT = "ipmd.Run/1"
 
 
 def _json_default(value: object) -> Any:
-    """numpy scalars and arrays as their Python values (:func:`~ipmd._io.json_plain`); anything
+    """numpy scalars and arrays as their Python values (:func:`~ipmd._core.io.json_plain`); anything
     else as its repr."""
     try:
         return json_plain(value)
@@ -367,7 +367,9 @@ def _check_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> dict
             raise _invalid(path, f"field {name!r} must have {ndim} dimension{'s' * (ndim > 1)}, got shape "
                                  f"{array.shape}")
         model_free = name == "objective" and "estimated_objective" in arrays and bool(np.all(np.isnan(array)))
-        if kind == "f" and not model_free and not np.all(np.isfinite(array)):
+        # certify= update numbers leave NaN after the other updates; what was certified is finite
+        uncertified = np.isnan(array) if name == "certificate" else False
+        if kind == "f" and not model_free and not np.all(np.isfinite(array) | uncertified):
             raise _invalid(path, f"field {name!r} holds NaN or inf")
         if kind == "i":
             if array.dtype.kind == "u" and array.size and array.max() > np.iinfo(np.int64).max:
@@ -401,7 +403,7 @@ def _check_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> dict
               ("q_evaluations", lambda x: np.all(x >= 1) and np.all(np.diff(x) >= 0), "counts >= 1, non-decreasing"),
               ("samples", lambda x: np.all(x >= 0) and np.all(np.diff(x) >= 0), "counts >= 0, non-decreasing"),
               ("q_errors", lambda x: np.all(x >= 0), "errors >= 0"),
-              ("certificate", lambda x: np.all(x >= 0), "certificates >= 0"),
+              ("certificate", lambda x: np.all(np.isnan(x) | (x >= 0)), "certificates >= 0 (NaN where not certified)"),
               ("objective_interval", lambda x: np.all(x[:, 0] <= x[:, 1]), "intervals with lower <= upper"),
               ("evaluation_samples", lambda x: np.all(x >= 0) and np.all(np.diff(x) >= 0),
                "counts >= 0, non-decreasing"),
