@@ -71,8 +71,11 @@ save_table(analysis.thin(cost, "method", 300), "beyond_pmd_vs_ipmd")
 # %%
 from ipmd import experiments
 
-results, orders_runs, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300)
-certified.append(check_sweep_certificates("sweep orders", results, orders_runs))
+# (the fast setting, a smoke test, certifies gamma_n's runs below but not these)
+results, orders_runs, orders_spec = experiments.notebook_sweep("orders", fast(), fast_seeds=5, iterations=300,
+                                                               **({"certify": False} if fast() else {}))
+if not fast():
+    certified.append(check_sweep_certificates("sweep orders", results, orders_runs))
 K = orders_spec["solver"]["iterations"]
 orders = results.rename(columns={"order": "group", "k": "x"})[["group", "seed", "x", "error"]]
 SEEDS = sorted(orders.seed.unique())

@@ -62,10 +62,10 @@ size_results, size_runs = load(
 million_results, million_runs = load("scaling_million", "S", **SMALL, fast_problem={"tasks": maze(12, 2, "1")},
                                      iterations=60)
 _, task_runs = load("scaling_tasks", "N", **SMALL, fast_problem={"tasks": [maze(4, n) for n in (1, 2, 4)]},
-                    iterations=1000)
-_, tau_runs = load("scaling_tau", "τ", **SMALL, fast_problem={"tasks": maze(4, 6)}, tau=[6, 12], iterations=1000)
+                    iterations=500)
+_, tau_runs = load("scaling_tau", "τ", **SMALL, fast_problem={"tasks": maze(4, 6)}, tau=[6, 12], iterations=500)
 _, gamma_runs = load("scaling_gamma", "1/(1−γ)", **SMALL, fast_problem={"tasks": maze(4, 6), "gamma": [0.8, 0.9]},
-                     iterations=1000)
+                     iterations=500)
 
 # %% [markdown]
 # ## 1. The iterations each bound form promises

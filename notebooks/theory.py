@@ -145,9 +145,10 @@ K_RATE = 2_000 if fast() else 20_000
 record_settings(rate_runs={"tasks": "thesis", "gamma": 0.99, "iterations": K_RATE})
 rates = []
 for name, schedule in (("Theorem 3.6 step", steps.theorem(6)), ("Appendix A step", steps.thesis_code(6))):
-    run = ipmd.ipmd(thesis, K_RATE, schedule, certify=True)
-    certified.append(check_certificates(f"thesis mazes, {name} (§2)", f_star - run.objective, run.certificate,
-                                        optimum=f_star))
+    run = ipmd.ipmd(thesis, K_RATE, schedule, certify=not fast())  # (the fast setting certifies §3's runs)
+    if not fast():
+        certified.append(check_certificates(f"thesis mazes, {name} (§2)", f_star - run.objective, run.certificate,
+                                            optimum=f_star))
     k = np.arange(1, K_RATE + 1)
     window = k >= K_RATE // 10
     slope = theory.fitted_rate(k[window], (f_star - run.objective)[window])
