@@ -21,7 +21,7 @@ import pandas as pd
 import ipmd
 from ipmd import bounds, steps, theory
 from ipmd import gridworld as gw
-from ipmd.outputs import PALETTE, fast, record_settings, save_figure, save_table, series_styles
+from ipmd.outputs import PALETTE, check_certificates, fast, record_settings, save_figure, save_table, series_styles
 
 thesis = gw.thesis_tasks(0.99)
 N = thesis.n_tasks
@@ -40,9 +40,7 @@ gap = np.array([theory.advantage_gap(thesis, pi) for pi in run.policies[1:]])
 r_min, r_max = theory.reward_interval(thesis)
 D0 = bounds.problem_terms(thesis, weighting="start")[1]
 repaired = bounds.repaired_from_steps(N, N, 0.99, run.steps, D0, r_min=r_min, r_max=r_max)
-scale = max(1.0, abs(f_star))
-assert np.all(error >= -1e-9 * scale)  # nothing beats π*
-assert np.all(error <= certificate + 1e-9 * scale)  # the certificate is proven (C1–C8)
+check_certificates("thesis mazes, Theorem 3.6's step", error, certificate, optimum=f_star)  # 0 ≤ error ≤ C (C1–C8)
 assert np.all(certificate <= gap * (1 + 1e-12) + 1e-12)  # and never above the advantage gap
 ends = np.arange(1, repaired.size + 1) * N  # the block ends τ, 2τ, … (τ = N, cyclic)
 best = np.minimum.accumulate(error[ends - 1])

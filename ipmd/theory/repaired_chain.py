@@ -124,13 +124,7 @@ def stationary_average(traj: Trajectory, rho: npt.ArrayLike, tolerance: float = 
     an identity because ρ* is stationary for P_{π*}. Slack is −|left − right| (relative).
     """
     require_incremental(traj, "stationary_average")
-    pi_star, gaps, _, _ = rho_errors(traj, rho)
-    K = traj.tasks.shape[0]
-    q = drawn_q(traj)
-    left = np.einsum("s,ts->t", np.asarray(rho), np.einsum("tsa,tsa->ts", q, pi_star[None] - traj.pi[:K]))
-    right = (1 - traj.mdp.gamma) * gaps[np.arange(K), traj.tasks]
-    error = np.abs(left - right) / (1.0 + np.abs(right).max())
-    return worst_slack("(R2a) E_ρ*⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t", -error[:, None], tolerance, ("t", "_"))
+    return _weighted_average(traj, rho, rho, "(R2a) E_ρ*⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t", tolerance)
 
 
 def visitation_average(traj: Trajectory, rho: npt.ArrayLike, weights: npt.ArrayLike | None = None,
@@ -145,6 +139,14 @@ def visitation_average(traj: Trajectory, rho: npt.ArrayLike, weights: npt.ArrayL
     R2 hold; with ``weights = ρ`` it fails unless ρ is stationary for π*.
     """
     require_incremental(traj, "visitation_average")
+    return _weighted_average(traj, rho, weights, "(R2a, §7) E_{d_ρ^π*}⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t(ρ)", tolerance)
+
+
+def _weighted_average(traj: Trajectory, rho: npt.ArrayLike, weights: npt.ArrayLike | None, name: str,
+                      tolerance: float) -> Check:
+    """Lemma 3.3 with π′ = π* for the drawn task, its left side weighted by ``weights``
+    (d_ρ^{π*} when None) and its right side the per-task gaps from ``rho``: the check of
+    :func:`stationary_average` (weights ρ = ρ*) and :func:`visitation_average`."""
     pi_star, gaps, _, _ = rho_errors(traj, rho)
     if weights is None:
         weights = bounds.visitation_distribution(traj.mdp, pi_star, np.asarray(rho, dtype=np.float64))
@@ -153,7 +155,7 @@ def visitation_average(traj: Trajectory, rho: npt.ArrayLike, weights: npt.ArrayL
     left = np.einsum("s,ts->t", np.asarray(weights), np.einsum("tsa,tsa->ts", q, pi_star[None] - traj.pi[:K]))
     right = (1 - traj.mdp.gamma) * gaps[np.arange(K), traj.tasks]
     error = np.abs(left - right) / (1.0 + np.abs(right).max())
-    return worst_slack("(R2a, §7) E_{d_ρ^π*}⟨Qⁱ_t, π* − π_t⟩ = (1−γ)gⁱ_t(ρ)", -error[:, None], tolerance, ("t", "_"))
+    return worst_slack(name, -error[:, None], tolerance, ("t", "_"))
 
 
 def descent_step(traj: Trajectory, rho: npt.ArrayLike, tolerance: float = 1e-9, *,
